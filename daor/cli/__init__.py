@@ -1,0 +1,82 @@
+"""The ``daor`` command line. Each command group lives in a module of its own here.
+
+Exit codes: 0 success; 2 bad input or usage (one line on stderr, no traceback); 1 anything
+else (a bug: the traceback is printed); 130 interrupted by Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+from collections.abc import Sequence
+
+from daor.errors import InputError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with daor's one-line usage errors (exit code 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from daor.cli import data_import, data_sim, data_store
+
+    parser = _Parser(
+        prog="daor",
+        description="Deep active object recognition: learn which views identify an object fastest.",
+    )
+    from daor import __version__
+
+    parser.add_argument("--version", action="version", version=f"daor {__version__}")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    commands.required = True
+    data = commands.add_parser("data", help="make, import and inspect track stores")
+    data_commands = data.add_subparsers(dest="data_command", metavar="DATA_COMMAND",
+                                        parser_class=_Parser)
+    data_commands.required = True
+    for module in (data_store, data_sim, data_import):
+        module.register(data_commands)
+    for module in _top_level_modules():
+        module.register(commands)
+    return parser
+
+
+def _top_level_modules() -> list:
+    """The command modules after `data`, in the order of the architecture."""
+    import importlib
+
+    names = ["train", "evaluate", "experiments"]
+    modules = []
+    for name in names:
+        try:
+            modules.append(importlib.import_module(f"daor.cli.{name}"))
+        except ModuleNotFoundError as err:
+            if err.name != f"daor.cli.{name}":
+                raise
+    return modules
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code = args.func(args)
+    except InputError as err:
+        sys.stderr.write(f"daor: error: {err}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("daor: interrupted\n")
+        return 130
+    except Exception:
+        traceback.print_exc()
+        return 1
+    return int(code or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

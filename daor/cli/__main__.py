@@ -1,0 +1,5 @@
+import sys
+
+from daor.cli import main
+
+sys.exit(main())

@@ -1,0 +1,52 @@
+"""`daor data toy` and `daor data info`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from daor.data.store import TrackStore, write_store
+from daor.data.summary import format_summary, summarize
+from daor.data.toy import make_toy
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    toy = commands.add_parser("toy", help="write a tiny synthetic store (for tests and first steps)")
+    toy.add_argument("out", help="output store (.h5)")
+    toy.add_argument("--seed", type=int, default=0)
+    toy.add_argument("--objects", type=int, default=4, help="number of objects (default 4)")
+    toy.add_argument("--frames", type=int, default=24, help="frames per track (default 24)")
+    toy.add_argument("--image-size", type=int, default=64)
+    toy.set_defaults(func=run_toy)
+
+    info = commands.add_parser("info", help="summarise a store (like the paper's Table 1)")
+    info.add_argument("store")
+    info.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    info.set_defaults(func=run_info)
+
+
+def _positive(name: str, value: int) -> None:
+    from daor.errors import InputError
+
+    if value < 1:
+        raise InputError(f"--{name} must be at least 1, got {value}")
+
+
+def run_toy(args: argparse.Namespace) -> int:
+    _positive("objects", args.objects)
+    _positive("frames", args.frames)
+    _positive("image-size", args.image_size)
+    path = write_store(
+        args.out,
+        make_toy(seed=args.seed, num_objects=args.objects, frames_per_track=args.frames,
+                 image_size=args.image_size),
+    )
+    print(f"wrote {path}")
+    return 0
+
+
+def run_info(args: argparse.Namespace) -> int:
+    with TrackStore(args.store) as store:
+        summary = summarize(store)
+    print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
+    return 0
