@@ -35,8 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     commands.required = True
     data = commands.add_parser("data", help="make, import and inspect track stores")
-    data_commands = data.add_subparsers(dest="data_command", metavar="DATA_COMMAND",
-                                        parser_class=_Parser)
+    data_commands = data.add_subparsers(
+        dest="data_command", metavar="DATA_COMMAND", parser_class=_Parser
+    )
     data_commands.required = True
     for module in (data_store, data_sim, data_import):
         module.register(data_commands)

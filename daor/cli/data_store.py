@@ -11,7 +11,9 @@ from daor.data.toy import make_toy
 
 
 def register(commands: argparse._SubParsersAction) -> None:
-    toy = commands.add_parser("toy", help="write a tiny synthetic store (for tests and first steps)")
+    toy = commands.add_parser(
+        "toy", help="write a tiny synthetic store (for tests and first steps)"
+    )
     toy.add_argument("out", help="output store (.h5)")
     toy.add_argument("--seed", type=int, default=0)
     toy.add_argument("--objects", type=int, default=4, help="number of objects (default 4)")
@@ -38,8 +40,12 @@ def run_toy(args: argparse.Namespace) -> int:
     _positive("image-size", args.image_size)
     path = write_store(
         args.out,
-        make_toy(seed=args.seed, num_objects=args.objects, frames_per_track=args.frames,
-                 image_size=args.image_size),
+        make_toy(
+            seed=args.seed,
+            num_objects=args.objects,
+            frames_per_track=args.frames,
+            image_size=args.image_size,
+        ),
     )
     print(f"wrote {path}")
     return 0

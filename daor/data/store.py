@@ -329,7 +329,9 @@ class TrackStore:
     def __repr__(self) -> str:
         kind = f"images {self.image_shape}" if self.is_image_store else "beliefs"
         a = self.arrays
-        return f"TrackStore({str(self.path)!r}, {a.num_tracks} tracks, {a.num_frames} frames, {kind})"
+        return (
+            f"TrackStore({str(self.path)!r}, {a.num_tracks} tracks, {a.num_frames} frames, {kind})"
+        )
 
 
 def open_store(store: str | os.PathLike[str] | TrackStore, in_memory: bool = False) -> TrackStore:

@@ -51,13 +51,17 @@ def summarize(store: TrackStore) -> dict[str, Any]:
         "tracks": a.num_tracks,
         "image_shape": list(store.image_shape) if store.is_image_store else None,
         "belief_dim": None if store.is_image_store else int(a.beliefs.shape[1]),
-        "splits": {s: {arm: g["tracks"] for g in groups if g["split"] == s for arm in [g["arm"]]}
-                   for s in SPLITS},
+        "splits": {
+            s: {arm: g["tracks"] for g in groups if g["split"] == s for arm in [g["arm"]]}
+            for s in SPLITS
+        },
         "frames_per_track": _mean_std(per_track),
         "groups": groups,
         "sessions": sessions,
-        "angle_range_deg": [float(np.degrees(a.frame_angle.min())),
-                            float(np.degrees(a.frame_angle.max()))],
+        "angle_range_deg": [
+            float(np.degrees(a.frame_angle.min())),
+            float(np.degrees(a.frame_angle.max())),
+        ],
         "source": a.source,
     }
 
@@ -65,7 +69,11 @@ def summarize(store: TrackStore) -> dict[str, Any]:
 def format_summary(summary: dict[str, Any]) -> str:
     """The summary as a plain-text table for the terminal."""
     shape = summary["image_shape"]
-    kind = f"images {shape[0]}x{shape[1]}x{shape[2]}" if shape else f"beliefs ({summary['belief_dim']})"
+    kind = (
+        f"images {shape[0]}x{shape[1]}x{shape[2]}"
+        if shape
+        else f"beliefs ({summary['belief_dim']})"
+    )
     lines = [
         f"{summary['path']}: {summary['classes']} classes, {summary['tracks']} tracks, "
         f"{summary['frames']} frames, {kind}",
@@ -87,6 +95,8 @@ def format_summary(summary: dict[str, Any]) -> str:
         )
     fpt = summary["frames_per_track"]
     lo, hi = summary["angle_range_deg"]
-    lines += ["", f"frames per track {fpt['mean']:.1f} ± {fpt['std']:.1f}; "
-              f"angles {lo:.1f}° to {hi:.1f}°"]
+    lines += [
+        "",
+        f"frames per track {fpt['mean']:.1f} ± {fpt['std']:.1f}; angles {lo:.1f}° to {hi:.1f}°",
+    ]
     return "\n".join(lines)

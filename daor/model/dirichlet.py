@@ -1,0 +1,120 @@
+"""Dirichlet state encoding (paper eqs. 4-9): one Dirichlet unit per (object, action) pair.
+
+The belief B produced after performing action a on object o is modelled as B ~ Dir(α_{o,a})
+(eq. 4). Each observation is fused into the units of the action that produced it (eq. 7):
+
+    L_t[o, a] = Σ_{i ≤ t, a_i = a} log Dir(B_i; α_{o,a})
+
+The state (eq. 8) is P(O, a | A_0..t, B_0..t) for all C×H pairs, passed on normalised over
+objects within each action's column; the label posterior multiplies the columns,
+log P(O | all) = Σ_a L_t[O, a] + const, since each observation is counted in exactly one
+column. The first view is seen before any action: it is fused into every column with weight
+1/H (the geometric mean of its H action-conditional likelihoods), so it too counts once.
+
+Beliefs are floored before the logarithm, B̃ = (B + ε) / (1 + Cε), so exact zeros (possible in
+stored beliefs) are safe. α = exp(ρ) is positive by construction; ρ starts at log(1 + e_o),
+for which Dirichlet fusion equals Naive Bayes exactly (see `init_alpha`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+BELIEF_FLOOR = 1e-4
+
+
+def floored_log(log_belief: torch.Tensor, floor: float = BELIEF_FLOOR) -> torch.Tensor:
+    """log B̃ from log B, where B̃ = (B + ε) / (1 + Cε): finite where B holds zeros (log B =
+    −inf), and B̃ still sums to 1."""
+    c = log_belief.shape[-1]
+    return torch.logaddexp(log_belief, torch.tensor(math.log(floor))) - math.log1p(c * floor)
+
+
+def dirichlet_log_pdf(log_belief: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+    """log Dir(B; α) (eq. 4) from log B, broadcasting over leading dimensions."""
+    return (
+        torch.lgamma(alpha.sum(-1))
+        - torch.lgamma(alpha).sum(-1)
+        + ((alpha - 1.0) * log_belief).sum(-1)
+    )
+
+
+def init_alpha(num_classes: int, num_actions: int) -> torch.Tensor:
+    """α_{o,a} = 1 + e_o: then log Dir(B; α_{o,a}) = log B_o + const, i.e. Naive Bayes."""
+    eye = torch.eye(num_classes)
+    return (1.0 + eye)[:, None, :].expand(num_classes, num_actions, num_classes).clone()
+
+
+class DirichletFusion(nn.Module):
+    """State: (B, C, H) log-likelihoods L_t[o, a]; parameters α (C, H, C)."""
+
+    def __init__(self, num_classes: int, num_actions: int, floor: float = BELIEF_FLOOR) -> None:
+        super().__init__()
+        self.num_classes, self.num_actions, self.floor = num_classes, num_actions, floor
+        self.log_alpha = nn.Parameter(init_alpha(num_classes, num_actions).log())
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        """The Dirichlet parameters α_{o,a} (C, H, C), all positive."""
+        return self.log_alpha.exp()
+
+    @property
+    def state_dim(self) -> int:
+        return self.num_classes * self.num_actions
+
+    def initial_state(self, batch_size: int, device: torch.device | str = "cpu") -> torch.Tensor:
+        """No observation yet: every pair equally likely."""
+        return torch.zeros(batch_size, self.num_classes, self.num_actions, device=device)
+
+    def log_likelihoods(
+        self, log_belief: torch.Tensor, alpha: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """log Dir(B; α_{o,a}) for every unit: (B, C) log beliefs → (B, C, H).
+
+        One matrix product: Σ_j (α_{o,a,j} − 1) log B_j for all C·H units at once.
+        """
+        alpha = self.alpha if alpha is None else alpha
+        c, h = self.num_classes, self.num_actions
+        log_b = floored_log(log_belief, self.floor)
+        norm = torch.lgamma(alpha.sum(-1)) - torch.lgamma(alpha).sum(-1)  # (C, H)
+        return (log_b @ (alpha - 1.0).reshape(c * h, c).T).view(-1, c, h) + norm
+
+    def action_weights(
+        self, action: torch.Tensor | None, batch_size: int, device: torch.device
+    ) -> torch.Tensor:
+        """(B, 1, H): one-hot of the action that produced the view, or 1/H for the first view."""
+        h = self.num_actions
+        if action is None:
+            return torch.full((batch_size, 1, h), 1.0 / h, device=device)
+        return nn.functional.one_hot(action, h).to(torch.float32)[:, None, :]
+
+    def update(
+        self, state: torch.Tensor, log_belief: torch.Tensor, action: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Fuse one log belief (B, C) into the units of `action` (eq. 7).
+
+        α enters detached: the paper trains α by maximum likelihood (eq. 9) only.
+        """
+        ll = self.log_likelihoods(log_belief, self.alpha.detach())
+        return state + ll * self.action_weights(action, log_belief.shape[0], log_belief.device)
+
+    def label_log_posterior(self, state: torch.Tensor) -> torch.Tensor:
+        """log P(O | all observations): the columns' product, normalised."""
+        return torch.log_softmax(state.sum(-1), dim=-1)
+
+    def action_input(self, state: torch.Tensor) -> torch.Tensor:
+        """The C×H state of eq. 8 for ReLU3: each action's column normalised over objects."""
+        return torch.softmax(state, dim=1).flatten(1)
+
+    def negative_log_likelihood(
+        self, log_belief: torch.Tensor, label: torch.Tensor, action: torch.Tensor | None
+    ) -> torch.Tensor:
+        """Mean −log Dir(B; α_{y,a}) of observed beliefs under the true object and the action
+        performed (eq. 9; the first view averages over actions). Gradient reaches α only."""
+        ll = self.log_likelihoods(log_belief.detach())  # (B, C, H)
+        ll_true = ll[torch.arange(ll.shape[0], device=ll.device), label]  # (B, H)
+        w = self.action_weights(action, log_belief.shape[0], log_belief.device)[:, 0, :]
+        return -(ll_true * w).sum(-1).mean()

@@ -1,0 +1,102 @@
+"""The whole network of Figure 2: visual trunk → belief fusion → action values.
+
+A step takes the current observation and the previous state and returns the new state, the
+image's belief and features, the label posterior and the action values. For belief stores
+(the GERMS authors' earlier set-up) the trunk is skipped: the stored belief is the image's
+belief and also its feature vector.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from daor.model.action_head import ActionHead
+from daor.model.dirichlet import DirichletFusion, floored_log
+from daor.model.naive_bayes import NaiveBayesFusion
+from daor.model.trunk import FEATURE_DIM, VisualTrunk, preprocess
+
+ENCODINGS = ("nb", "dirichlet")
+
+
+@dataclass
+class Step:
+    """What the network computes for one observation."""
+
+    state: torch.Tensor  # the fused state s_t
+    log_belief: torch.Tensor  # (B, C) log B_t of the latest observation alone
+    logits: torch.Tensor | None  # (B, C) the trunk's logits (None for belief stores)
+    features: torch.Tensor  # (B, F) the latest observation's features
+    label_log_posterior: torch.Tensor  # (B, C) log P(O | all observations so far)
+    q: torch.Tensor  # (B, H) action values Q(s_t, ·)
+
+
+class DAORNetwork(nn.Module):
+    """Joint label and action prediction (Malmir et al. 2016).
+
+    `image_size` None means a belief store: observations are (B, C) beliefs, not images.
+    """
+
+    def __init__(
+        self,
+        num_classes: int,
+        num_actions: int,
+        encoding: str = "dirichlet",
+        image_size: int | None = 64,
+        dropout: float = 0.5,
+    ) -> None:
+        super().__init__()
+        if encoding not in ENCODINGS:
+            raise ValueError(f"unknown encoding {encoding!r}, expected one of {list(ENCODINGS)}")
+        self.num_classes, self.num_actions, self.encoding = num_classes, num_actions, encoding
+        self.trunk = None if image_size is None else VisualTrunk(num_classes, image_size, dropout)
+        fusion_cls = DirichletFusion if encoding == "dirichlet" else NaiveBayesFusion
+        self.fusion = fusion_cls(num_classes, num_actions)
+        feature_dim = FEATURE_DIM if self.trunk is not None else num_classes
+        self.head = ActionHead(self.fusion.state_dim, feature_dim, num_actions)
+
+    def perceive(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+        """Observation → (log belief, logits or None, features)."""
+        if self.trunk is None:
+            belief = obs.float()
+            belief = belief / belief.sum(-1, keepdim=True)
+            return floored_log(belief.log()), None, belief
+        features, logits = self.trunk(preprocess(obs))
+        return torch.log_softmax(logits, dim=-1), logits, features
+
+    def initial_state(self, batch_size: int, device: torch.device | str = "cpu") -> torch.Tensor:
+        return self.fusion.initial_state(batch_size, device)
+
+    def step(self, obs: torch.Tensor, state: torch.Tensor, action: torch.Tensor | None) -> Step:
+        """Fuse `obs`, reached by `action` (None for the first view), into `state`."""
+        log_belief, logits, features = self.perceive(obs)
+        return self.step_from_belief(log_belief, logits, features, state, action)
+
+    def step_from_belief(
+        self,
+        log_belief: torch.Tensor,
+        logits: torch.Tensor | None,
+        features: torch.Tensor,
+        state: torch.Tensor,
+        action: torch.Tensor | None,
+    ) -> Step:
+        """The part of `step` after the trunk; evaluation reuses per-frame trunk outputs."""
+        new_state = self.fusion.update(state, log_belief, action)
+        q = self.head(self.fusion.action_input(new_state), features)
+        return Step(
+            new_state, log_belief, logits, features, self.fusion.label_log_posterior(new_state), q
+        )
+
+    def visual_parameters(self) -> list[nn.Parameter]:
+        """Conv1-3, ReLU1-2, Softmax: trained on C_RL + C_CL."""
+        return [] if self.trunk is None else list(self.trunk.parameters())
+
+    def action_parameters(self) -> list[nn.Parameter]:
+        """ReLU3, ReLU4, LU: trained on C_RL."""
+        return list(self.head.parameters())
+
+    def belief_parameters(self) -> list[nn.Parameter]:
+        """The Dirichlet α (none for Naive Bayes): trained on the likelihood of eq. 9."""
+        return list(self.fusion.parameters())

@@ -1,0 +1,74 @@
+"""The visual part of the network: single-image classification (paper Section 4.1, Table 2).
+
+Conv1 7×7×64 → Conv2 5×5×128 → Conv3 3×3×256, each followed by ReLU, local response
+normalisation across channels and 2×2 max pooling with stride 1; then ReLU1 (256) and ReLU2
+(256) with dropout 0.5, and the softmax layer over the C classes.
+
+Table 2 gives the map sizes 64×30×30, 128×13×13 and 256×11×11 for 64×64 inputs. Those sizes
+follow from strides 2, 2, 1, padding 1 on Conv1 only, and pooling that keeps the map size
+(2×2 windows, stride 1, the last row and column padded by repetition). Unpadded stride-1
+pooling would shrink each map by one (30→29 …) and ReLU1 would not see the table's 30976
+inputs; see docs/paper-mapping.md.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+FEATURE_DIM = 256
+
+
+class SameSizeMaxPool(nn.Module):
+    """2×2 max pooling with stride 1 that keeps the map size (pads the far edges)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.max_pool2d(F.pad(x, (0, 1, 0, 1), mode="replicate"), kernel_size=2, stride=1)
+
+
+def _conv_block(c_in: int, c_out: int, kernel: int, stride: int, padding: int) -> nn.Sequential:
+    """Convolution, ReLU, normalisation across channels (AlexNet's constants), pooling."""
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, kernel, stride=stride, padding=padding),
+        nn.ReLU(inplace=True),
+        nn.LocalResponseNorm(size=5, alpha=1e-4, beta=0.75, k=2.0),
+        SameSizeMaxPool(),
+    )
+
+
+def conv_output_size(image_size: int) -> int:
+    """Side of Conv3's maps for a square input of side `image_size` (11 for 64)."""
+    s = (image_size + 2 * 1 - 7) // 2 + 1  # Conv1
+    s = (s - 5) // 2 + 1  # Conv2
+    return s - 3 + 1  # Conv3
+
+
+def preprocess(images: torch.Tensor) -> torch.Tensor:
+    """uint8 images (B, H, W, 3) → float (B, 3, H, W) centred on zero, in [-0.5, 0.5]."""
+    return images.permute(0, 3, 1, 2).float().div_(255.0).sub_(0.5)
+
+
+class VisualTrunk(nn.Module):
+    """Image → (ReLU2 features (B, 256), class logits (B, C)); softmax of the logits is B_t."""
+
+    def __init__(self, num_classes: int, image_size: int = 64, dropout: float = 0.5) -> None:
+        super().__init__()
+        side = conv_output_size(image_size)
+        if side < 1:
+            raise ValueError(f"images of side {image_size} are too small for the network")
+        self.conv = nn.Sequential(
+            _conv_block(3, 64, 7, stride=2, padding=1),  # Conv1: 64×30×30
+            _conv_block(64, 128, 5, stride=2, padding=0),  # Conv2: 128×13×13
+            _conv_block(128, 256, 3, stride=1, padding=0),  # Conv3: 256×11×11
+        )
+        self.relu1 = nn.Linear(256 * side * side, FEATURE_DIM)
+        self.relu2 = nn.Linear(FEATURE_DIM, FEATURE_DIM)
+        self.softmax = nn.Linear(FEATURE_DIM, num_classes)  # the layer the paper calls LU1
+        self.dropout = nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        h = self.conv(x).flatten(1)
+        h = self.dropout(F.relu(self.relu1(h)))
+        features = self.dropout(F.relu(self.relu2(h)))
+        return features, self.softmax(features)

@@ -1,0 +1,281 @@
+"""Algorithm 1: training the network for joint label and action prediction.
+
+Readable top to bottom. Each iteration plays a batch of interaction sequences of `moves`
+moves on the training tracks of one arm. At every move t:
+
+1. FeedForward: the image I_t and state s_{t-1} give the belief B_t, the state s_t and the
+   action values Q(s_t, ·).
+2. An ε-greedy action a_t (among the actions to unseen frames, in no-revisit mode) brings the
+   next image I_{t+1}.
+3. LookAhead: I_{t+1} and s_t give s_{t+1} and Q(s_{t+1}, ·) (no gradient, dropout off). The
+   target is R(s_{t+1}) + γ max_a Q(s_{t+1}, a), with no bootstrap after the last move; R is
+   the correct-label reward of eq. 11.
+4. One gradient step on C_RL + C_CL (eq. 10) and the Dirichlet NLL (eq. 9). Gradients are
+   routed as the paper says: ReLU3, ReLU4 and LU see only C_RL; Conv1-3, ReLU1-2 and Softmax
+   see C_RL + C_CL; α sees only the likelihood of the observed beliefs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+
+from daor.atomic import write_text_atomic
+from daor.data.store import open_store
+from daor.env.rotation import RotationEnv
+from daor.errors import InputError, RunError
+from daor.model.network import DAORNetwork
+from daor.train.checkpoint import (
+    CHECKPOINT_NAME,
+    load_checkpoint,
+    save_checkpoint,
+    save_weights,
+)
+from daor.train.config import TrainConfig, epsilon_at
+from daor.train.metrics import METRICS, MetricsLog
+
+CONFIG_NAME = "config.json"
+SUMMARY_NAME = "summary.json"
+
+
+def build_network(config: TrainConfig, env: RotationEnv) -> DAORNetwork:
+    """The network for `config` on `env`'s store (images or beliefs)."""
+    image_size = int(env.observations.shape[1]) if env.is_image_store else None
+    if env.is_image_store and env.observations.shape[1] != env.observations.shape[2]:
+        raise InputError("the network needs square images")
+    return DAORNetwork(
+        env.num_classes, env.num_actions, config.encoding, image_size, config.dropout
+    )
+
+
+def build_optimizer(config: TrainConfig, net: DAORNetwork) -> torch.optim.Optimizer:
+    """One optimiser; α in a group of its own with its own (constant) learning rate."""
+    groups = [
+        {
+            "params": net.visual_parameters() + net.action_parameters(),
+            "lr": config.lr,
+            "weight_decay": config.weight_decay,
+        }
+    ]
+    if net.belief_parameters():
+        groups.append(
+            {"params": net.belief_parameters(), "lr": config.alpha_lr, "weight_decay": 0.0}
+        )
+    if config.optimizer == "sgd":
+        return torch.optim.SGD(groups, lr=config.lr, momentum=config.momentum)
+    return torch.optim.Adam(groups, lr=config.lr)
+
+
+def lr_at(config: TrainConfig, iteration: int) -> float:
+    """The network's learning rate: multiplied by `lr_decay` after each milestone."""
+    passed = sum(1 for m in config.lr_milestones if iteration >= m)
+    return config.lr * config.lr_decay**passed
+
+
+def epsilon_greedy(
+    q: torch.Tensor, allowed: torch.Tensor, epsilon: float, generator: torch.Generator
+) -> torch.Tensor:
+    """Best allowed action, or with probability ε a uniformly random allowed one."""
+    greedy = q.masked_fill(~allowed, -math.inf).argmax(dim=-1)
+    random = torch.multinomial(allowed.float().cpu(), 1, generator=generator).squeeze(1)
+    explore = torch.rand(q.shape[0], generator=generator) < epsilon
+    return torch.where(explore.to(q.device), random.to(q.device), greedy)
+
+
+@dataclass
+class RandomState:
+    """Every source of randomness in training: episodes, exploration, and dropout."""
+
+    episodes: torch.Generator
+    policy: torch.Generator
+
+    @classmethod
+    def from_seed(cls, seed: int, device: torch.device) -> RandomState:
+        torch.manual_seed(seed)  # dropout draws from the global generators
+        return cls(
+            torch.Generator().manual_seed(seed * 2 + 1), torch.Generator().manual_seed(seed * 2 + 2)
+        )
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        states = {
+            "episodes": self.episodes.get_state(),
+            "policy": self.policy.get_state(),
+            "torch": torch.get_rng_state(),
+        }
+        if torch.cuda.is_available():
+            states["cuda"] = torch.cuda.get_rng_state()
+        return states
+
+    def load_state_dict(self, states: dict[str, torch.Tensor]) -> None:
+        self.episodes.set_state(states["episodes"])
+        self.policy.set_state(states["policy"])
+        torch.set_rng_state(states["torch"])
+        if "cuda" in states and torch.cuda.is_available():
+            torch.cuda.set_rng_state(states["cuda"])
+
+
+def train_iteration(
+    net: DAORNetwork,
+    env: RotationEnv,
+    optimizer: torch.optim.Optimizer,
+    config: TrainConfig,
+    epsilon: float,
+    rng: RandomState,
+) -> dict[str, float]:
+    """One iteration of Algorithm 1 (lines 4-20): a batch of interaction sequences."""
+    b, device = config.batch_size, env.device
+    env.reset(b, generator=rng.episodes)
+    labels = env.labels()
+    obs = env.observe()
+    state = net.initial_state(b, device)
+    prev_action: torch.Tensor | None = None  # the first view is seen before any action
+    sums = dict.fromkeys(METRICS, 0.0)
+    for t in range(config.moves):
+        net.train()
+        out = net.step(obs, state, prev_action)  # FeedForward
+        action = epsilon_greedy(out.q.detach(), env.allowed(), epsilon, rng.policy)
+        env.step(action)  # NextImage
+        next_obs = env.observe()
+        with torch.no_grad():  # LookAhead
+            net.eval()
+            look = net.step(next_obs, out.state.detach(), action)
+            correct_next = look.label_log_posterior.argmax(-1) == labels
+            reward = correct_next.float() * 2.0 - 1.0  # eq. 11
+            target = reward
+            if t < config.moves - 1:
+                best_next = look.q.masked_fill(~env.allowed(), -math.inf).max(-1).values
+                target = reward + config.gamma * best_next
+        q_taken = out.q.gather(1, action[:, None]).squeeze(1)
+        c_rl = F.mse_loss(q_taken, target)
+        c_cl = (
+            F.cross_entropy(out.logits, labels) if out.logits is not None else q_taken.new_zeros(())
+        )
+        nll = (
+            net.fusion.negative_log_likelihood(out.log_belief, labels, prev_action)
+            if config.encoding == "dirichlet"
+            else q_taken.new_zeros(())
+        )
+        loss = c_rl + c_cl + nll
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if config.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(
+                net.visual_parameters() + net.action_parameters(), config.grad_clip
+            )
+        optimizer.step()
+
+        correct_now = out.label_log_posterior.detach().argmax(-1) == labels
+        for key, value in (
+            ("losses/total", loss),
+            ("losses/rl", c_rl),
+            ("losses/cl", c_cl),
+            ("losses/dirichlet_nll", nll),
+            ("train/accuracy", correct_now.float()),
+            ("train/reward", reward),
+            ("train/q_taken", q_taken.detach()),
+        ):
+            sums[key] += float(value.detach().float().mean())
+        state, prev_action, obs = out.state.detach(), action, next_obs
+    metrics = {k: v / config.moves for k, v in sums.items()}
+    visited = env.visited.sort(dim=1).values
+    metrics["train/unique_frames"] = float(
+        (1 + (visited[:, 1:] != visited[:, :-1]).sum(1)).float().mean()
+    )
+    return metrics
+
+
+def _check_resumable(run_dir: Path, config: TrainConfig) -> TrainConfig:
+    saved_path = run_dir / CONFIG_NAME
+    if not saved_path.exists():
+        raise RunError(f"{run_dir}: no {CONFIG_NAME} to resume from")
+    try:
+        saved = TrainConfig.from_dict(json.loads(saved_path.read_text()))
+    except ValueError as err:
+        raise RunError(f"{saved_path}: unreadable ({err})") from None
+    if saved != config:
+        diff = [k for k in vars(config) if getattr(config, k) != getattr(saved, k)]
+        raise RunError(f"{run_dir}: --resume with other options than the run's ({diff[0]})")
+    return saved
+
+
+def train(
+    config: TrainConfig,
+    resume: bool = False,
+    progress: Callable[[int, int, dict[str, float]], None] | None = None,
+    tensorboard: bool = True,
+) -> Path:
+    """Train one model into `config.out`; return the run directory.
+
+    With `resume`, a run interrupted at any moment carries on from its last checkpoint to
+    the same weights and metrics as an uninterrupted run with the same seed (on CPU).
+    """
+    config.validate()
+    run_dir = Path(config.out)
+    device = torch.device(config.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise InputError("--device cuda, but no CUDA device is available")
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    if resume and (run_dir / CONFIG_NAME).exists():
+        config = _check_resumable(run_dir, config)
+    elif run_dir.exists() and (run_dir / CHECKPOINT_NAME).exists():
+        raise RunError(f"{run_dir}: already holds a run; pass --resume or another --out")
+
+    store = open_store(config.data, in_memory=True)
+    env = RotationEnv(store, "train", config.arm, no_revisit=config.no_revisit, device=device)
+    rng = RandomState.from_seed(config.seed, device)
+    net = build_network(config, env).to(device)
+    optimizer = build_optimizer(config, net)
+    start = 0
+    if resume and (run_dir / CHECKPOINT_NAME).exists():
+        ckpt = load_checkpoint(run_dir, map_location=device)
+        net.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        rng.load_state_dict(ckpt["rng"])
+        start = int(ckpt["iteration"])
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(run_dir / CONFIG_NAME, config.to_json())
+    log = MetricsLog(run_dir, resume_from=start, tensorboard=tensorboard)
+    began = time.perf_counter()
+    try:
+        for iteration in range(start, config.iterations):
+            for group in optimizer.param_groups[:1]:
+                group["lr"] = lr_at(config, iteration)
+            epsilon = epsilon_at(config, iteration)
+            metrics = train_iteration(net, env, optimizer, config, epsilon, rng)
+            metrics.update({"schedule/epsilon": epsilon, "schedule/lr": lr_at(config, iteration)})
+            log.log(iteration + 1, metrics)
+            done = iteration + 1
+            if done % config.checkpoint_every == 0 or done == config.iterations:
+                save_checkpoint(
+                    run_dir,
+                    {
+                        "model": net.state_dict(),
+                        "optimizer": optimizer.state_dict(),
+                        "rng": rng.state_dict(),
+                        "iteration": done,
+                    },
+                )
+            if progress is not None:
+                progress(done, config.iterations, metrics)
+    finally:
+        log.close()
+    save_weights(run_dir, net.state_dict())
+    summary = {
+        "iterations": config.iterations,
+        "seconds_this_session": time.perf_counter() - began,
+        "images_per_iteration": config.batch_size * config.moves * 2,
+        "final": metrics if config.iterations > start else None,
+        "classes": env.class_names,
+        "actions": list(env.actions),
+        "image_shape": list(env.observations.shape[1:]),
+    }
+    write_text_atomic(run_dir / SUMMARY_NAME, json.dumps(summary, indent=2))
+    return run_dir

@@ -1,0 +1,72 @@
+"""Checkpoints that load without running code, written atomically.
+
+`checkpoint.pt` holds the model, the optimiser, the learning-rate schedule, every random
+generator's state and the iteration, saved with torch.save and read back with
+``torch.load(weights_only=True)``, which refuses anything but tensors and plain containers.
+The final weights are also written as `model.safetensors` for other tools.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from daor.atomic import atomic_path
+from daor.errors import RunError
+
+CHECKPOINT_FORMAT = "daor-checkpoint"
+CHECKPOINT_VERSION = 1
+CHECKPOINT_NAME = "checkpoint.pt"
+WEIGHTS_NAME = "model.safetensors"
+
+
+def save_checkpoint(run_dir: Path, payload: dict[str, Any]) -> Path:
+    """Write `payload` (tensors, numbers, strings, lists, dicts) as the run's checkpoint."""
+    payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **payload}
+    path = Path(run_dir) / CHECKPOINT_NAME
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+    return path
+
+
+def load_checkpoint(run_dir: Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read a run's checkpoint; RunError if missing, damaged, or of another format version."""
+    path = Path(run_dir) / CHECKPOINT_NAME
+    if not Path(run_dir).is_dir():
+        raise RunError(f"{run_dir}: no such run directory")
+    if not path.exists():
+        raise RunError(f"{run_dir}: holds no checkpoint ({CHECKPOINT_NAME})")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as err:  # torch raises many types for damaged or foreign files
+        raise RunError(f"{path}: not a readable daor checkpoint ({type(err).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise RunError(f"{path}: not a daor checkpoint")
+    if payload.get("version") != CHECKPOINT_VERSION:
+        raise RunError(
+            f"{path}: checkpoint format version {payload.get('version')!r}, "
+            f"this daor reads version {CHECKPOINT_VERSION}"
+        )
+    return payload
+
+
+def save_weights(run_dir: Path, state_dict: dict[str, torch.Tensor]) -> Path:
+    """Write the model's weights as safetensors, atomically."""
+    path = Path(run_dir) / WEIGHTS_NAME
+    with atomic_path(path) as tmp:
+        save_file({k: v.detach().cpu().contiguous() for k, v in state_dict.items()}, str(tmp))
+    return path
+
+
+def load_weights(run_dir: Path) -> dict[str, torch.Tensor]:
+    """Read `model.safetensors` of a run."""
+    path = Path(run_dir) / WEIGHTS_NAME
+    if not path.exists():
+        raise RunError(f"{run_dir}: holds no trained weights ({WEIGHTS_NAME}); is it finished?")
+    try:
+        return load_file(str(path))
+    except Exception as err:
+        raise RunError(f"{path}: unreadable weights ({type(err).__name__})") from None

@@ -1,0 +1,139 @@
+"""Training configuration: every hyperparameter, and the `quick` and `paper` presets.
+
+The paper (Section 5.1, Algorithm 1) fixes: 5 moves per interaction sequence, batches of
+128, 4000 iterations, learning rate 0.1 halved after iterations 400, 800, 1200 and 1500,
+ε-greedy with ε falling step-wise from 0.9 to 0.1, and the ±1 correct-label reward. What it
+leaves unsaid is chosen here and listed, with reasons, in docs/paper-mapping.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+from daor.errors import InputError
+
+PRESETS = ("quick", "paper")
+OPTIMIZERS = ("sgd", "adam")
+
+
+@dataclass
+class TrainConfig:
+    """One training run. Field docs are the CLI's help texts."""
+
+    data: str = field(default="", metadata={"help": "track store (.h5)"})
+    out: str = field(default="", metadata={"help": "run directory"})
+    encoding: str = field(default="dirichlet", metadata={"help": "state encoding: nb|dirichlet"})
+    no_revisit: bool = field(default=False, metadata={"help": "take only actions to unseen frames"})
+    arm: str = field(default="left", metadata={"help": "arm whose tracks to train on"})
+    preset: str = field(default="quick", metadata={"help": "quick|paper"})
+    seed: int = field(default=0, metadata={"help": "fixes every random choice"})
+    device: str = field(default="cpu", metadata={"help": "cpu|cuda"})
+    iterations: int = field(default=120, metadata={"help": "training iterations"})
+    batch_size: int = field(default=32, metadata={"help": "episodes per iteration"})
+    moves: int = field(default=5, metadata={"help": "moves per interaction sequence"})
+    gamma: float = field(default=0.9, metadata={"help": "discount factor"})
+    optimizer: str = field(default="adam", metadata={"help": "sgd|adam"})
+    lr: float = field(default=5e-4, metadata={"help": "learning rate of the network"})
+    momentum: float = field(default=0.9, metadata={"help": "SGD momentum"})
+    weight_decay: float = field(default=0.0, metadata={"help": "L2 weight decay"})
+    lr_milestones: tuple[int, ...] = field(
+        default=(12, 24, 36, 45), metadata={"help": "iterations after which lr is multiplied"}
+    )
+    lr_decay: float = field(default=0.5, metadata={"help": "lr factor at each milestone"})
+    alpha_lr: float = field(default=0.02, metadata={"help": "learning rate of the Dirichlet α"})
+    epsilon_start: float = field(default=0.9, metadata={"help": "ε at the first iteration"})
+    epsilon_end: float = field(default=0.1, metadata={"help": "ε at the last stage"})
+    epsilon_stages: int = field(default=9, metadata={"help": "steps of the ε schedule"})
+    grad_clip: float = field(default=10.0, metadata={"help": "max gradient norm (0: none)"})
+    dropout: float = field(default=0.5, metadata={"help": "dropout of ReLU1 and ReLU2"})
+    checkpoint_every: int = field(default=20, metadata={"help": "iterations between checkpoints"})
+    threads: int = field(default=0, metadata={"help": "CPU threads (0: torch's default)"})
+
+    def validate(self) -> None:
+        """Raise InputError for impossible values."""
+        checks = [
+            (
+                self.encoding in ("nb", "dirichlet"),
+                f"unknown encoding {self.encoding!r} (nb|dirichlet)",
+            ),
+            (self.arm in ("left", "right"), f"unknown arm {self.arm!r} (left|right)"),
+            (self.preset in PRESETS, f"unknown preset {self.preset!r} (quick|paper)"),
+            (self.optimizer in OPTIMIZERS, f"unknown optimizer {self.optimizer!r} (sgd|adam)"),
+            (
+                self.device == "cpu" or self.device.startswith("cuda"),
+                f"unknown device {self.device!r}",
+            ),
+            (self.iterations >= 1, f"iterations must be at least 1, got {self.iterations}"),
+            (self.batch_size >= 1, f"batch size must be at least 1, got {self.batch_size}"),
+            (self.moves >= 1, f"moves must be at least 1, got {self.moves}"),
+            (0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}"),
+            (self.lr > 0 and self.alpha_lr >= 0, "learning rates must be positive"),
+            (
+                0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0,
+                "need 0 <= epsilon_end <= epsilon_start <= 1",
+            ),
+            (self.epsilon_stages >= 1, "epsilon_stages must be at least 1"),
+            (0.0 <= self.dropout < 1.0, f"dropout must be in [0, 1), got {self.dropout}"),
+            (self.checkpoint_every >= 1, "checkpoint_every must be at least 1"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise InputError(message)
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise InputError(f"unknown training option {unknown[0]!r}")
+        values = dict(values)
+        if "lr_milestones" in values:
+            values["lr_milestones"] = tuple(int(m) for m in values["lr_milestones"])
+        return cls(**values)
+
+
+def preset(name: str, **overrides: Any) -> TrainConfig:
+    """The named preset with `overrides` applied.
+
+    `paper`: the protocol of Section 5.1 (SGD, lr 0.1, 4000 iterations of 128 episodes).
+    `quick`: the same algorithm sized for 2 CPU cores in about three minutes (the demo, CI):
+    fewer and smaller batches, Adam so that so few steps still learn, milestones at the
+    paper's fractions of the run (10%, 20%, 30%, 37.5%).
+    """
+    if name == "paper":
+        base = TrainConfig(
+            preset="paper",
+            iterations=4000,
+            batch_size=128,
+            optimizer="sgd",
+            lr=0.1,
+            momentum=0.0,
+            lr_milestones=(400, 800, 1200, 1500),
+            alpha_lr=0.01,
+            checkpoint_every=100,
+        )
+    elif name == "quick":
+        base = TrainConfig(preset="quick")
+    else:
+        raise InputError(f"unknown preset {name!r} (quick|paper)")
+    if "iterations" in overrides and "lr_milestones" not in overrides:
+        n = int(overrides["iterations"])
+        overrides["lr_milestones"] = tuple(
+            max(1, round(m * n / base.iterations)) for m in base.lr_milestones
+        )
+    return dataclasses.replace(base, **overrides)
+
+
+def epsilon_at(config: TrainConfig, iteration: int) -> float:
+    """ε falls step-wise from `epsilon_start` to `epsilon_end` in equal stages."""
+    stages = config.epsilon_stages
+    if stages == 1:
+        return config.epsilon_end
+    stage = min(stages - 1, iteration * stages // config.iterations)
+    return config.epsilon_start - (config.epsilon_start - config.epsilon_end) * stage / (stages - 1)

@@ -1,0 +1,82 @@
+"""Training metrics: one CSV row per iteration, mirrored to TensorBoard.
+
+Every metric, by namespace (all are means over the iteration's moves and episodes):
+
+- ``losses/rl``        C_RL, eq. 2: squared error of Q(s_t, a_t) against R + γ max_a Q(s', a)
+- ``losses/cl``        C_CL, eq. 1: cross-entropy of the image's belief B_t and the true label
+- ``losses/dirichlet_nll``  −log Dir(B_t; α_{y,a}) of each observed belief under the true object
+                      and the action performed (eq. 9; the paper's Figure 6). 0 for Naive Bayes
+- ``losses/total``     C_RL + C_CL + the Dirichlet NLL (eq. 10 plus the α objective)
+- ``train/accuracy``   fraction of moves whose state predicts the right label (before the move's
+                      action), with the ε-greedy policy, dropout on
+- ``train/reward``     mean correct-label reward R (eq. 11) after each move
+- ``train/q_taken``    mean Q(s_t, a_t) of the actions taken
+- ``train/unique_frames``  mean number of distinct frames seen per episode (1 … moves + 1)
+- ``schedule/epsilon`` ε of the ε-greedy policy
+- ``schedule/lr``      learning rate of the network (α has its own, constant)
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+from daor.atomic import write_text_atomic
+
+METRICS = (
+    "losses/total",
+    "losses/rl",
+    "losses/cl",
+    "losses/dirichlet_nll",
+    "train/accuracy",
+    "train/reward",
+    "train/q_taken",
+    "train/unique_frames",
+    "schedule/epsilon",
+    "schedule/lr",
+)
+COLUMNS = ("iteration", *METRICS)
+
+
+class MetricsLog:
+    """Appends rows to RUN/metrics.csv and TensorBoard events under RUN/tb.
+
+    On resume from iteration k, rows after k are dropped and TensorBoard purges its events
+    after k, so a resumed run's log equals an uninterrupted one's.
+    """
+
+    def __init__(self, run_dir: Path, resume_from: int = 0, tensorboard: bool = True) -> None:
+        self.path = Path(run_dir) / "metrics.csv"
+        rows = read_metrics(self.path) if resume_from > 0 and self.path.exists() else []
+        rows = [r for r in rows if int(r["iteration"]) <= resume_from]
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+        write_text_atomic(self.path, buf.getvalue())
+        self._file = open(self.path, "a", newline="")  # noqa: SIM115 (closed in close())
+        self._writer = csv.DictWriter(self._file, COLUMNS, lineterminator="\n")
+        self._tb = None
+        if tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(str(Path(run_dir) / "tb"), purge_step=resume_from + 1)
+
+    def log(self, iteration: int, values: dict[str, float]) -> None:
+        self._writer.writerow({"iteration": iteration, **{k: f"{values[k]:.9g}" for k in METRICS}})
+        self._file.flush()
+        if self._tb is not None:
+            for k in METRICS:
+                self._tb.add_scalar(k, values[k], iteration)
+
+    def close(self) -> None:
+        self._file.close()
+        if self._tb is not None:
+            self._tb.close()
+
+
+def read_metrics(path: Path) -> list[dict[str, str]]:
+    """The rows of a metrics.csv, as dicts of strings."""
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))

@@ -1,0 +1,24 @@
+"""Shared fixtures: every test makes the data it needs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from daor.data.store import TrackStore, write_store
+from daor.data.toy import make_toy
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def toy_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A toy store on disk (4 objects, both arms and splits, 24 frames per track)."""
+    return write_store(tmp_path_factory.mktemp("toy") / "toy.h5", make_toy(seed=0))
+
+
+@pytest.fixture()
+def toy_store(toy_path: Path) -> TrackStore:
+    with TrackStore(toy_path, in_memory=True) as store:
+        yield store
