@@ -1,7 +1,122 @@
-"""Placeholder while this command group is being written; registers no commands yet."""
+"""`daor data coil100`, `daor data germs-frames` and `daor data germs-beliefs`: importers."""
+
+from __future__ import annotations
 
 import argparse
+import sys
+import time
+from pathlib import Path
+
+from daor.data.store import TrackArrays, write_store
+from daor.errors import InputError
+
+
+def _warn(message: str) -> None:
+    sys.stderr.write(f"daor: warning: {message}\n")
+
+
+def _check_out(out: str) -> None:
+    """Fail before any work if OUT cannot be a store file."""
+    path = Path(out)
+    if path.is_dir():
+        raise InputError(f"{out}: is a directory, expected the output store file (.h5)")
+    if path.parent.exists() and not path.parent.is_dir():
+        raise InputError(f"{out}: {path.parent} is not a directory")
+
+
+def _add_common(p: argparse.ArgumentParser, images: bool) -> None:
+    p.add_argument("out", metavar="OUT", help="output store (.h5)")
+    if images:
+        p.add_argument("--image-size", type=int, default=64, help="square image side (default 64)")
+        p.add_argument("--workers", type=int, default=None,
+                       help="processes loading images (default: CPUs, at most 8)")
+
+
+def _add_germs_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--units-per-turn", type=float, default=4096.0,
+                   help="servo units per full turn of the joint (default 4096)")
+    p.add_argument("--duplicates", choices=("first", "error"), default="first",
+                   help="frames of a track at the same joint position: keep the first "
+                        "(default) or stop with an error naming the track")
 
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add this group's commands to `daor data`."""
+    coil = commands.add_parser("coil100", help="import COIL-100 (100 turntable objects)")
+    coil.add_argument("dir", metavar="DIR", help="folder of obj<N>__<deg>.png views")
+    _add_common(coil, images=True)
+    coil.add_argument("--train-every", type=int, default=60, metavar="DEG",
+                      help="training views every DEG degrees, the rest test (default 60)")
+    coil.add_argument("--train-offset", type=int, default=0, metavar="DEG",
+                      help="angle of the first training view (default 0)")
+    coil.add_argument("--arm", choices=("left", "right"), default="left",
+                      help="arm recorded for every track (default left)")
+    coil.set_defaults(func=run_coil100)
+
+    frames = commands.add_parser("germs-frames", help="import GERMS frames extracted from videos")
+    frames.add_argument("dir", metavar="DIR", help="folder with manifest.csv and the track folders")
+    _add_common(frames, images=True)
+    _add_germs_common(frames)
+    frames.add_argument("--seed", type=int, default=0,
+                        help="seed of the paper's split when the manifest has no split column")
+    frames.set_defaults(func=run_germs_frames)
+
+    beliefs = commands.add_parser(
+        "germs-beliefs", help="import the GERMS baseline's per-frame belief pickles"
+    )
+    beliefs.add_argument("files", nargs="+", metavar="FILE",
+                         help="pickles named like train-left.pickle, test-right.pickle")
+    _add_common(beliefs, images=False)
+    _add_germs_common(beliefs)
+    beliefs.add_argument("--trust-pickle", action="store_true",
+                         help="allow unpickling (it can run code): only for files you trust")
+    beliefs.set_defaults(func=run_germs_beliefs)
+
+
+def _report(path: Path, arrays: TrackArrays, seconds: float, extra: str = "") -> None:
+    splits = {s: int((arrays.track_split == s).sum()) for s in ("train", "test")}
+    print(
+        f"wrote {path}: {len(arrays.class_names)} classes, {arrays.num_tracks} tracks "
+        f"({splits['train']} train, {splits['test']} test), {arrays.num_frames} frames "
+        f"in {seconds:.1f} s{extra}"
+    )
+
+
+def run_coil100(args: argparse.Namespace) -> int:
+    from daor.data.coil100 import import_coil100, single_view_nn_accuracy
+
+    _check_out(args.out)
+    start = time.perf_counter()
+    arrays = import_coil100(args.dir, train_every_deg=args.train_every,
+                            train_offset_deg=args.train_offset, image_size=args.image_size,
+                            arm=args.arm, workers=args.workers, warn=_warn)
+    seconds = time.perf_counter() - start
+    nn = single_view_nn_accuracy(arrays, size=min(32, args.image_size))
+    arrays.source["single_view_nn_accuracy"] = round(nn, 4)
+    path = write_store(args.out, arrays)
+    _report(path, arrays, seconds, f"; single-view 1-NN accuracy {100 * nn:.1f} %")
+    return 0
+
+
+def run_germs_frames(args: argparse.Namespace) -> int:
+    from daor.data.germs import import_germs_frames
+
+    _check_out(args.out)
+    start = time.perf_counter()
+    arrays = import_germs_frames(args.dir, units_per_turn=args.units_per_turn, seed=args.seed,
+                                 image_size=args.image_size, duplicates=args.duplicates,
+                                 workers=args.workers, warn=_warn)
+    _report(write_store(args.out, arrays), arrays, time.perf_counter() - start)
+    return 0
+
+
+def run_germs_beliefs(args: argparse.Namespace) -> int:
+    from daor.data.germs import import_germs_beliefs
+
+    _check_out(args.out)
+    start = time.perf_counter()
+    arrays = import_germs_beliefs(args.files, trust_pickle=args.trust_pickle,
+                                  units_per_turn=args.units_per_turn,
+                                  duplicates=args.duplicates, warn=_warn)
+    _report(write_store(args.out, arrays), arrays, time.perf_counter() - start)
+    return 0

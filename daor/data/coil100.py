@@ -1,0 +1,230 @@
+"""Import COIL-100 (Nene, Nayar and Murase 1996) into a track store; its single-view baseline.
+
+Protocol (docs/datasets.md): each object's views ``obj<N>__<deg>.png`` are split by angle.
+The views at ``train_offset + k * train_every`` degrees form the object's training track, all
+the other views its test track. Both tracks are sorted by angle, with the turntable angle in
+radians (0..355 degrees -> 0..6.196 rad, no wrap-around) as the joint angle, arm 'left' and
+session 'turntable'. Objects with no training or no test view are skipped with a warning.
+The default spacing of 60 degrees leaves a 1-nearest-neighbour on 32x32 pixels at 89.1 % on
+single test views (10-degree spacing: 99.97 %; table in docs/datasets.md), so moving helps.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from daor.data.images import load_images
+from daor.data.store import ARMS, TrackArrays
+from daor.errors import InputError
+
+DEFAULT_TRAIN_EVERY = 60
+SESSION = "turntable"
+_VIEW = re.compile(r"^obj(\d+)__(\d+)\.png$", re.IGNORECASE)
+
+Warn = Callable[[str], None]
+
+
+@dataclass
+class CoilFolder:
+    """What a COIL-100 folder holds: views[object number][degrees] = path, and the rest."""
+
+    folder: Path
+    views: dict[int, dict[int, Path]] = field(default_factory=dict)
+    ignored: list[str] = field(default_factory=list)
+
+    @property
+    def num_views(self) -> int:
+        return sum(len(v) for v in self.views.values())
+
+
+def _warn_default(message: str) -> None:
+    warnings.warn(message, stacklevel=3)
+
+
+def _list_folder(folder: Path) -> list[os.DirEntry]:
+    if not folder.exists():
+        raise InputError(f"{folder}: no such folder")
+    if not folder.is_dir():
+        raise InputError(f"{folder}: not a folder (expected the COIL-100 folder of PNG views)")
+    try:
+        with os.scandir(folder) as it:
+            return sorted(it, key=lambda e: e.name)
+    except OSError as err:
+        raise InputError(f"{folder}: cannot list the folder ({err.strerror})") from None
+
+
+def scan_coil100(folder: str | os.PathLike[str]) -> CoilFolder:
+    """Find the views ``obj<N>__<deg>.png`` (0 <= deg < 360) in `folder`; list the rest as ignored.
+
+    InputError if the folder is missing, holds no views, or holds two files for one view.
+    """
+    found = CoilFolder(Path(folder))
+    for entry in _list_folder(found.folder):
+        match = _VIEW.match(entry.name)
+        if match is None or int(match[2]) >= 360 or not entry.is_file():
+            found.ignored.append(entry.name)
+            continue
+        obj, deg = int(match[1]), int(match[2])
+        views = found.views.setdefault(obj, {})
+        if deg in views:
+            raise InputError(
+                f"{found.folder}: two files for object {obj} at {deg}°: "
+                f"{views[deg].name} and {entry.name}"
+            )
+        views[deg] = Path(entry.path)
+    if not found.views:
+        raise InputError(
+            f"{found.folder}: no COIL-100 views (files named obj<N>__<degrees>.png) in this "
+            f"folder ({len(found.ignored)} other entries)"
+        )
+    return found
+
+
+def is_train_view(degrees: np.ndarray, train_every: int, train_offset: int = 0) -> np.ndarray:
+    """Boolean mask: which view angles (integer degrees) belong to the training track."""
+    return (np.asarray(degrees) - train_offset) % train_every == 0
+
+
+def _check_protocol(train_every: int, train_offset: int, image_size: int, arm: str) -> None:
+    if not 1 <= train_every <= 360:
+        raise InputError(f"--train-every must be 1..360 degrees, got {train_every}")
+    if not 0 <= train_offset < 360:
+        raise InputError(f"--train-offset must be 0..359 degrees, got {train_offset}")
+    if image_size < 1:
+        raise InputError(f"--image-size must be at least 1, got {image_size}")
+    if arm not in ARMS:
+        raise InputError(f"--arm must be one of {list(ARMS)}, got {arm!r}")
+
+
+def _plan_tracks(
+    found: CoilFolder, train_every: int, train_offset: int, warn: Warn
+) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """(object, train degrees, test degrees) per kept object, in object order."""
+    plan = []
+    for obj in sorted(found.views):
+        degrees = np.array(sorted(found.views[obj]))
+        train = is_train_view(degrees, train_every, train_offset)
+        if train.all() or not train.any():
+            missing = "test" if train.all() else "training"
+            warn(f"obj{obj}: skipped: no {missing} view with --train-every {train_every} "
+                 f"--train-offset {train_offset} ({len(degrees)} views)")
+            continue
+        plan.append((obj, degrees[train], degrees[~train]))
+    if not plan:
+        raise InputError(
+            f"{found.folder}: no object has both a training and a test view with "
+            f"--train-every {train_every} --train-offset {train_offset}"
+        )
+    return plan
+
+
+def import_coil100(
+    folder: str | os.PathLike[str],
+    train_every_deg: int = DEFAULT_TRAIN_EVERY,
+    train_offset_deg: int = 0,
+    image_size: int = 64,
+    arm: str = "left",
+    workers: int | None = None,
+    warn: Warn | None = None,
+) -> TrackArrays:
+    """Read a COIL-100 folder into store arrays: per object one train and one test track.
+
+    `warn` receives one line per ignored-files summary and per skipped object (default:
+    `warnings.warn`). Raises InputError for a wrong or empty folder or an unreadable image.
+    """
+    warn = warn or _warn_default
+    _check_protocol(train_every_deg, train_offset_deg, image_size, arm)
+    found = scan_coil100(folder)
+    if found.ignored:
+        shown = ", ".join(found.ignored[:3]) + (", ..." if len(found.ignored) > 3 else "")
+        warn(f"ignored {len(found.ignored)} entries that are not COIL-100 views ({shown})")
+    plan = _plan_tracks(found, train_every_deg, train_offset_deg, warn)
+
+    paths, frame_track, degrees, labels, splits = [], [], [], [], []
+    for label, (obj, train_deg, test_deg) in enumerate(plan):
+        for split, degs in (("train", train_deg), ("test", test_deg)):
+            frame_track.append(np.full(len(degs), len(labels), dtype=np.int32))
+            degrees.append(degs)
+            paths.extend(found.views[obj][int(d)] for d in degs)
+            labels.append(label)
+            splits.append(split)
+    images = load_images(paths, image_size, workers=workers)
+    kept = {obj for obj, _, _ in plan}
+    counts = [len(found.views[obj]) for obj, _, _ in plan]
+    return TrackArrays(
+        class_names=[f"obj{obj}" for obj, _, _ in plan],
+        frame_track=np.concatenate(frame_track),
+        frame_angle=np.deg2rad(np.concatenate(degrees).astype(np.float64)).astype(np.float32),
+        track_label=np.array(labels, dtype=np.int32),
+        track_arm=np.array([arm] * len(labels)),
+        track_session=np.array([SESSION] * len(labels)),
+        track_split=np.array(splits),
+        images=images,
+        source={
+            "importer": "coil100",
+            "folder": str(found.folder.resolve()),
+            "train_every_deg": int(train_every_deg),
+            "train_offset_deg": int(train_offset_deg),
+            "image_size": int(image_size),
+            "arm": arm,
+            "session": SESSION,
+            "views": len(paths),
+            "views_per_object": {"min": min(counts), "max": max(counts)},
+            "ignored_files": len(found.ignored),
+            "skipped_objects": [f"obj{o}" for o in sorted(found.views) if o not in kept],
+        },
+    )
+
+
+def downsample(images: np.ndarray, size: int) -> np.ndarray:
+    """(N, H, W, 3) uint8 -> (N, size, size, 3) float32: block means where H, W divide."""
+    n, h, w, _ = images.shape
+    if h % size == 0 and w % size == 0:
+        fy, fx = h // size, w // size
+        total = np.zeros((n, size, size, 3), dtype=np.float32)
+        for i in range(fy):
+            for j in range(fx):
+                total += images[:, i::fy, j::fx]
+        return total / (fy * fx)
+    out = np.empty((n, size, size, 3), dtype=np.float32)
+    for i, img in enumerate(images):
+        out[i] = np.asarray(Image.fromarray(img).resize((size, size), Image.Resampling.BILINEAR))
+    return out
+
+
+def nearest_neighbour_labels(
+    train: np.ndarray, train_labels: np.ndarray, test: np.ndarray, batch: int = 1024
+) -> np.ndarray:
+    """Label of each `test` row's nearest `train` row (squared Euclidean distance, vectorised)."""
+    train = train.reshape(len(train), -1).astype(np.float64)
+    test = test.reshape(len(test), -1).astype(np.float64)
+    train_sq = (train**2).sum(axis=1)
+    out = np.empty(len(test), dtype=np.asarray(train_labels).dtype)
+    for start in range(0, len(test), batch):
+        block = test[start : start + batch]
+        dist = train_sq[None, :] - 2.0 * block @ train.T  # |x|^2 is the same along a row
+        out[start : start + batch] = np.asarray(train_labels)[dist.argmin(axis=1)]
+    return out
+
+
+def single_view_nn_accuracy(arrays: TrackArrays, size: int = 32) -> float:
+    """Accuracy of a 1-nearest-neighbour on `size` x `size` pixels: test frames vs train frames."""
+    if arrays.images is None:
+        raise InputError("single_view_nn_accuracy needs an image store")
+    images = np.asarray(arrays.images)
+    frame_label = arrays.track_label[arrays.frame_track]
+    is_train = arrays.track_split[arrays.frame_track] == "train"
+    if is_train.all() or not is_train.any():
+        raise InputError("single_view_nn_accuracy needs both train and test frames")
+    small = downsample(images, size)
+    predicted = nearest_neighbour_labels(small[is_train], frame_label[is_train], small[~is_train])
+    return float(np.mean(predicted == frame_label[~is_train]))
+
