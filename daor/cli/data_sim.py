@@ -1,7 +1,96 @@
-"""Placeholder while this command group is being written; registers no commands yet."""
+"""`daor data sim`, `daor data sheet` and `daor data views`."""
+
+from __future__ import annotations
 
 import argparse
+import json
+import time
 
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add this group's commands to `daor data`."""
+    from daor.data.sim import PRESETS
+
+    sim = commands.add_parser("sim", help="render a GERMS-like store with the built-in simulator")
+    sim.add_argument("out", help="output store (.h5)")
+    sim.add_argument("--preset", choices=sorted(PRESETS), default="small",
+                     help="size of the store (default small)")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--objects", type=int, help="number of objects (classes)")
+    sim.add_argument("--families", type=int,
+                     help="confusable families (default: the preset's; fewer if --objects is "
+                     "small)")
+    sim.add_argument("--family-size", type=int, help="members per family")
+    sim.add_argument("--frames", type=int, help="mean frames per track")
+    sim.add_argument("--frames-std", type=float, help="spread of frames per track")
+    sim.add_argument("--image-size", type=int, help="image side in pixels (default 64)")
+    sim.add_argument("--day2-tracks", type=int, help="day-2 tracks per object (default 4)")
+    sim.add_argument("--workers", type=int, help="processes (default: one per CPU core)")
+    sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.set_defaults(func=run_sim)
+
+    sheet = commands.add_parser("sheet", help="draw a contact sheet of a few tracks (PNG)")
+    sheet.add_argument("store")
+    sheet.add_argument("--out", required=True, help="output image (.png)")
+    sheet.add_argument("--tracks", type=int, default=6, help="rows (default 6)")
+    sheet.add_argument("--frames", type=int, default=8, help="columns (default 8)")
+    sheet.add_argument("--seed", type=int, default=0, help="which tracks (default 0)")
+    sheet.set_defaults(func=run_sheet)
+
+    views = commands.add_parser(
+        "views", help="how informative each view is: nearest-neighbour accuracy per angle bin")
+    views.add_argument("store")
+    views.add_argument("--bins", type=int, default=12, help="angle bins over 180° (default 12)")
+    views.add_argument("--arm", choices=["left", "right"], help="only this arm's tracks")
+    views.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    views.set_defaults(func=run_views)
+
+
+def _sim_config(args: argparse.Namespace):
+    from daor.data.sim import PRESETS, config_from
+
+    families = args.families
+    if families is None and args.objects is not None:
+        base = PRESETS[args.preset]
+        size = args.family_size or base.family_size
+        families = min(base.num_families, args.objects // size)
+    return config_from(
+        args.preset, num_objects=args.objects, num_families=families,
+        family_size=args.family_size, frames=args.frames, frames_std=args.frames_std,
+        image_size=args.image_size, day2_tracks=args.day2_tracks,
+    )
+
+
+def run_sim(args: argparse.Namespace) -> int:
+    from daor.data.sim import default_workers, simulate
+    from daor.data.store import write_store
+    from daor.errors import InputError
+
+    cfg = _sim_config(args)
+    workers = default_workers() if args.workers is None else args.workers
+    if workers < 1:
+        raise InputError(f"--workers must be at least 1, got {workers}")
+    begin = time.perf_counter()
+    arrays = simulate(cfg, seed=args.seed, workers=workers, progress=not args.quiet,
+                      preset=args.preset)
+    path = write_store(args.out, arrays)
+    seconds = time.perf_counter() - begin
+    print(f"wrote {path}: {len(arrays.class_names)} classes, {arrays.num_tracks} tracks, "
+          f"{arrays.num_frames} frames in {seconds:.1f} s ({workers} workers)")
+    return 0
+
+
+def run_sheet(args: argparse.Namespace) -> int:
+    from daor.data.sheet import make_sheet
+
+    path = make_sheet(args.store, args.out, tracks=args.tracks, frames=args.frames, seed=args.seed)
+    print(f"wrote {path}")
+    return 0
+
+
+def run_views(args: argparse.Namespace) -> int:
+    from daor.data.informativeness import format_informativeness, view_informativeness
+
+    result = view_informativeness(args.store, arm=args.arm, bins=args.bins)
+    print(json.dumps(result, indent=2) if args.json else format_informativeness(result))
+    return 0

@@ -69,8 +69,8 @@ def build_optimizer(config: TrainConfig, net: DAORNetwork) -> torch.optim.Optimi
             {"params": net.belief_parameters(), "lr": config.alpha_lr, "weight_decay": 0.0}
         )
     if config.optimizer == "sgd":
-        return torch.optim.SGD(groups, lr=config.lr, momentum=config.momentum)
-    return torch.optim.Adam(groups, lr=config.lr)
+        return torch.optim.SGD(groups, lr=config.lr, momentum=config.momentum, foreach=True)
+    return torch.optim.Adam(groups, lr=config.lr, fused=True)
 
 
 def lr_at(config: TrainConfig, iteration: int) -> float:

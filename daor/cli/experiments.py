@@ -1,0 +1,95 @@
+"""`daor reproduce` (the paper's grid) and `daor demo` (the main job)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from typing import Any
+
+from daor.errors import InputError
+
+
+def _add_grid_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seeds", type=int, default=1, help="models per cell (the paper used 10)")
+    p.add_argument("--preset", choices=("quick", "paper"), default="quick")
+    p.add_argument("--executor", choices=("local", "ray"), default="local")
+    p.add_argument("--ray-address", default=None, help="a Ray cluster (default: a local Ray)")
+    p.add_argument("--iterations", type=int, default=None, help="override the preset's")
+    p.add_argument("--batch-size", type=int, default=None, help="override the preset's")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any training option, e.g. --set gamma=0.8")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    p = commands.add_parser("reproduce", help="the paper's experiments (Table 3)")
+    p.add_argument("--data", required=True, help="track store")
+    p.add_argument("--out", required=True, help="experiment directory")
+    p.add_argument("--arms", nargs="+", default=["left", "right"], choices=("left", "right"))
+    p.add_argument("--variants", nargs="+", default=["NB", "DR", "DN"], choices=("NB", "DR", "DN"))
+    _add_grid_options(p)
+    p.set_defaults(func=run_reproduce)
+
+    d = commands.add_parser("demo", help="the main job: simulate, train, compare, report")
+    d.add_argument("--out", default="daor-demo", help="where everything goes (default daor-demo)")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--arm", choices=("left", "right"), default="left")
+    _add_grid_options(d)
+    d.set_defaults(func=run_demo)
+
+
+def parse_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """--iterations, --batch-size and --set KEY=VALUE as typed TrainConfig overrides."""
+    from daor.train.config import TrainConfig
+
+    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    out: dict[str, Any] = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or key not in fields or key in ("data", "out", "encoding", "no_revisit",
+                                                   "arm", "seed", "preset"):
+            raise InputError(f"--set {item!r}: expected KEY=VALUE with a training option as KEY")
+        kind = str(fields[key].type)
+        try:
+            out[key] = (tuple(int(v) for v in value.split(",") if v) if key == "lr_milestones"
+                        else value.lower() in ("1", "true", "yes") if kind == "bool"
+                        else {"int": int, "float": float}.get(kind, str)(value))
+        except ValueError:
+            raise InputError(f"--set {item!r}: {value!r} is not a valid {kind}") from None
+    if args.iterations is not None:
+        out["iterations"] = args.iterations
+    if args.batch_size is not None:
+        out["batch_size"] = args.batch_size
+    from daor.train.config import preset
+
+    preset(args.preset, data="x", out="x", **out).validate()
+    return out
+
+
+def progress_factory(disable: bool):
+    from daor.cli.train import progress_bar
+    from daor.train.config import preset
+
+    def make(spec):
+        iterations = preset(spec.preset, **dict(spec.overrides)).iterations
+        return progress_bar(iterations, f"train {spec.name}", disable)
+
+    return make
+
+
+def run_reproduce(args: argparse.Namespace) -> int:
+    from daor.experiments.reproduce import reproduce
+
+    _, md = reproduce(args.data, args.out, args.seeds, args.arms, args.preset, args.executor,
+                      args.ray_address, parse_overrides(args), tuple(args.variants),
+                      progress_factory=progress_factory(args.no_progress))
+    print(md)
+    print(f"wrote {args.out}/table.md and {args.out}/results.csv")
+    return 0
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    from daor.experiments.demo import demo
+
+    return demo(args, parse_overrides(args), progress_factory(args.no_progress))

@@ -1,0 +1,150 @@
+"""How informative is each view? Nearest-neighbour accuracy per angle bin: `daor data views`.
+
+A deliberately simple classifier: every test frame takes the label of its nearest training
+frame (Euclidean distance between small, per-image standardised thumbnails; beliefs for a
+belief store). Its accuracy, grouped by the frame's angle relative to its track's first
+frame, shows which parts of the rotation tell the objects apart. If some bins are much
+better than others, an agent that chooses where to look can beat one that looks anywhere.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+import numpy as np
+import torch
+
+from daor.data.store import ARMS, TrackStore, open_store
+from daor.errors import InputError
+
+THUMBNAIL = 16  # thumbnails are THUMBNAIL x THUMBNAIL x 3
+_CHUNK = 1024  # test frames per distance matrix
+
+
+def _features(store: TrackStore, frames: np.ndarray) -> torch.Tensor:
+    """Per-frame feature rows: standardised area-downsampled thumbnails, or beliefs."""
+    if not store.is_image_store:
+        x = torch.from_numpy(np.asarray(store.arrays.beliefs[frames], dtype=np.float32))
+        return x / x.sum(dim=1, keepdim=True)
+    images = torch.from_numpy(store.images(frames)).permute(0, 3, 1, 2).float() / 255.0
+    size = min(THUMBNAIL, images.shape[2], images.shape[3])
+    small = torch.nn.functional.adaptive_avg_pool2d(images, size)
+    small = (small / small.sum(dim=1, keepdim=True).clamp_min(1e-3)).flatten(1)  # chromaticity
+    small = small - small.mean(dim=1, keepdim=True)
+    return small / small.norm(dim=1, keepdim=True).clamp_min(1e-6)
+
+
+def nearest_labels(train: torch.Tensor, train_labels: np.ndarray,
+                   test: torch.Tensor) -> np.ndarray:
+    """The label of each test row's nearest train row (squared distances by matrix product)."""
+    train_sq = (train * train).sum(dim=1)
+    labels = torch.from_numpy(np.asarray(train_labels, dtype=np.int64))
+    out = []
+    for chunk in torch.split(test, _CHUNK):
+        dist = train_sq[None, :] - 2.0 * chunk @ train.T  # |test|^2 is constant per row
+        out.append(labels[dist.argmin(dim=1)])
+    return torch.cat(out).numpy() if out else np.zeros(0, dtype=np.int64)
+
+
+def relative_angles(frame_track: np.ndarray, frame_angle: np.ndarray) -> np.ndarray:
+    """Each frame's |angle - angle of its track's first frame (lowest index)|, radians."""
+    num_tracks = int(frame_track.max()) + 1
+    first = np.full(num_tracks, len(frame_track), dtype=np.int64)
+    np.minimum.at(first, frame_track, np.arange(len(frame_track)))
+    return np.abs(frame_angle.astype(np.float64) - frame_angle[first[frame_track]])
+
+
+def _accuracy(correct: np.ndarray) -> float | None:
+    return float(correct.mean()) if correct.size else None
+
+
+def view_informativeness(store: str | os.PathLike[str] | TrackStore, arm: str | None = None,
+                         bins: int = 12) -> dict[str, Any]:
+    """Nearest-neighbour test accuracy (train frames -> test frames) per angle bin; JSON-ready.
+
+    Bins split [0, 180] degrees of angle relative to each track's first frame (angles beyond
+    go to the last bin). `arm` keeps only that arm's tracks. Returns overall accuracy, chance,
+    the accuracy per bin, and per class.
+    """
+    if bins < 1:
+        raise InputError(f"bins must be at least 1, got {bins}")
+    if arm is not None and arm not in ARMS:
+        raise InputError(f"arm must be one of {list(ARMS)}, got {arm!r}")
+    opened = not isinstance(store, TrackStore)
+    store = open_store(store)
+    try:
+        return _measure(store, arm, bins)
+    finally:
+        if opened:
+            store.close()
+
+
+def _measure(store: TrackStore, arm: str | None, bins: int) -> dict[str, Any]:
+    a = store.arrays
+    keep_track = np.ones(a.num_tracks, dtype=bool) if arm is None else a.track_arm == arm
+    split = a.track_split[a.frame_track]
+    keep = keep_track[a.frame_track]
+    train = np.flatnonzero(keep & (split == "train"))
+    test = np.flatnonzero(keep & (split == "test"))
+    if train.size == 0 or test.size == 0:
+        raise InputError(f"{store.path}: needs train and test frames"
+                         + ("" if arm is None else f" of the {arm} arm"))
+    labels = a.track_label[a.frame_track]
+    predicted = nearest_labels(_features(store, train), labels[train], _features(store, test))
+    correct = predicted == labels[test]
+    width = math.pi / bins
+    rel = relative_angles(a.frame_track, a.frame_angle)[test]
+    which = np.minimum((rel / width).astype(np.int64), bins - 1)
+    per_bin = [
+        {"lo_deg": round(math.degrees(b * width), 3),
+         "hi_deg": round(math.degrees((b + 1) * width), 3),
+         "test_frames": int((which == b).sum()), "accuracy": _accuracy(correct[which == b])}
+        for b in range(bins)
+    ]
+    test_labels = labels[test]
+    per_class = {
+        name: {"accuracy": _accuracy(correct[test_labels == c]),
+               "bins": [_accuracy(correct[(test_labels == c) & (which == b)]) for b in range(bins)]}
+        for c, name in enumerate(store.class_names)
+    }
+    known = [b["accuracy"] for b in per_bin if b["accuracy"] is not None]
+    return {
+        "store": str(store.path),
+        "arm": arm,
+        "classifier": "1-NN on 16x16 chromaticity thumbnails" if store.is_image_store
+        else "1-NN on normalised beliefs",
+        "train_frames": int(train.size),
+        "test_frames": int(test.size),
+        "classes": store.num_classes,
+        "chance": 1.0 / store.num_classes,
+        "accuracy": float(correct.mean()),
+        "best_bin_accuracy": max(known),
+        "worst_bin_accuracy": min(known),
+        "bins": per_bin,
+        "per_class": per_class,
+    }
+
+
+def format_informativeness(result: dict[str, Any]) -> str:
+    """The per-bin table for the terminal."""
+    arm = "both arms" if result["arm"] is None else f"{result['arm']} arm"
+    lines = [
+        f"{result['store']} ({arm}): {result['classifier']}, {result['train_frames']} train -> "
+        f"{result['test_frames']} test frames, {result['classes']} classes "
+        f"(chance {result['chance']:.3f})",
+        "",
+        f"{'angle (deg)':>13} {'frames':>7} {'accuracy':>9}",
+    ]
+    for b in result["bins"]:
+        acc = "-" if b["accuracy"] is None else f"{b['accuracy']:.3f}"
+        bar = "" if b["accuracy"] is None else "#" * round(40 * b["accuracy"])
+        span = f"{b['lo_deg']:>5.0f} - {b['hi_deg']:<5.0f}"
+        lines.append(f"{span} {b['test_frames']:>7} {acc:>9}  {bar}")
+    lines += [
+        "",
+        f"overall {result['accuracy']:.3f}; best bin {result['best_bin_accuracy']:.3f}, "
+        f"worst bin {result['worst_bin_accuracy']:.3f}",
+    ]
+    return "\n".join(lines)

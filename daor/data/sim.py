@@ -1,0 +1,362 @@
+"""The built-in GERMS-like simulator: `daor data sim`.
+
+Real meshes (pybullet_data) held by a two-finger gripper and turned through 180 degrees
+about the wrist axis, rendered at 64x64 by pybullet's deterministic tiny renderer. The
+protocol follows the paper's Section 3: each object is recorded from both arms; on "day1"
+in 6 fixed grasp poses (3 per arm, the same for every object), on "day2" in at least 4
+random natural grasps; per object, 3 random day-1 and 2 random day-2 tracks are for training
+and the rest for testing. Background clutter and lighting change from track to track.
+
+Active recognition matters by construction: all objects share a 4-colour palette, and
+"families" of objects share one mesh and colour and differ only in a small disc (the mark)
+on their front, which the camera sees over a limited range of the rotation.
+See docs/simulator.md.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import sys
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+import numpy as np
+
+from daor.data.sim_scene import (
+    MARK_SPOTS,
+    PALETTE,
+    Camera,
+    Clutter,
+    Mark,
+    ObjectSpec,
+    Renderer,
+    TrackScene,
+    grasp_quaternion,
+    mesh_names,
+)
+from daor.data.store import ARMS, TrackArrays
+from daor.errors import InputError
+
+GENERATOR = "daor.data.sim"
+
+DAY1_GRASPS: dict[str, tuple[tuple[float, float, float], ...]] = {
+    "left": ((0.0, 0.0, 0.0), (-20.0, 12.0, 0.0), (20.0, 0.0, -12.0)),
+    "right": ((0.0, 0.0, 0.0), (20.0, -12.0, 0.0), (-20.0, 0.0, 12.0)),
+}
+"""The 6 fixed day-1 grasps, 3 per arm: (yaw, tilt about x, tilt about y) in degrees."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Every parameter of the simulator; the presets are instances of it."""
+
+    num_objects: int = 20
+    num_families: int = 3  # groups of objects that differ only in their mark
+    family_size: int = 4  # one plain member and family_size - 1 marked ones
+    frames: int = 68  # mean frames per track
+    frames_std: float = 5.0  # per-track spread of the frame count (GERMS: 157 ± 12)
+    image_size: int = 64
+    sweep_deg: float = 180.0
+    day1_per_arm: int = 3
+    day2_tracks: int = 4
+    train_day1: int = 3  # per object
+    train_day2: int = 2  # per object
+    start_jitter_deg: float = 6.0
+    day2_yaw_deg: float = 35.0  # natural grasps turn the object by up to this much...
+    day2_tilt_deg: float = 15.0  # ...and tilt it by up to this much about each horizontal axis
+    clutter_min: int = 4
+    clutter_max: int = 8
+    clutter_drift: float = 0.02  # world units per frame: the background moves a little
+    camera_jitter: float = 0.06
+    camera_distance: float = 4.2
+    camera_fov_deg: float = 42.0
+    arm_tilt_deg: float = 25.0
+    mark_facing_deg: float = 135.0
+    shadows: bool = False
+
+    def camera(self) -> Camera:
+        """The fixed geometry that the renderer needs."""
+        return Camera(
+            image_size=self.image_size, distance=self.camera_distance, fov_deg=self.camera_fov_deg,
+            arm_tilt_deg=self.arm_tilt_deg, mark_facing_deg=self.mark_facing_deg,
+            shadows=self.shadows,
+        )
+
+    @property
+    def tracks_per_object(self) -> int:
+        return 2 * self.day1_per_arm + self.day2_tracks
+
+
+PRESETS: dict[str, SimConfig] = {
+    "tiny": SimConfig(num_objects=6, num_families=1, family_size=3, frames=16, frames_std=2.0,
+                      clutter_min=3, clutter_max=5),
+    "small": SimConfig(),
+    "paper": SimConfig(num_objects=136, num_families=12, family_size=4, frames=150,
+                       frames_std=15.0),
+}
+
+
+def validate_config(cfg: SimConfig) -> None:
+    """Raise InputError naming the first parameter that cannot work."""
+    checks = [
+        (cfg.num_objects >= 1, "num_objects must be at least 1"),
+        (cfg.family_size >= 2 or cfg.num_families == 0, "family_size must be at least 2"),
+        (cfg.num_families >= 0, "num_families must be non-negative"),
+        (cfg.num_families * cfg.family_size <= cfg.num_objects,
+         f"{cfg.num_families} families of {cfg.family_size} need at least "
+         f"{cfg.num_families * cfg.family_size} objects, got {cfg.num_objects}"),
+        (cfg.family_size <= 1 + len(MARK_SPOTS) * (len(PALETTE) - 1),
+         f"family_size must be at most {1 + len(MARK_SPOTS) * (len(PALETTE) - 1)}"),
+        (cfg.num_objects <= len(mesh_names()), f"at most {len(mesh_names())} objects"),
+        (cfg.frames >= 2, "frames must be at least 2"),
+        (cfg.frames_std >= 0, "frames_std must be non-negative"),
+        (8 <= cfg.image_size <= 1024, "image_size must be between 8 and 1024"),
+        (0 < cfg.sweep_deg <= 360, "sweep_deg must be in (0, 360]"),
+        (1 <= cfg.day1_per_arm <= 3, "day1_per_arm must be 1, 2 or 3"),
+        (cfg.day2_tracks >= 0, "day2_tracks must be non-negative"),
+        (0 <= cfg.train_day1 <= 2 * cfg.day1_per_arm, "train_day1 exceeds the day-1 tracks"),
+        (0 <= cfg.train_day2 <= cfg.day2_tracks, "train_day2 exceeds the day-2 tracks"),
+        (0 <= cfg.clutter_min <= cfg.clutter_max, "need 0 <= clutter_min <= clutter_max"),
+    ]
+    for ok, message in checks:
+        if not ok:
+            raise InputError(f"sim config: {message}")
+
+
+# ---------------------------------------------------------------- the objects
+
+
+def _mark_variants(body: str) -> list[Mark]:
+    """The marks a family of body colour `body` can use, in order."""
+    return [Mark(c, spot) for spot in MARK_SPOTS for c in PALETTE if c != body]
+
+
+def _family_member_name(mesh: str, mark: Mark | None) -> str:
+    if mark is None:
+        return f"{mesh}-plain"
+    return f"{mesh}-mark-{mark.colour}" + ("" if mark.spot == "high" else f"-{mark.spot}")
+
+
+def make_objects(cfg: SimConfig) -> list[ObjectSpec]:
+    """The classes: families first (one mesh each), then single objects; fixed by `cfg`.
+
+    Colours cycle through the shared palette, so several objects share each colour.
+    """
+    meshes = iter(mesh_names())
+    colours = list(PALETTE)
+    objects = []
+    for f in range(cfg.num_families):
+        mesh, body = next(meshes), colours[f % len(colours)]
+        marks: list[Mark | None] = [None, *_mark_variants(body)]
+        for mark in marks[: cfg.family_size]:
+            objects.append(ObjectSpec(_family_member_name(mesh, mark), mesh, body, mark))
+    for j in range(cfg.num_objects - len(objects)):
+        mesh = next(meshes)
+        objects.append(ObjectSpec(mesh, mesh, colours[(j + cfg.num_families) % len(colours)]))
+    return objects
+
+
+# ---------------------------------------------------------------- the protocol
+
+
+@dataclass(frozen=True)
+class TrackPlan:
+    """One track to render: its metadata and its scene."""
+
+    label: int
+    session: str
+    split: str
+    scene: TrackScene
+
+
+def _uniform3(rng: np.random.Generator, lo: float, hi: float) -> tuple[float, float, float]:
+    return tuple(float(x) for x in rng.uniform(lo, hi, 3))
+
+
+def _clutter(cfg: SimConfig, rng: np.random.Generator) -> tuple[Clutter, ...]:
+    items = []
+    for _ in range(int(rng.integers(cfg.clutter_min, cfg.clutter_max + 1))):
+        drift = rng.uniform(-cfg.clutter_drift, cfg.clutter_drift, 3) * np.array([1.0, 0.0, 1.0])
+        items.append(Clutter(
+            shape=str(rng.choice(["box", "sphere", "cylinder"])),
+            size=_uniform3(rng, 0.25, 0.9),
+            rgb=_uniform3(rng, 0.05, 0.95),
+            position=(float(rng.uniform(-5, 5)), float(rng.uniform(2.5, 6.5)),
+                      float(rng.uniform(-3.5, 3.5))),
+            velocity=tuple(float(v) for v in drift),
+        ))
+    return tuple(items)
+
+
+def _scene(cfg: SimConfig, rng: np.random.Generator, arm: str,
+           grasp: tuple[float, ...]) -> TrackScene:
+    """The random conditions of one track: length, start, camera, light, background."""
+    frames = max(2, round(float(rng.normal(cfg.frames, cfg.frames_std))))
+    jitter = math.radians(cfg.start_jitter_deg)
+    return TrackScene(
+        arm=arm,
+        grasp=grasp,
+        start_angle=float(-math.pi / 2 + rng.uniform(-jitter, jitter)),
+        sweep=math.radians(cfg.sweep_deg),
+        frames=frames,
+        camera_offset=_uniform3(rng, -cfg.camera_jitter, cfg.camera_jitter),
+        light_direction=(float(rng.uniform(-1, 1)), float(rng.uniform(-1.2, -0.3)),
+                         float(rng.uniform(0.2, 1.2))),
+        light_rgb=_uniform3(rng, 0.75, 1.0),
+        light_coeffs=(float(rng.uniform(0.35, 0.65)), float(rng.uniform(0.35, 0.7)),
+                      float(rng.uniform(0.0, 0.3))),
+        wall_rgb=tuple(float(x) for x in rng.uniform(0.35, 0.65) + rng.uniform(-0.06, 0.06, 3)),
+        clutter=_clutter(cfg, rng),
+    )
+
+
+def _day2_grasp(cfg: SimConfig, rng: np.random.Generator) -> tuple[float, ...]:
+    yaw = rng.uniform(-cfg.day2_yaw_deg, cfg.day2_yaw_deg)
+    tilt_x, tilt_y = rng.uniform(-cfg.day2_tilt_deg, cfg.day2_tilt_deg, 2)
+    return grasp_quaternion(float(yaw), float(tilt_x), float(tilt_y))
+
+
+def _split(rng: np.random.Generator, n: int, n_train: int) -> list[str]:
+    train = set(rng.permutation(n)[:n_train].tolist())
+    return ["train" if i in train else "test" for i in range(n)]
+
+
+def plan_tracks(cfg: SimConfig, seed: int) -> list[TrackPlan]:
+    """All tracks in store order (object by object; day1 left, day1 right, then day2)."""
+    plans = []
+    for label in range(cfg.num_objects):
+        rng = np.random.default_rng([seed, label])
+        day1 = [(arm, grasp_quaternion(*g)) for arm in ARMS
+                for g in DAY1_GRASPS[arm][: cfg.day1_per_arm]]
+        arms2 = [ARMS[k % 2] for k in range(cfg.day2_tracks)]
+        day2 = [(str(arm), _day2_grasp(cfg, rng)) for arm in rng.permutation(arms2)]
+        splits = _split(rng, len(day1), cfg.train_day1) + _split(rng, len(day2), cfg.train_day2)
+        sessions = ["day1"] * len(day1) + ["day2"] * len(day2)
+        for k, ((arm, grasp), session, split) in enumerate(
+            zip(day1 + day2, sessions, splits, strict=True)
+        ):
+            scene = _scene(cfg, np.random.default_rng([seed, label, k]), arm, grasp)
+            plans.append(TrackPlan(label, session, split, scene))
+    return plans
+
+
+# ---------------------------------------------------------------- rendering in parallel
+
+_WORKER: Renderer | None = None
+
+
+def _init_worker(camera: Camera) -> None:
+    global _WORKER
+    _WORKER = Renderer(camera)
+
+
+def _render_job(job: tuple[int, ObjectSpec, TrackScene]) -> tuple[int, np.ndarray]:
+    index, obj, scene = job
+    assert _WORKER is not None
+    images, _ = _WORKER.render_track(obj, scene)
+    return index, images
+
+
+def _results(cfg: SimConfig, jobs: list, workers: int) -> Iterator[tuple[int, np.ndarray]]:
+    """Rendered tracks as they finish: in this process, or in a pool of spawned processes."""
+    workers = max(1, min(workers, len(jobs)))
+    if workers == 1:
+        renderer = Renderer(cfg.camera())
+        try:
+            for index, obj, scene in jobs:
+                yield index, renderer.render_track(obj, scene)[0]
+        finally:
+            renderer.close()
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg.camera(),)) as pool:
+        yield from pool.imap_unordered(_render_job, jobs, chunksize=1)
+
+
+def _render_all(cfg: SimConfig, objects: list[ObjectSpec], plans: list[TrackPlan],
+                workers: int, progress: bool) -> np.ndarray:
+    """Images of all frames, in plan order; the same pixels whatever `workers` is.
+
+    One array is allocated up front and filled as tracks arrive (in any order).
+    """
+    from tqdm import tqdm
+
+    jobs = [(i, objects[t.label], t.scene) for i, t in enumerate(plans)]
+    lengths = np.array([t.scene.frames for t in plans])
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    size = cfg.image_size
+    out = np.empty((int(lengths.sum()), size, size, 3), dtype=np.uint8)
+    with tqdm(total=len(out), unit="frame", file=sys.stderr, disable=not progress,
+              desc="daor data sim") as bar:
+        for index, images in _results(cfg, jobs, workers):
+            out[starts[index]: starts[index] + len(images)] = images
+            bar.update(len(images))
+    return out
+
+
+def default_workers() -> int:
+    """One worker per available CPU core."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+def _source(cfg: SimConfig, preset: str | None, seed: int,
+            objects: list[ObjectSpec]) -> dict[str, Any]:
+    return {
+        "generator": GENERATOR,
+        "preset": preset,
+        "seed": seed,
+        "config": asdict(cfg),
+        "day1_grasps_deg": {arm: [list(g) for g in gs] for arm, gs in DAY1_GRASPS.items()},
+        "palette": {name: list(rgb) for name, rgb in PALETTE.items()},
+        "objects": [
+            {"name": o.name, "mesh": o.mesh, "colour": o.colour,
+             "mark": None if o.mark is None else {"colour": o.mark.colour, "spot": o.mark.spot}}
+            for o in objects
+        ],
+        "meshes": {o.name: o.mesh for o in objects},
+        "mesh_licence": "pybullet_data meshes, zlib licence",
+    }
+
+
+def simulate(cfg: SimConfig, seed: int = 0, workers: int = 1, progress: bool = False,
+             preset: str | None = None) -> TrackArrays:
+    """Render the whole store in memory; the same (cfg, seed) gives the same bytes.
+
+    `workers` processes each hold one pybullet DIRECT client and render whole tracks. Nothing
+    is written here: the caller writes the arrays with `write_store` (atomically) at the end.
+    """
+    validate_config(cfg)
+    objects = make_objects(cfg)
+    plans = plan_tracks(cfg, seed)
+    images = _render_all(cfg, objects, plans, workers, progress)
+    return TrackArrays(
+        class_names=[o.name for o in objects],
+        frame_track=np.concatenate(
+            [np.full(t.scene.frames, i, dtype=np.int32) for i, t in enumerate(plans)]),
+        frame_angle=np.concatenate([t.scene.angles() for t in plans]),
+        track_label=np.array([t.label for t in plans], dtype=np.int32),
+        track_arm=np.array([t.scene.arm for t in plans]),
+        track_session=np.array([t.session for t in plans]),
+        track_split=np.array([t.split for t in plans]),
+        images=images,
+        source=_source(cfg, preset, seed, objects),
+    )
+
+
+def config_from(preset: str, **overrides: Any) -> SimConfig:
+    """A preset with some parameters replaced (None means keep the preset's value)."""
+    if preset not in PRESETS:
+        raise InputError(f"unknown preset {preset!r}, expected one of {sorted(PRESETS)}")
+    names = {f.name for f in fields(SimConfig)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise InputError(f"unknown sim parameter {unknown[0]!r}")
+    cfg = replace(PRESETS[preset], **{k: v for k, v in overrides.items() if v is not None})
+    validate_config(cfg)
+    return cfg

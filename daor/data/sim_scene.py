@@ -1,0 +1,388 @@
+"""The simulator's scene: meshes, objects, the gripper, clutter, lights, and the renderer.
+
+Everything random about a track is decided beforehand and stored in a `TrackScene`; a
+`Renderer` turns an (`ObjectSpec`, `TrackScene`) pair into pixels with pybullet's CPU
+tiny renderer, which gives the same pixels for the same inputs on any machine and process.
+
+Units: every mesh is centred and scaled to a bounding-sphere radius of 1. The camera looks
+along +y at the object; the wrist axis is tilted from vertical towards the arm's side.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+PALETTE: dict[str, tuple[float, float, float]] = {
+    "red": (0.85, 0.18, 0.16),
+    "green": (0.22, 0.68, 0.28),
+    "blue": (0.20, 0.36, 0.88),
+    "yellow": (0.92, 0.80, 0.18),
+}
+"""The shared body and mark colours: colour alone never names an object."""
+
+# Meshes from pybullet_data (zlib licence): name -> (path, base rotation as XYZ Euler degrees
+# that stands the mesh upright with its front towards +x in the object frame).
+NAMED_MESHES: dict[str, tuple[str, tuple[float, float, float]]] = {
+    "duck": ("duck.obj", (90.0, 0.0, 0.0)),
+    "teddy": ("teddy2_VHACD_CHs.obj", (90.0, 0.0, 90.0)),
+    "mug": ("objects/mug.obj", (90.0, 0.0, 0.0)),
+    "bunny": ("bunny.obj", (90.0, 0.0, 0.0)),
+    "torus": ("torus/torus_textured.obj", (0.0, 0.0, 0.0)),
+    "lego": ("lego/lego.obj", (0.0, 0.0, 0.0)),
+    "box": ("toys/concave_box.obj", (0.0, 0.0, 0.0)),
+    "cylinder": ("toys/cylinder.obj", (0.0, 0.0, 0.0)),
+    "prism": ("toys/prism.obj", (0.0, 0.0, 0.0)),
+    "sorter": ("toys/shape_sorter.obj", (0.0, 0.0, 0.0)),
+}
+NUM_BLOBS = 1000  # random_urdfs/000..999: procedurally generated blobs
+
+MARK_SPOTS: dict[str, tuple[float, float, float]] = {
+    "high": (1.0, 0.0, 0.45),
+    "low": (1.0, 0.0, -0.45),
+}
+"""Where a family's mark sits: a direction in the object frame (the front is +x)."""
+
+GRIPPER_RGBA = (0.30, 0.30, 0.33, 1.0)
+
+
+@dataclass(frozen=True)
+class Mark:
+    """A small flat disc on the object's surface, the only difference inside a family."""
+
+    colour: str
+    spot: str
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """One class: a mesh, a palette colour, and maybe a mark."""
+
+    name: str
+    mesh: str
+    colour: str
+    mark: Mark | None = None
+
+
+@dataclass(frozen=True)
+class Clutter:
+    """One background item: shape ('box' | 'sphere' | 'cylinder'), size, colour, motion."""
+
+    shape: str
+    size: tuple[float, float, float]
+    rgb: tuple[float, float, float]
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]  # world units per frame: the background drifts
+
+
+@dataclass(frozen=True)
+class TrackScene:
+    """Every random choice of one track, decided before rendering."""
+
+    arm: str
+    grasp: tuple[float, float, float, float]  # quaternion: the object's pose in the gripper
+    start_angle: float  # joint angle of the first frame, radians
+    sweep: float  # radians covered by the track
+    frames: int
+    camera_offset: tuple[float, float, float]
+    light_direction: tuple[float, float, float]
+    light_rgb: tuple[float, float, float]
+    light_coeffs: tuple[float, float, float]  # ambient, diffuse, specular
+    wall_rgb: tuple[float, float, float]
+    clutter: tuple[Clutter, ...] = field(default_factory=tuple)
+
+    def angles(self) -> np.ndarray:
+        """The joint angle of every frame (float32, strictly increasing)."""
+        return (self.start_angle + np.linspace(0.0, self.sweep, self.frames)).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Fixed camera and gripper geometry shared by all tracks."""
+
+    image_size: int = 64
+    distance: float = 4.6
+    fov_deg: float = 42.0
+    target_z: float = 0.35
+    arm_tilt_deg: float = 25.0  # wrist axis from vertical, towards the arm's side
+    mark_facing_deg: float = 120.0  # relative angle at which an unrotated grasp faces the mark
+    shadows: bool = False
+
+
+# ---------------------------------------------------------------- meshes
+
+
+def mesh_names() -> list[str]:
+    """All mesh names: the named meshes first, then the blobs."""
+    return list(NAMED_MESHES) + [f"blob{i:03d}" for i in range(NUM_BLOBS)]
+
+
+def _mesh_file(name: str) -> tuple[Path, tuple[float, float, float]]:
+    import pybullet_data
+
+    root = Path(pybullet_data.getDataPath())
+    if name in NAMED_MESHES:
+        rel, euler = NAMED_MESHES[name]
+        return root / rel, euler
+    if name.startswith("blob") and name[4:].isdigit() and int(name[4:]) < NUM_BLOBS:
+        i = int(name[4:])
+        return root / "random_urdfs" / f"{i:03d}" / f"{i:03d}.obj", (0.0, 0.0, 0.0)
+    raise ValueError(f"unknown mesh {name!r}")
+
+
+def read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) and triangles (M, 3) of a Wavefront .obj; polygons are fanned."""
+    vertices, triangles = [], []
+    for line in path.read_text(errors="replace").splitlines():
+        parts = line.split()
+        if not parts:
+            continue
+        if parts[0] == "v":
+            vertices.append([float(x) for x in parts[1:4]])
+        elif parts[0] == "f":
+            idx = [int(tok.split("/")[0]) for tok in parts[1:]]
+            idx = [i - 1 if i > 0 else len(vertices) + i for i in idx]
+            triangles.extend([idx[0], idx[k], idx[k + 1]] for k in range(1, len(idx) - 1))
+    return np.asarray(vertices, dtype=np.float64), np.asarray(triangles, dtype=np.int64)
+
+
+def _euler_matrix(euler_deg: tuple[float, float, float]) -> np.ndarray:
+    """Rotation matrix of XYZ Euler angles (applied x first), degrees."""
+    ax, ay, az = np.radians(euler_deg)
+    rx = np.array([[1, 0, 0], [0, math.cos(ax), -math.sin(ax)], [0, math.sin(ax), math.cos(ax)]])
+    ry = np.array([[math.cos(ay), 0, math.sin(ay)], [0, 1, 0], [-math.sin(ay), 0, math.cos(ay)]])
+    rz = np.array([[math.cos(az), -math.sin(az), 0], [math.sin(az), math.cos(az), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+MAX_TRIANGLES = 1200  # more detail is invisible at 64x64 and slows the renderer
+
+
+def decimate(vertices: np.ndarray, triangles: np.ndarray,
+             max_triangles: int = MAX_TRIANGLES) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex clustering: merge vertices on ever coarser grids until few enough triangles."""
+    cell = 1.0 / 128
+    while len(triangles) > max_triangles:
+        keys = np.floor(vertices / cell).astype(np.int64)
+        _, cluster, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        cluster = cluster.ravel()
+        merged = np.zeros((len(counts), 3))
+        np.add.at(merged, cluster, vertices)
+        tri = cluster[triangles]
+        tri = tri[(tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 0] != tri[:, 2])]
+        vertices, triangles = merged / counts[:, None], np.unique(tri, axis=0)
+        cell *= 1.25
+    return vertices, triangles
+
+
+@lru_cache(maxsize=256)
+def load_mesh(name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Unit mesh of `name`: flat-shaded triangle soup (3M, 3) and its normals (3M, 3).
+
+    Centred on its bounding box, upright, scaled to bounding-sphere radius 1. Each triangle
+    gets its own three vertices so its face normal shades it flatly (no textures: the body
+    colour comes from the shared palette).
+    """
+    path, euler = _mesh_file(name)
+    vertices, triangles = read_obj(path)
+    vertices = vertices @ _euler_matrix(euler).T
+    vertices -= (vertices.min(axis=0) + vertices.max(axis=0)) / 2
+    vertices /= np.linalg.norm(vertices, axis=1).max()
+    vertices, triangles = decimate(vertices, triangles)
+    soup = vertices[triangles]  # (M, 3, 3)
+    normals = np.cross(soup[:, 1] - soup[:, 0], soup[:, 2] - soup[:, 0])
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    keep = length[:, 0] > 1e-12
+    normals = normals[keep] / length[keep]
+    soup = soup[keep]
+    return soup.reshape(-1, 3), np.repeat(normals, 3, axis=0)
+
+
+def mark_pose(mesh: str, spot: str) -> tuple[np.ndarray, np.ndarray]:
+    """Where a mark of `spot` sits on `mesh`: the surface point and the outward direction."""
+    soup, _ = load_mesh(mesh)
+    direction = np.asarray(MARK_SPOTS[spot], dtype=np.float64)
+    direction /= np.linalg.norm(direction)
+    point = soup[np.argmax(soup @ direction)]
+    return point, direction
+
+
+# ---------------------------------------------------------------- poses
+
+
+def _quat_from_axis_angle(axis: tuple[float, float, float], angle: float) -> tuple[float, ...]:
+    x, y, z = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    s = math.sin(angle / 2)
+    return (x * s, y * s, z * s, math.cos(angle / 2))
+
+
+def _quat_between(a: np.ndarray, b: np.ndarray) -> tuple[float, ...]:
+    """The shortest rotation taking unit vector `a` to unit vector `b`."""
+    axis = np.cross(a, b)
+    if np.linalg.norm(axis) < 1e-9:
+        return (0.0, 0.0, 0.0, 1.0) if a @ b > 0 else (1.0, 0.0, 0.0, 0.0)
+    return _quat_from_axis_angle(tuple(axis), math.acos(float(np.clip(a @ b, -1, 1))))
+
+
+def _quat_multiply(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
+    """Hamilton product a*b of (x, y, z, w) quaternions: rotate by b, then by a."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+def grasp_quaternion(yaw_deg: float, tilt_x_deg: float, tilt_y_deg: float) -> tuple[float, ...]:
+    """The object's orientation in the gripper: tilted about x then y, then turned by yaw."""
+    tilt = _quat_multiply(_quat_from_axis_angle((0, 1, 0), math.radians(tilt_y_deg)),
+                          _quat_from_axis_angle((1, 0, 0), math.radians(tilt_x_deg)))
+    quat = _quat_multiply(_quat_from_axis_angle((0, 0, 1), math.radians(yaw_deg)), tilt)
+    return tuple(float(q) for q in quat)
+
+
+def arm_side(arm: str) -> float:
+    """+1 for the left arm, -1 for the right: the right arm mirrors the left."""
+    return 1.0 if arm == "left" else -1.0
+
+
+# ---------------------------------------------------------------- rendering
+
+
+class Renderer:
+    """One pybullet DIRECT client that renders whole tracks."""
+
+    def __init__(self, camera: Camera) -> None:
+        import pybullet as p
+
+        self.p = p
+        self.camera = camera
+        self.client = p.connect(p.DIRECT)
+
+    def close(self) -> None:
+        if self.client >= 0:
+            self.p.disconnect(physicsClientId=self.client)
+            self.client = -1
+
+    def _body(self, shape: int, position, orientation=(0, 0, 0, 1)) -> int:
+        return self.p.createMultiBody(
+            baseMass=0, baseVisualShapeIndex=shape, basePosition=list(position),
+            baseOrientation=list(orientation), physicsClientId=self.client,
+        )
+
+    def _visual(self, rgb, **kwargs) -> int:
+        return self.p.createVisualShape(
+            rgbaColor=[*rgb, 1.0][:4], specularColor=[0.3, 0.3, 0.3],
+            physicsClientId=self.client, **kwargs,
+        )
+
+    def _build_object(self, obj: ObjectSpec) -> list[tuple[int, tuple, tuple]]:
+        """Bodies of the object and its mark, each with its pose in the object frame."""
+        p = self.p
+        soup, normals = load_mesh(obj.mesh)
+        shape = self._visual(
+            PALETTE[obj.colour], shapeType=p.GEOM_MESH, vertices=soup.tolist(),
+            indices=list(range(len(soup))), normals=normals.tolist(),
+        )
+        parts = [(self._body(shape, (0, 0, 0)), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))]
+        if obj.mark is not None:
+            point, direction = mark_pose(obj.mesh, obj.mark.spot)
+            disc = self._visual(PALETTE[obj.mark.colour], shapeType=p.GEOM_CYLINDER,
+                                radius=0.24, length=0.04)
+            centre = tuple(point + 0.02 * direction)
+            turn = _quat_between(np.array([0.0, 0.0, 1.0]), direction)
+            parts.append((self._body(disc, centre), centre, turn))
+        return parts
+
+    def _build_gripper(self) -> list[tuple[int, tuple, tuple]]:
+        """Two fingers pinching the object from above, a palm and the wrist, in the wrist frame."""
+        p = self.p
+        finger = self._visual(GRIPPER_RGBA[:3], shapeType=p.GEOM_BOX, halfExtents=[0.08, 0.2, 0.4])
+        palm = self._visual(GRIPPER_RGBA[:3], shapeType=p.GEOM_BOX, halfExtents=[0.7, 0.24, 0.12])
+        wrist = self._visual((0.45, 0.45, 0.5), shapeType=p.GEOM_CYLINDER, radius=0.26,
+                             length=1.6)
+        layout = [(finger, (0.55, 0.0, 0.95)), (finger, (-0.55, 0.0, 0.95)),
+                  (palm, (0.0, 0.0, 1.45)), (wrist, (0.0, 0.0, 2.35))]
+        return [(self._body(s, pos), pos, (0.0, 0.0, 0.0, 1.0)) for s, pos in layout]
+
+    def _build_background(self, scene: TrackScene) -> list[tuple[int, Clutter]]:
+        p = self.p
+        wall = self._visual(scene.wall_rgb, shapeType=p.GEOM_BOX, halfExtents=[12, 0.1, 12])
+        self._body(wall, (0.0, 8.0, 0.0))
+        bodies = []
+        for item in scene.clutter:
+            if item.shape == "box":
+                shape = self._visual(item.rgb, shapeType=p.GEOM_BOX, halfExtents=list(item.size))
+            elif item.shape == "sphere":
+                shape = self._visual(item.rgb, shapeType=p.GEOM_SPHERE, radius=item.size[0])
+            else:
+                shape = self._visual(item.rgb, shapeType=p.GEOM_CYLINDER, radius=item.size[0],
+                                     length=2 * item.size[2])
+            bodies.append((self._body(shape, item.position), item))
+        return bodies
+
+    def _wrist_frames(self, scene: TrackScene, angles: np.ndarray) -> list[tuple[float, ...]]:
+        """The wrist orientation (quaternion) at every joint angle."""
+        p, side = self.p, arm_side(scene.arm)
+        tilt = math.radians(self.camera.arm_tilt_deg)
+        base = _quat_from_axis_angle((0.0, 1.0, 0.0), -side * tilt)  # z towards the arm's side
+        # phase: the grasp's front (+x) faces the camera (-y) at mark_facing_deg after the start
+        phase = -math.pi / 2 - side * math.radians(self.camera.mark_facing_deg)
+        return [
+            p.multiplyTransforms((0, 0, 0), base, (0, 0, 0),
+                                 _quat_from_axis_angle((0, 0, 1), phase + side *
+                                                       (a - scene.start_angle)))[1]
+            for a in angles.astype(np.float64)
+        ]
+
+    def _view(self, scene: TrackScene) -> tuple[list[float], list[float]]:
+        p, cam = self.p, self.camera
+        ox, oy, oz = scene.camera_offset
+        target = [ox, 0.0, cam.target_z + oz]
+        eye = [ox, -cam.distance * (1.0 + oy), cam.target_z + oz + 0.4]
+        view = p.computeViewMatrix(eye, target, [0, 0, 1], physicsClientId=self.client)
+        proj = p.computeProjectionMatrixFOV(cam.fov_deg, 1.0, 0.1, 30.0,
+                                            physicsClientId=self.client)
+        return view, proj
+
+    def render_track(self, obj: ObjectSpec, scene: TrackScene) -> tuple[np.ndarray, np.ndarray]:
+        """Images (F, S, S, 3) uint8 and joint angles (F,) float32 of one track."""
+        p, cam, client = self.p, self.camera, self.client
+        p.resetSimulation(physicsClientId=client)
+        held = self._build_object(obj)
+        gripper = self._build_gripper()
+        clutter = self._build_background(scene)
+        view, proj = self._view(scene)
+        angles = scene.angles()
+        size = cam.image_size
+        images = np.empty((len(angles), size, size, 3), dtype=np.uint8)
+        for i, wrist in enumerate(self._wrist_frames(scene, angles)):
+            _, obj_q = p.multiplyTransforms((0, 0, 0), wrist, (0, 0, 0), scene.grasp)
+            for body, pos, quat in held:
+                self._place(body, (0, 0, 0), obj_q, pos, quat)
+            for body, pos, quat in gripper:
+                self._place(body, (0, 0, 0), wrist, pos, quat)
+            for body, item in clutter:
+                pos = [x + i * v for x, v in zip(item.position, item.velocity, strict=True)]
+                p.resetBasePositionAndOrientation(body, pos, (0, 0, 0, 1), physicsClientId=client)
+            _, _, rgba, _, _ = p.getCameraImage(
+                size, size, view, proj, lightDirection=list(scene.light_direction),
+                lightColor=list(scene.light_rgb), lightDistance=10.0, shadow=int(cam.shadows),
+                lightAmbientCoeff=scene.light_coeffs[0], lightDiffuseCoeff=scene.light_coeffs[1],
+                lightSpecularCoeff=scene.light_coeffs[2], renderer=p.ER_TINY_RENDERER,
+                flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=client,
+            )
+            images[i] = np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[:, :, :3]
+        return images, angles
+
+    def _place(self, body: int, frame_pos, frame_q, pos, quat) -> None:
+        world_pos, world_q = self.p.multiplyTransforms(frame_pos, frame_q, pos, quat)
+        self.p.resetBasePositionAndOrientation(body, world_pos, world_q,
+                                               physicsClientId=self.client)

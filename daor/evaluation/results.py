@@ -1,0 +1,39 @@
+"""Where evaluations are written in a run directory, and how they are read back."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+from daor.atomic import write_text_atomic
+from daor.errors import RunError
+
+
+def eval_name(policy: str, no_revisit: bool, split: str) -> str:
+    """File stem of an evaluation, e.g. 'daor-norevisit-test'."""
+    return f"{policy}{'-norevisit' if no_revisit else ''}-{split}"
+
+
+def write_evaluation(run_dir: Path, result: dict[str, Any]) -> Path:
+    """Write RUN/eval/NAME.json (everything) and NAME.csv (accuracy per step), atomically."""
+    stem = eval_name(result["policy"], result["no_revisit"], result["split"])
+    folder = Path(run_dir) / "eval"
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["actions", "accuracy"])
+    w.writerows([t, f"{a:.6f}"] for t, a in enumerate(result["accuracy"]))
+    write_text_atomic(folder / f"{stem}.csv", buf.getvalue())
+    path = folder / f"{stem}.json"
+    write_text_atomic(path, json.dumps(result, indent=1))
+    return path
+
+
+def read_evaluation(run_dir: Path, policy: str, no_revisit: bool, split: str = "test"
+                    ) -> dict[str, Any]:
+    path = Path(run_dir) / "eval" / f"{eval_name(policy, no_revisit, split)}.json"
+    if not path.exists():
+        raise RunError(f"{run_dir}: no evaluation {path.name}")
+    return json.loads(path.read_text())

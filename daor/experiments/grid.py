@@ -1,0 +1,106 @@
+"""The paper's experiment grid (Table 3): models × arms × seeds, and what each run does.
+
+Models: NB (Naive Bayes), DR (Dirichlet, repeats allowed), DN (Dirichlet, no revisits). Each
+model is evaluated on the test tracks of its arm with the learned policy (DAOR), random
+actions (Rnd, the paper's baseline) and the extra baselines, all under the model's own
+revisit rule: the paper's DN-RND is also forced to visit novel poses.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from daor.evaluation.accuracy import POLICIES, evaluate
+from daor.evaluation.results import eval_name, write_evaluation
+from daor.evaluation.trained_run import TrainedRun
+from daor.train.algorithm import SUMMARY_NAME, train
+from daor.train.config import preset
+
+#: variant → (encoding, no_revisit)
+VARIANTS: dict[str, tuple[str, bool]] = {"NB": ("nb", False), "DR": ("dirichlet", False),
+                                          "DN": ("dirichlet", True)}
+#: The policies of Table 3 first, then the extra baselines.
+GRID_POLICIES = ("random", "daor", "sequential", "infogain", "oracle")
+VISUALISED_SPLITS = ("train",)  # the DAOR policy is also run on training tracks (Fig. 7)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One model of the grid: everything that makes it differ from the others."""
+
+    variant: str
+    arm: str
+    seed: int
+    data: str
+    out_dir: str
+    preset: str = "quick"
+    overrides: tuple[tuple[str, Any], ...] = ()
+    policies: tuple[str, ...] = GRID_POLICIES
+    steps: int = 5
+    threads: int = 0
+
+    @property
+    def name(self) -> str:
+        return f"{self.variant}-{self.arm}-s{self.seed}"
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.out_dir) / "runs" / self.name
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def expected_outputs(spec: RunSpec) -> list[Path]:
+    """The files a finished run has; a rerun skips runs that have them all."""
+    _, no_revisit = VARIANTS[spec.variant]
+    evals = [eval_name(p, no_revisit, "test") for p in spec.policies]
+    evals += [eval_name("daor", no_revisit, s) for s in VISUALISED_SPLITS]
+    return [spec.run_dir / SUMMARY_NAME] + [spec.run_dir / "eval" / f"{e}.json" for e in evals]
+
+
+def is_finished(spec: RunSpec) -> bool:
+    return all(p.exists() for p in expected_outputs(spec))
+
+
+def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
+    """Train (or resume) one model and evaluate every policy; return a short summary."""
+    if spec.threads:
+        torch.set_num_threads(spec.threads)
+    encoding, no_revisit = VARIANTS[spec.variant]
+    if not is_finished(spec):
+        config = preset(spec.preset, data=spec.data, out=str(spec.run_dir), encoding=encoding,
+                        no_revisit=no_revisit, arm=spec.arm, seed=spec.seed,
+                        **dict(spec.overrides))
+        if not (spec.run_dir / SUMMARY_NAME).exists():
+            train(config, resume=True, progress=progress)
+        run = TrainedRun.load(spec.run_dir)
+        results, env = evaluate(run, list(spec.policies), no_revisit, spec.steps, "test",
+                                seed=spec.seed)
+        for split in VISUALISED_SPLITS:
+            more, train_env = evaluate(run, ["daor"], no_revisit, spec.steps, split,
+                                       seed=spec.seed)
+            write_evaluation(spec.run_dir, more[0].to_json(train_env, train_env.num_actions))
+        for r in results:
+            write_evaluation(spec.run_dir, r.to_json(env, env.num_actions))
+    summary = {"name": spec.name, "variant": spec.variant, "arm": spec.arm, "seed": spec.seed}
+    for policy in spec.policies:
+        path = spec.run_dir / "eval" / f"{eval_name(policy, no_revisit, 'test')}.json"
+        summary[policy] = json.loads(path.read_text())["accuracy"]
+    return summary
+
+
+def grid(data: str, out_dir: str, seeds: int, arms: list[str], preset_name: str = "quick",
+         variants: tuple[str, ...] = ("NB", "DR", "DN"), base_seed: int = 0,
+         overrides: dict[str, Any] | None = None, policies: tuple[str, ...] = GRID_POLICIES,
+         threads: int = 0) -> list[RunSpec]:
+    """All runs of the grid, in a fixed order."""
+    items = tuple(sorted((overrides or {}).items()))
+    return [RunSpec(v, arm, base_seed + s, str(data), str(out_dir), preset_name, items, policies,
+                    threads=threads)
+            for arm in arms for v in variants for s in range(seeds)]

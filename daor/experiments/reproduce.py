@@ -1,0 +1,63 @@
+"""`daor reproduce`: the paper's grid, its Table 3, resumable and scalable with Ray."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from daor.atomic import write_text_atomic
+from daor.data.store import TrackStore
+from daor.errors import InputError
+from daor.experiments.executors import run_all
+from daor.experiments.grid import GRID_POLICIES, RunSpec, grid
+from daor.experiments.table import write_tables
+
+MANIFEST = "experiment.json"
+
+
+def check_grid_inputs(data: str, seeds: int, arms: list[str]) -> None:
+    """Fail early, before any run starts, on options the grid cannot use."""
+    if seeds < 1:
+        raise InputError(f"--seeds must be at least 1, got {seeds}")
+    for arm in arms:
+        if arm not in ("left", "right"):
+            raise InputError(f"unknown arm {arm!r} (left|right)")
+    with TrackStore(data) as store:
+        a = store.arrays
+        for arm in arms:
+            for split in ("train", "test"):
+                if not ((a.track_arm == arm) & (a.track_split == split)).any():
+                    raise InputError(f"{data}: no {split} tracks for the {arm} arm")
+
+
+def reproduce(
+    data: str, out_dir: str, seeds: int = 1, arms: list[str] | None = None,
+    preset_name: str = "quick", executor: str = "local", ray_address: str | None = None,
+    overrides: dict[str, Any] | None = None, variants: tuple[str, ...] = ("NB", "DR", "DN"),
+    policies: tuple[str, ...] = GRID_POLICIES, progress_factory: Any = None, base_seed: int = 0,
+) -> tuple[list[dict[str, Any]], str]:
+    """Run the grid into `out_dir`; write results.csv and table.md; return them."""
+    arms = arms or ["left", "right"]
+    data = str(Path(data).resolve())
+    check_grid_inputs(data, seeds, arms)
+    out = Path(out_dir).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    specs: list[RunSpec] = grid(data, str(out), seeds, arms, preset_name, variants, base_seed,
+                                overrides, policies)
+    manifest = {"data": data, "seeds": seeds, "arms": arms, "preset": preset_name,
+                "variants": list(variants), "policies": list(policies),
+                "overrides": overrides or {}, "runs": [s.name for s in specs]}
+    write_text_atomic(out / MANIFEST, json.dumps(manifest, indent=2))
+    count = {"done": 0}
+
+    def on_done(summary: dict[str, Any]) -> None:
+        count["done"] += 1
+        acc = summary.get("daor") or []
+        print(f"[{count['done']}/{len(specs)}] {summary['name']}: DAOR accuracy "
+              + " ".join(f"{100 * a:.1f}" for a in acc), file=sys.stderr)
+
+    summaries = run_all(specs, executor, on_done, ray_address, progress_factory)
+    title = f"daor reproduce: {Path(data).name}, preset {preset_name}"
+    return summaries, write_tables(out, summaries, title)

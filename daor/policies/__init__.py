@@ -1,0 +1,16 @@
+"""Policies: DAOR (greedy on learned values), random, sequential, information gain, oracle."""
+
+from daor.policies.base import Policy, Situation, best_allowed
+from daor.policies.infogain import InfoGainPolicy
+from daor.policies.simple import GreedyPolicy, OracleLookahead, RandomPolicy, SequentialPolicy
+
+__all__ = [
+    "GreedyPolicy",
+    "InfoGainPolicy",
+    "OracleLookahead",
+    "Policy",
+    "RandomPolicy",
+    "SequentialPolicy",
+    "Situation",
+    "best_allowed",
+]

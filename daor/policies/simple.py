@@ -1,0 +1,68 @@
+"""The policies that need no model of their own: DAOR (greedy on Q), random, sequential."""
+
+from __future__ import annotations
+
+import torch
+
+from daor.policies.base import Situation, best_allowed
+
+
+class GreedyPolicy:
+    """DAOR: the allowed action with the largest learned value (ε = 0, as the paper found
+    best at test time)."""
+
+    name = "daor"
+
+    def act(self, s: Situation) -> torch.Tensor:
+        return best_allowed(s.q, s.allowed)
+
+
+class RandomPolicy:
+    """A uniformly random allowed action."""
+
+    name = "random"
+
+    def act(self, s: Situation) -> torch.Tensor:
+        pick = torch.multinomial(s.allowed.float().cpu(), 1, generator=s.generator).squeeze(1)
+        return pick.to(s.allowed.device)
+
+
+class SequentialPolicy:
+    """Consecutive frames along the track (the GERMS authors' baseline).
+
+    Takes the smallest rotation in the positive direction that reaches another allowed frame;
+    at the end of the recorded range, the smallest one back.
+    """
+
+    name = "sequential"
+
+    def __init__(self, offsets: tuple[float, ...]) -> None:
+        self.offsets = torch.tensor(offsets)
+
+    def act(self, s: Situation) -> torch.Tensor:
+        offsets = self.offsets.to(s.q.device)
+        moves = s.allowed & (s.candidates != s.current[:, None])
+        forward = moves & (offsets > 0)
+        backward = moves & (offsets < 0)
+        size = offsets.abs().expand_as(s.q)
+        use = torch.where(forward.any(-1, keepdim=True), forward, backward)
+        use = torch.where(use.any(-1, keepdim=True), use, s.allowed)
+        return best_allowed(-size, use)
+
+
+class OracleLookahead:
+    """An upper reference: the action whose next state gives the true label the highest
+    posterior, found by trying every action one step ahead with the true label.
+
+    It needs the evaluator to fill `next_true_log_posterior` (B, H) before each call.
+    """
+
+    name = "oracle"
+
+    def __init__(self) -> None:
+        self.next_true_log_posterior: torch.Tensor | None = None
+
+    def act(self, s: Situation) -> torch.Tensor:
+        if self.next_true_log_posterior is None:
+            raise RuntimeError("the oracle needs the one-step look-ahead from the evaluator")
+        return best_allowed(self.next_true_log_posterior, s.allowed)

@@ -1,0 +1,167 @@
+"""The GERMS-like simulator: protocol counts, determinism by bytes, families, CLI."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from daor.cli import main
+from daor.data.sim import PRESETS, SimConfig, config_from, make_objects, plan_tracks, simulate
+from daor.data.sim_scene import PALETTE, Renderer, decimate, load_mesh
+from daor.data.store import TrackStore, validate_arrays
+from daor.errors import InputError
+
+TINY = PRESETS["tiny"]
+FAST = replace(TINY, num_objects=3, frames=4, frames_std=0.0, image_size=32)
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    return simulate(TINY, seed=3, preset="tiny")
+
+
+def test_tiny_store_validates_and_is_described(tiny) -> None:
+    validate_arrays(tiny)
+    assert tiny.images.shape[1:] == (64, 64, 3)
+    assert tiny.num_tracks == 6 * 10
+    assert tiny.source["generator"] == "daor.data.sim"
+    assert tiny.source["preset"] == "tiny" and tiny.source["seed"] == 3
+    assert tiny.source["config"]["frames"] == 16
+    assert set(tiny.source["meshes"]) == set(tiny.class_names)
+
+
+def test_protocol_counts_per_object(tiny) -> None:
+    for label in range(len(tiny.class_names)):
+        mine = tiny.track_label == label
+        day1, day2 = mine & (tiny.track_session == "day1"), mine & (tiny.track_session == "day2")
+        assert day1.sum() == 6 and day2.sum() >= 4
+        assert Counter(tiny.track_arm[day1].tolist()) == {"left": 3, "right": 3}
+        assert set(tiny.track_arm[day2].tolist()) == {"left", "right"}
+        assert (tiny.track_split[day1] == "train").sum() == 3
+        assert (tiny.track_split[day2] == "train").sum() == 2
+
+
+def test_angles_sweep_pi_distinct_float32(tiny) -> None:
+    assert tiny.frame_angle.dtype == np.float32
+    for t in range(tiny.num_tracks):
+        angles = tiny.frame_angle[tiny.frame_track == t]
+        assert np.all(np.diff(angles) > 0)
+        assert angles[-1] - angles[0] == pytest.approx(math.pi, abs=1e-5)
+    lengths = np.bincount(tiny.frame_track)
+    assert lengths.min() >= 2 and abs(lengths.mean() - 16) < 2
+
+
+def test_same_seed_same_bytes_other_seed_differs(tiny) -> None:
+    again = simulate(TINY, seed=3)
+    assert np.array_equal(again.images, tiny.images)
+    assert np.array_equal(again.frame_angle, tiny.frame_angle)
+    assert again.track_split.tolist() == tiny.track_split.tolist()
+    other = simulate(FAST, seed=4)
+    assert not np.array_equal(other.images, simulate(FAST, seed=5).images)
+
+
+@pytest.mark.slow
+def test_bytes_do_not_depend_on_workers() -> None:
+    one = simulate(FAST, seed=1, workers=1)
+    two = simulate(FAST, seed=1, workers=2)
+    assert np.array_equal(one.images, two.images)
+    assert np.array_equal(one.frame_angle, two.frame_angle)
+
+
+def test_splits_differ_by_seed_but_not_the_objects() -> None:
+    a, b = plan_tracks(TINY, 0), plan_tracks(TINY, 1)
+    assert [t.split for t in a] != [t.split for t in b]
+    assert make_objects(TINY) == make_objects(replace(TINY))
+
+
+def test_shared_palette_and_families() -> None:
+    objects = make_objects(PRESETS["small"])
+    assert len(objects) == 20 and len({o.name for o in objects}) == 20
+    assert {o.colour for o in objects} == set(PALETTE)
+    families = Counter(o.mesh for o in objects)
+    assert sorted(families.values())[-3:] == [4, 4, 4]
+    for mesh in (m for m, n in families.items() if n > 1):
+        members = [o for o in objects if o.mesh == mesh]
+        assert len({o.colour for o in members}) == 1
+        assert sum(o.mark is None for o in members) == 1
+    assert "duck-plain" in {o.name for o in objects}
+    assert len(make_objects(PRESETS["paper"])) == 136
+
+
+def test_family_members_differ_only_where_the_mark_shows() -> None:
+    """Same scene, plain vs marked member: the mark shows little at the start, a lot later."""
+    objects = make_objects(TINY)
+    plain, marked = objects[0], objects[1]
+    assert plain.mesh == marked.mesh and plain.mark is None and marked.mark is not None
+    scene = replace(plan_tracks(TINY, 0)[0].scene, frames=24)
+    renderer = Renderer(TINY.camera())
+    try:
+        a, _ = renderer.render_track(plain, scene)
+        b, _ = renderer.render_track(marked, scene)
+    finally:
+        renderer.close()
+    pixels = (a != b).any(axis=3).sum(axis=(1, 2))  # pixels that tell them apart, per frame
+    assert pixels.max() > 60  # a clear mark near the end of the sweep...
+    assert pixels[:6].mean() < 0.35 * pixels.max()  # ...barely visible in the first quarter
+    assert pixels.sum() < 0.05 * a[..., 0].size  # and only ever a small part of the image
+
+
+def test_decimate_keeps_meshes_small_and_unit() -> None:
+    soup, normals = load_mesh("duck")
+    assert len(soup) // 3 <= 1200 and soup.shape == normals.shape
+    assert np.linalg.norm(soup, axis=1).max() == pytest.approx(1.0, abs=0.05)
+    verts = np.random.default_rng(0).normal(size=(300, 3))
+    tris = np.random.default_rng(1).integers(0, 300, size=(5000, 3))
+    _, small = decimate(verts, tris, max_triangles=500)
+    assert len(small) <= 500
+
+
+def test_config_checks() -> None:
+    with pytest.raises(InputError, match="families"):
+        config_from("tiny", num_objects=2)
+    with pytest.raises(InputError, match="preset"):
+        config_from("huge")
+    with pytest.raises(InputError, match="frames"):
+        config_from("tiny", frames=1)
+    assert config_from("small", frames=None) == PRESETS["small"]
+    assert isinstance(PRESETS["paper"], SimConfig) and PRESETS["paper"].tracks_per_object == 10
+
+
+def test_cli_sim_writes_a_store(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "sim.h5"
+    code = main(["data", "sim", str(out), "--preset", "tiny", "--objects", "2", "--frames", "3",
+                 "--frames-std", "0", "--image-size", "24", "--workers", "1", "--quiet",
+                 "--seed", "7"])
+    assert code == 0 and "wrote" in capsys.readouterr().out
+    with TrackStore(out) as store:
+        assert store.num_classes == 2 and store.image_shape == (24, 24, 3)
+        assert store.arrays.source["seed"] == 7
+        assert np.bincount(store.arrays.frame_track).tolist() == [3] * 20
+
+
+def test_cli_sim_bad_input_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["data", "sim", str(tmp_path / "x.h5"), "--frames", "1"]) == 2
+    assert "frames" in capsys.readouterr().err
+    assert main(["data", "sim", str(tmp_path / "x.h5"), "--workers", "0", "--objects", "2"]) == 2
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_interrupted_run_leaves_no_store(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    calls = []
+
+    def boom(self, obj, scene):
+        calls.append(1)
+        if len(calls) > 2:
+            raise KeyboardInterrupt
+        return np.zeros((scene.frames, 24, 24, 3), np.uint8), scene.angles()
+
+    monkeypatch.setattr(Renderer, "render_track", boom)
+    out = tmp_path / "cut.h5"
+    code = main(["data", "sim", str(out), "--preset", "tiny", "--objects", "2", "--frames", "3",
+                 "--image-size", "24", "--workers", "1", "--quiet"])
+    assert code == 130 and not out.exists() and list(tmp_path.iterdir()) == []
