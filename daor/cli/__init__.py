@@ -50,7 +50,7 @@ def _top_level_modules() -> list:
     """The command modules after `data`, in the order of the architecture."""
     import importlib
 
-    names = ["train", "evaluate", "experiments"]
+    names = ["train", "evaluate", "experiments", "report"]
     modules = []
     for name in names:
         try:
@@ -61,6 +61,11 @@ def _top_level_modules() -> list:
     return modules
 
 
+def one_line(message: str) -> str:
+    """`message` with line breaks escaped (a file name may hold one), so it stays one line."""
+    return message.replace("\n", "\\n").replace("\r", "\\r")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit code."""
     parser = build_parser()
@@ -68,11 +73,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         code = args.func(args)
     except InputError as err:
-        sys.stderr.write(f"daor: error: {err}\n")
+        sys.stderr.write(f"daor: error: {one_line(str(err))}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("daor: interrupted\n")
         return 130
+    except BrokenPipeError:  # e.g. `daor data info X | head`
+        sys.stderr.close()
+        return 0
     except Exception:
         traceback.print_exc()
         return 1

@@ -1,0 +1,20 @@
+"""`daor report DIR`: figures and one self-contained HTML page of an experiment directory."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(commands: argparse._SubParsersAction) -> None:
+    p = commands.add_parser("report", help="figures and an HTML report of `daor reproduce`")
+    p.add_argument("dir", help="an experiment directory written by `daor reproduce`")
+    p.add_argument("--out", default=None, help="the HTML page (default DIR/report.html)")
+    p.set_defaults(func=run_report)
+
+
+def run_report(args: argparse.Namespace) -> int:
+    from daor.report import write_report
+
+    page = write_report(args.dir, args.out)
+    print(f"wrote {page} and {args.dir.rstrip('/')}/figures/*.png")
+    return 0

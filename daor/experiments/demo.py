@@ -1,0 +1,47 @@
+"""`daor demo`, the main job: simulate the small store, run a reduced grid, report.
+
+One arm; NB, DR and DN; DAOR against random and the other baselines; the quick preset. On
+2 CPU cores it takes about a quarter of an hour, with progress shown throughout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from daor.data.sim import config_from, default_workers, simulate
+from daor.data.store import write_store
+from daor.experiments.reproduce import reproduce
+
+
+def demo_store(out: Path, seed: int) -> Path:
+    """The small simulated store, made once and reused by later demos."""
+    path = out / "data" / f"sim-small-seed{seed}.h5"
+    if not path.exists():
+        print(f"simulating the small GERMS-like store into {path} ...", file=sys.stderr)
+        arrays = simulate(config_from("small"), seed=seed, workers=default_workers(),
+                          progress=True, preset="small")
+        write_store(path, arrays)
+    return path
+
+
+def demo(args: argparse.Namespace, overrides: dict[str, Any], progress_factory: Any) -> int:
+    from daor.report import write_report
+
+    began = time.perf_counter()
+    out = Path(args.out).resolve()
+    store = demo_store(out, args.seed)
+    _, table = reproduce(str(store), str(out), seeds=args.seeds, arms=[args.arm],
+                         preset_name=args.preset, executor=args.executor,
+                         ray_address=args.ray_address, overrides=overrides,
+                         progress_factory=progress_factory, base_seed=args.seed)
+    report = write_report(out)
+    print(table)
+    minutes = (time.perf_counter() - began) / 60
+    print(f"daor demo finished in {minutes:.1f} min.")
+    print(f"report: {report}")
+    print(f"table:  {out / 'table.md'} (and results.csv)")
+    return 0

@@ -1,0 +1,103 @@
+"""The Python API for a robot program: recognise a held object, one view at a time.
+
+    rec = ActiveRecognizer.load("runs/DN-left-s0")
+    rec.reset()                                  # a new object in the gripper
+    d = rec.observe(image, angle=joint_angle)    # uint8 H×W×3 (or a belief for belief runs)
+    d.label_name, d.belief, d.rotation           # what it is, how sure, how to turn next
+    ... rotate the gripper by d.rotation radians, grab the next image, observe again ...
+
+It needs only the run directory (config.json, summary.json, model.safetensors), not the
+training data. The state is carried across calls; `reset()` starts again. In no-revisit
+runs, with angles given, actions that would return to an angle already seen (within half
+the smallest rotation) are avoided, as in training.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from daor.errors import InputError, RunError
+from daor.model.network import DAORNetwork
+from daor.train.algorithm import CONFIG_NAME, SUMMARY_NAME
+from daor.train.checkpoint import load_weights
+from daor.train.config import TrainConfig
+
+
+@dataclass
+class Decision:
+    """The recogniser's answer after one view."""
+
+    belief: np.ndarray  # (C,) P(object | all views so far)
+    label: int
+    label_name: str
+    action: int  # id of the next rotation
+    rotation: float  # the next rotation, radians (relative)
+    q: np.ndarray  # (H,) action values
+
+
+class ActiveRecognizer:
+    """Greedy DAOR policy on a trained network, for one object at a time."""
+
+    def __init__(self, net: DAORNetwork, class_names: list[str], actions: list[float],
+                 no_revisit: bool, device: str = "cpu") -> None:
+        self.net = net.to(device).eval()
+        self.class_names, self.actions = class_names, torch.tensor(actions)
+        self.no_revisit, self.device = no_revisit, torch.device(device)
+        self.reset()
+
+    @classmethod
+    def load(cls, run_dir: str | Path, device: str = "cpu") -> ActiveRecognizer:
+        run_dir = Path(run_dir)
+        for name in (CONFIG_NAME, SUMMARY_NAME):
+            if not (run_dir / name).exists():
+                raise RunError(f"{run_dir}: no {name}; is it a finished training run?")
+        config = TrainConfig.from_dict(json.loads((run_dir / CONFIG_NAME).read_text()))
+        summary = json.loads((run_dir / SUMMARY_NAME).read_text())
+        shape = summary["image_shape"]
+        image_size = int(shape[0]) if len(shape) == 3 else None
+        net = DAORNetwork(len(summary["classes"]), len(summary["actions"]), config.encoding,
+                          image_size, config.dropout)
+        net.load_state_dict(load_weights(run_dir))
+        return cls(net, summary["classes"], summary["actions"], config.no_revisit, device)
+
+    def reset(self) -> None:
+        """Forget the current object."""
+        self.state = self.net.initial_state(1, self.device)
+        self.last_action: torch.Tensor | None = None
+        self.seen_angles: list[float] = []
+
+    def _allowed(self, angle: float | None) -> torch.Tensor:
+        allowed = torch.ones(len(self.actions), dtype=torch.bool)
+        if self.no_revisit and angle is not None and self.seen_angles:
+            tol = float(self.actions.abs().min()) / 2
+            targets = angle + self.actions
+            seen = torch.tensor(self.seen_angles)
+            allowed = (targets[:, None] - seen[None, :]).abs().min(1).values > tol
+            if not allowed.any():
+                allowed[:] = True
+        return allowed
+
+    @torch.no_grad()
+    def observe(self, observation: np.ndarray, angle: float | None = None) -> Decision:
+        """Fuse one view (reached by the last decision's rotation) and decide the next move."""
+        obs = torch.as_tensor(np.asarray(observation), device=self.device)[None]
+        expected = self.net.trunk is not None
+        if expected and (obs.dtype != torch.uint8 or obs.ndim != 4 or obs.shape[-1] != 3):
+            raise InputError(f"expected a uint8 H×W×3 image, got {tuple(obs.shape[1:])} "
+                             f"{obs.dtype}")
+        if angle is not None:
+            self.seen_angles.append(float(angle))
+        out = self.net.step(obs, self.state, self.last_action)
+        self.state = out.state
+        allowed = self._allowed(angle).to(self.device)
+        action = int(out.q[0].masked_fill(~allowed, -torch.inf).argmax())
+        self.last_action = torch.tensor([action], device=self.device)
+        belief = out.label_log_posterior[0].exp().cpu().numpy()
+        label = int(belief.argmax())
+        return Decision(belief, label, self.class_names[label], action,
+                        float(self.actions[action]), out.q[0].cpu().numpy())

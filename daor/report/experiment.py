@@ -1,0 +1,172 @@
+"""Reading an experiment directory written by `daor reproduce`: manifest, runs, evaluations."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from daor.errors import InputError
+from daor.evaluation.results import eval_name
+from daor.experiments.table import read_results_csv
+
+MANIFEST = "experiment.json"
+RESULTS = "results.csv"
+VARIANT_ORDER = ("NB", "DR", "DN")
+#: variant → no_revisit, as in daor.experiments.grid.VARIANTS (read there would import torch).
+NO_REVISIT = {"NB": False, "DR": False, "DN": True}
+_RUN_NAME = re.compile(r"^(?P<variant>[A-Za-z]+)-(?P<arm>[a-z]+)-s(?P<seed>\d+)$")
+
+
+@dataclass(frozen=True)
+class Run:
+    """One trained model of the grid and where its files are."""
+
+    name: str
+    variant: str
+    arm: str
+    seed: int
+    path: Path
+    no_revisit: bool
+
+    def evaluation(self, policy: str, split: str = "test") -> dict[str, Any] | None:
+        """The run's eval JSON for `policy` on `split`, or None if it was not written."""
+        path = self.path / "eval" / f"{eval_name(policy, self.no_revisit, split)}.json"
+        if not path.exists():
+            return None
+        try:
+            return json.loads(path.read_text())
+        except ValueError as err:
+            raise InputError(f"{path}: not valid JSON ({err})") from None
+
+    def metrics(self) -> dict[str, np.ndarray]:
+        """metrics.csv as column → float array ({} if there is none)."""
+        return read_metrics(self.path / "metrics.csv")
+
+
+@dataclass
+class Experiment:
+    """An experiment directory: its manifest, its runs, and its results."""
+
+    path: Path
+    manifest: dict[str, Any]
+    runs: list[Run] = field(default_factory=list)
+    #: Per-run test accuracy by policy (what write_tables takes): from the runs' eval files,
+    #: or, if no run has any, from results.csv.
+    summaries: list[dict[str, Any]] = field(default_factory=list)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Experiment:
+        """Read DIR; raise InputError if it is missing or holds no results."""
+        root = Path(path)
+        if not root.exists():
+            raise InputError(f"{root}: no such experiment directory")
+        if not root.is_dir():
+            raise InputError(f"{root}: not a directory, expected an experiment directory")
+        manifest = _read_manifest(root)
+        exp = cls(root, manifest, find_runs(root, manifest))
+        exp.summaries = _summaries_from_runs(exp) or _summaries_from_csv(root)
+        if not exp.summaries:
+            raise InputError(f"{root}: holds no results (no {RESULTS} and no evaluated runs "
+                             "under runs/); run `daor reproduce --out DIR` first")
+        return exp
+
+    @property
+    def arms(self) -> list[str]:
+        return sorted({s["arm"] for s in self.summaries})
+
+    def runs_of(self, arm: str, variant: str) -> list[Run]:
+        return [r for r in self.runs if r.arm == arm and r.variant == variant]
+
+
+def _read_manifest(root: Path) -> dict[str, Any]:
+    path = root / MANIFEST
+    if not path.exists():
+        return {}
+    try:
+        manifest = json.loads(path.read_text())
+    except ValueError as err:
+        raise InputError(f"{path}: not valid JSON ({err})") from None
+    return manifest if isinstance(manifest, dict) else {}
+
+
+def find_runs(root: Path, manifest: dict[str, Any]) -> list[Run]:
+    """The runs named in the manifest (or all of runs/*) that exist, in variant order."""
+    names = manifest.get("runs") or sorted(p.name for p in (root / "runs").glob("*-*-s*"))
+    runs = []
+    for name in names:
+        m = _RUN_NAME.match(name)
+        path = root / "runs" / name
+        if m is None or not path.is_dir():
+            continue
+        config = _read_json(path / "config.json")
+        variant = m["variant"]
+        runs.append(Run(name, variant, str(config.get("arm", m["arm"])),
+                        int(config.get("seed", m["seed"])), path,
+                        bool(config.get("no_revisit", NO_REVISIT.get(variant, False)))))
+    order = {v: i for i, v in enumerate(VARIANT_ORDER)}
+    return sorted(runs, key=lambda r: (r.arm, order.get(r.variant, 9), r.variant, r.seed))
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _summaries_from_runs(exp: Experiment) -> list[dict[str, Any]]:
+    policies = exp.manifest.get("policies") or ["random", "daor", "sequential", "infogain",
+                                                 "oracle"]
+    out = []
+    for run in exp.runs:
+        s: dict[str, Any] = {"name": run.name, "variant": run.variant, "arm": run.arm,
+                             "seed": run.seed}
+        for policy in policies:
+            ev = run.evaluation(policy)
+            if ev is not None:
+                s[policy] = ev["accuracy"]
+        if len(s) > 4:
+            out.append(s)
+    return out
+
+
+def _summaries_from_csv(root: Path) -> list[dict[str, Any]]:
+    path = root / RESULTS
+    if not path.exists():
+        return []
+    try:
+        rows = read_results_csv(path.read_text())
+    except (KeyError, ValueError) as err:
+        raise InputError(f"{path}: not a results table ({err})") from None
+    runs: dict[tuple[str, str, int], dict[str, Any]] = {}
+    for r in sorted(rows, key=lambda r: r["actions"]):
+        key = (r["arm"], r["variant"], r["seed"])
+        s = runs.setdefault(key, {"name": f"{key[1]}-{key[0]}-s{key[2]}", "variant": key[1],
+                                  "arm": key[0], "seed": key[2]})
+        s.setdefault(r["policy"], []).append(r["accuracy"])
+    return list(runs.values())
+
+
+def read_metrics(path: Path) -> dict[str, np.ndarray]:
+    """A metrics CSV as column → float array (NaN where empty); {} if missing."""
+    if not path.exists():
+        return {}
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return {}
+    return {k: np.array([_float(r.get(k)) for r in rows]) for k in rows[0]}
+
+
+def _float(value: str | None) -> float:
+    try:
+        return float(value) if value not in (None, "") else float("nan")
+    except ValueError:
+        return float("nan")

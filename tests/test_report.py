@@ -1,0 +1,163 @@
+"""`daor report`: the figures and the self-contained HTML page of an experiment directory."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from daor.cli import main
+from daor.errors import InputError
+from daor.evaluation.results import eval_name
+from daor.experiments.table import long_rows, results_csv
+from daor.report import write_report
+from daor.report.html_page import markdown_to_html
+from daor.report.policy_graph import pooled, transition_widths
+
+ACTIONS = [s * math.pi / d for s in (-1, 1) for d in (4, 8, 16, 32, 64)]
+ACTIONS.sort()
+STEPS, H = 3, len(ACTIONS)
+POLICIES = ("random", "daor", "sequential", "infogain", "oracle")
+
+
+def _evaluation(policy: str, split: str, no_revisit: bool, rng: np.random.Generator) -> dict:
+    episodes = 12
+    actions = rng.integers(0, H, size=(episodes, STEPS))
+    counts = [np.bincount(actions[:, t], minlength=H).tolist() for t in range(STEPS)]
+    trans = [np.bincount(actions[:, t] * H + actions[:, t + 1], minlength=H * H)
+             .reshape(H, H).tolist() for t in range(STEPS - 1)]
+    samples = [{"frames": [int(f) for f in rng.integers(0, 48, STEPS + 1)],
+                "angles": rng.uniform(-3, 3, STEPS + 1).tolist(),
+                "actions": actions[i].tolist(), "label": i % 4,
+                "predicted": rng.integers(0, 4, STEPS + 1).tolist(),
+                "true_posterior": rng.uniform(0, 1, STEPS + 1).tolist()} for i in range(8)]
+    acc = np.clip(0.3 + 0.05 * np.arange(STEPS + 1) + rng.normal(0, 0.02, STEPS + 1), 0, 1)
+    return {"policy": policy, "no_revisit": no_revisit, "steps": STEPS, "split": split,
+            "episodes": episodes, "accuracy": acc.tolist(), "action_counts": counts,
+            "transitions": trans, "actions": ACTIONS,
+            "class_names": ["toy0", "toy1", "toy2", "toy3"], "samples": samples}
+
+
+def _run(root: Path, variant: str, seed: int, rng: np.random.Generator) -> str:
+    name = f"{variant}-left-s{seed}"
+    run = root / "runs" / name
+    (run / "eval").mkdir(parents=True)
+    no_revisit = variant == "DN"
+    (run / "config.json").write_text(json.dumps({"arm": "left", "seed": seed,
+                                                 "no_revisit": no_revisit}))
+    lines = ["iteration,losses/total,losses/rl,losses/cl,losses/dirichlet_nll,train/accuracy"]
+    lines += [f"{i},{3 - i / 10},{1 - i / 30},{2 - i / 20},"
+              f"{0 if variant == 'NB' else -i / 5 + rng.normal()},{0.25 + i / 50}"
+              for i in range(1, 21)]
+    (run / "metrics.csv").write_text("\n".join(lines) + "\n")
+    evals = [(p, "test") for p in POLICIES] + [("daor", "train")]
+    for policy, split in evals:
+        path = run / "eval" / f"{eval_name(policy, no_revisit, split)}.json"
+        path.write_text(json.dumps(_evaluation(policy, split, no_revisit, rng)))
+    return name
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A hand-written experiment directory: NB, DR and DN, two seeds, the left arm."""
+    from daor.data.store import write_store
+    from daor.data.toy import make_toy
+
+    root = tmp_path_factory.mktemp("exp")
+    store = write_store(root / "toy.h5", make_toy(seed=0, frames_per_track=6))
+    rng = np.random.default_rng(0)
+    runs = [_run(root, v, s, rng) for v in ("NB", "DR", "DN") for s in (0, 1)]
+    (root / "experiment.json").write_text(json.dumps({
+        "data": str(store), "seeds": 2, "arms": ["left"], "preset": "quick",
+        "variants": ["NB", "DR", "DN"], "policies": list(POLICIES), "overrides": {},
+        "runs": runs}))
+    return root
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _low_dpi():
+    """Small PNGs: the tests check what is drawn, not how sharp it is."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("daor.report.style.DPI", 40)
+        yield
+
+
+@pytest.fixture(scope="module")
+def page(experiment: Path) -> str:
+    return write_report(experiment).read_text()
+
+
+FIGURES = ("accuracy-left", "policy-train-left", "policy-test-left", "training-curves",
+           "views-left")
+
+
+def test_page_is_self_contained_and_has_every_figure(experiment: Path, page: str) -> None:
+    assert page.startswith("<!DOCTYPE html>")
+    sources = re.findall(r'src="([^"]*)"', page)
+    text = re.sub(r'src="data:image/png;base64,[A-Za-z0-9+/=]+"', "", page)
+    assert "http" not in text and "src=" not in text and "<link" not in text
+    assert len(sources) == len(FIGURES)
+    assert all(s.startswith("data:image/png;base64,") for s in sources)
+    for name in FIGURES:
+        assert f'id="{name}"' in page
+        png = experiment / "figures" / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "<table>" in page and "DN-DAOR" in page and "<strong>" in page
+    assert not list(experiment.rglob(".*.tmp"))
+
+
+def test_table_md_is_rewritten_from_the_runs(experiment: Path, page: str) -> None:
+    md = (experiment / "table.md").read_text()
+    assert "| DN-DAOR |" in md and "mean ± std over 2 seeds" in md
+    assert (experiment / "results.csv").read_text().startswith("arm,variant,policy")
+
+
+def test_transition_widths_are_proportional_to_counts() -> None:
+    counts = np.array([[[0, 2], [4, 8]], [[1, 0], [0, 0]]])
+    widths = transition_widths(counts, max_width=10.0)
+    assert widths.shape == counts.shape
+    assert widths.max() == 10.0 and widths[0, 0, 0] == 0.0
+    nonzero = counts > 0
+    assert np.allclose(widths[nonzero] / counts[nonzero], 10.0 / 8)
+    assert not transition_widths(np.zeros((1, 2, 2))).any()
+
+
+def test_pooled_sums_over_seeds() -> None:
+    rng = np.random.default_rng(1)
+    a, b = (_evaluation("daor", "test", True, rng) for _ in range(2))
+    p = pooled([a, b])
+    assert p["episodes"] == 24
+    assert np.array_equal(p["transitions"], np.add(a["transitions"], b["transitions"]))
+    assert p["action_counts"].sum() == 24 * STEPS
+
+
+def test_markdown_table_becomes_html() -> None:
+    out = markdown_to_html("# T\n\n| a | b |\n|---|---|\n| x | **1 < 2** |\n\nend")
+    assert "<h3>T</h3>" in out and "<th>a</th>" in out
+    assert "<td><strong>1 &lt; 2</strong></td>" in out and "<p>end</p>" in out
+    assert "---" not in out
+
+
+def test_results_csv_alone_gives_the_accuracy_figure(tmp_path: Path) -> None:
+    rng = np.random.default_rng(2)
+    summaries = [{"variant": v, "arm": "right", "seed": s,
+                  **{p: _evaluation(p, "test", False, rng)["accuracy"] for p in POLICIES}}
+                 for v in ("NB", "DR") for s in (0, 1)]
+    (tmp_path / "results.csv").write_text(results_csv(long_rows(summaries)))
+    out = write_report(tmp_path, tmp_path / "elsewhere" / "page.html")
+    text = out.read_text()
+    assert 'id="accuracy-right"' in text and "no run directories" in text
+    assert (tmp_path / "figures" / "accuracy-right.png").exists()
+
+
+def test_missing_or_empty_directory_is_an_input_error(tmp_path: Path, capsys) -> None:
+    with pytest.raises(InputError, match="no such experiment directory"):
+        write_report(tmp_path / "nope")
+    with pytest.raises(InputError, match="holds no results"):
+        write_report(tmp_path)
+    assert main(["report", str(tmp_path / "nope")]) == 2
+    assert "no such experiment directory" in capsys.readouterr().err

@@ -1,0 +1,141 @@
+"""Training (Algorithm 1): learning, schedules, gradient routing, determinism, resume."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from daor.evaluation.accuracy import evaluate
+from daor.evaluation.trained_run import TrainedRun
+from daor.model import DAORNetwork
+from daor.recognizer import ActiveRecognizer
+from daor.train import preset, train
+from daor.train.algorithm import epsilon_greedy, lr_at
+from daor.train.checkpoint import load_checkpoint
+from daor.train.config import epsilon_at
+from daor.train.metrics import read_metrics
+
+
+def tiny(toy_path: Path, out: Path, **kw) -> object:
+    base = dict(data=str(toy_path), out=str(out), iterations=4, batch_size=4,
+                checkpoint_every=2)
+    base.update(kw)
+    return preset("quick", **base)
+
+
+def test_paper_preset_is_the_papers_protocol() -> None:
+    c = preset("paper")
+    assert (c.iterations, c.batch_size, c.moves, c.lr) == (4000, 128, 5, 0.1)
+    assert c.lr_milestones == (400, 800, 1200, 1500) and c.lr_decay == 0.5
+    assert [lr_at(c, i) for i in (0, 399, 400, 800, 1200, 1500, 3999)] == [
+        0.1, 0.1, 0.05, 0.025, 0.0125, 0.00625, 0.00625]
+    eps = [epsilon_at(c, i) for i in range(c.iterations)]
+    assert eps[0] == pytest.approx(0.9) and eps[-1] == pytest.approx(0.1)
+    assert all(a >= b for a, b in zip(eps, eps[1:], strict=False))  # step-wise, falling
+    assert len({round(e, 6) for e in eps}) == 9
+
+
+def test_epsilon_greedy_respects_the_mask() -> None:
+    g = torch.Generator().manual_seed(0)
+    q = torch.arange(10.0).repeat(1000, 1)
+    allowed = torch.zeros(1000, 10, dtype=torch.bool)
+    allowed[:, [1, 4]] = True
+    greedy = epsilon_greedy(q, allowed, 0.0, g)
+    assert (greedy == 4).all()
+    mixed = epsilon_greedy(q, allowed, 1.0, g)
+    assert set(mixed.tolist()) == {1, 4}
+    assert 400 < int((mixed == 1).sum()) < 600
+
+
+def test_gradients_are_routed_as_the_paper_says() -> None:
+    torch.manual_seed(0)
+    net = DAORNetwork(4, 3, "dirichlet", image_size=64)
+    obs = torch.randint(0, 255, (2, 64, 64, 3), dtype=torch.uint8)
+    out = net.step(obs, net.initial_state(2), None)
+    # C_CL reaches the visual layers, never the action layers or α.
+    torch.nn.functional.cross_entropy(out.logits, torch.tensor([0, 1])).backward(retain_graph=True)
+    assert all(p.grad is None for p in net.action_parameters() + net.belief_parameters())
+    assert all(p.grad is not None for p in net.visual_parameters())
+    net.zero_grad(set_to_none=True)
+    # C_RL reaches the action layers and the visual layers, not α.
+    out.q.sum().backward(retain_graph=True)
+    assert all(p.grad is not None for p in net.action_parameters())
+    assert net.trunk.conv[0][0].weight.grad is not None
+    assert net.fusion.log_alpha.grad is None
+    net.zero_grad(set_to_none=True)
+    # The Dirichlet likelihood reaches α only.
+    net.fusion.negative_log_likelihood(out.log_belief, torch.tensor([0, 1]), None).backward()
+    assert net.fusion.log_alpha.grad is not None
+    assert all(p.grad is None for p in net.visual_parameters() + net.action_parameters())
+
+
+@pytest.mark.slow
+def test_short_run_lowers_the_loss_and_beats_chance(toy_path: Path, tmp_path: Path) -> None:
+    run = train(tiny(toy_path, tmp_path / "r", iterations=24, batch_size=16, encoding="nb",
+                     checkpoint_every=24), tensorboard=False)
+    rows = read_metrics(run / "metrics.csv")
+    cl = [float(r["losses/cl"]) for r in rows]
+    assert np.mean(cl[-4:]) < np.mean(cl[:4]) - 0.2
+    results, _ = evaluate(TrainedRun.load(run), ["daor"], no_revisit=False)
+    assert results[0].accuracy[0] > 0.45  # chance is 0.25 with 4 objects
+
+
+def test_same_seed_same_model_and_metrics(toy_path: Path, tmp_path: Path) -> None:
+    a = train(tiny(toy_path, tmp_path / "a"), tensorboard=False)
+    b = train(tiny(toy_path, tmp_path / "b"), tensorboard=False)
+    c = train(tiny(toy_path, tmp_path / "c", seed=1), tensorboard=False)
+    wa, wb, wc = (load_file(str(r / "model.safetensors")) for r in (a, b, c))
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    assert not all(torch.equal(wa[k], wc[k]) for k in wa)
+    assert (a / "metrics.csv").read_text() == (b / "metrics.csv").read_text()
+
+
+def test_resume_equals_an_uninterrupted_run(toy_path: Path, tmp_path: Path) -> None:
+    full = train(tiny(toy_path, tmp_path / "full", encoding="dirichlet", no_revisit=True))
+
+    def stop_after_3(done: int, total: int, metrics: dict) -> None:
+        if done == 3:  # one iteration past the checkpoint at 2: that work is lost
+            raise KeyboardInterrupt
+
+    config = tiny(toy_path, tmp_path / "cut", encoding="dirichlet", no_revisit=True)
+    with pytest.raises(KeyboardInterrupt):
+        train(config, progress=stop_after_3)
+    assert load_checkpoint(tmp_path / "cut")["iteration"] == 2
+    assert not (tmp_path / "cut" / "model.safetensors").exists()
+    resumed = train(config, resume=True)
+    w_full, w_res = (load_file(str(r / "model.safetensors")) for r in (full, resumed))
+    assert all(torch.equal(w_full[k], w_res[k]) for k in w_full)
+    assert (full / "metrics.csv").read_text() == (resumed / "metrics.csv").read_text()
+
+
+def test_checkpoint_round_trip(toy_path: Path, tmp_path: Path) -> None:
+    run = train(tiny(toy_path, tmp_path / "r"), tensorboard=False)
+    ckpt = load_checkpoint(run)
+    assert ckpt["iteration"] == 4 and ckpt["format"] == "daor-checkpoint"
+    net = TrainedRun.load(run).net
+    for k, v in net.state_dict().items():
+        assert torch.equal(v, ckpt["model"][k])
+    config = json.loads((run / "config.json").read_text())
+    assert config["iterations"] == 4 and config["encoding"] == "dirichlet"
+
+
+def test_recognizer_api_for_a_robot(toy_store, toy_path: Path, tmp_path: Path) -> None:
+    run = train(tiny(toy_path, tmp_path / "r", no_revisit=True), tensorboard=False)
+    rec = ActiveRecognizer.load(run)
+    images = toy_store.images(np.arange(3))
+    angles = toy_store.arrays.frame_angle[:3]
+    first = rec.observe(images[0], angle=float(angles[0]))
+    assert first.belief.shape == (4,) and first.belief.sum() == pytest.approx(1.0, abs=1e-5)
+    assert 0 <= first.action < 10 and first.rotation == pytest.approx(
+        [-np.pi / 4, -np.pi / 8, -np.pi / 16, -np.pi / 32, -np.pi / 64,
+         np.pi / 64, np.pi / 32, np.pi / 16, np.pi / 8, np.pi / 4][first.action])
+    second = rec.observe(images[1], angle=float(angles[1]))
+    rec.reset()
+    again = rec.observe(images[0], angle=float(angles[0]))
+    np.testing.assert_allclose(again.belief, first.belief, rtol=1e-5)
+    assert second.label_name in toy_store.class_names
