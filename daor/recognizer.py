@@ -43,8 +43,14 @@ class Decision:
 class ActiveRecognizer:
     """Greedy DAOR policy on a trained network, for one object at a time."""
 
-    def __init__(self, net: DAORNetwork, class_names: list[str], actions: list[float],
-                 no_revisit: bool, device: str = "cpu") -> None:
+    def __init__(
+        self,
+        net: DAORNetwork,
+        class_names: list[str],
+        actions: list[float],
+        no_revisit: bool,
+        device: str = "cpu",
+    ) -> None:
         self.net = net.to(device).eval()
         self.class_names, self.actions = class_names, torch.tensor(actions)
         self.no_revisit, self.device = no_revisit, torch.device(device)
@@ -60,8 +66,13 @@ class ActiveRecognizer:
         summary = json.loads((run_dir / SUMMARY_NAME).read_text())
         shape = summary["image_shape"]
         image_size = int(shape[0]) if len(shape) == 3 else None
-        net = DAORNetwork(len(summary["classes"]), len(summary["actions"]), config.encoding,
-                          image_size, config.dropout)
+        net = DAORNetwork(
+            len(summary["classes"]),
+            len(summary["actions"]),
+            config.encoding,
+            image_size,
+            config.dropout,
+        )
         net.load_state_dict(load_weights(run_dir))
         return cls(net, summary["classes"], summary["actions"], config.no_revisit, device)
 
@@ -88,8 +99,9 @@ class ActiveRecognizer:
         obs = torch.as_tensor(np.asarray(observation), device=self.device)[None]
         expected = self.net.trunk is not None
         if expected and (obs.dtype != torch.uint8 or obs.ndim != 4 or obs.shape[-1] != 3):
-            raise InputError(f"expected a uint8 H×W×3 image, got {tuple(obs.shape[1:])} "
-                             f"{obs.dtype}")
+            raise InputError(
+                f"expected a uint8 H×W×3 image, got {tuple(obs.shape[1:])} {obs.dtype}"
+            )
         if angle is not None:
             self.seen_angles.append(float(angle))
         out = self.net.step(obs, self.state, self.last_action)
@@ -99,5 +111,11 @@ class ActiveRecognizer:
         self.last_action = torch.tensor([action], device=self.device)
         belief = out.label_log_posterior[0].exp().cpu().numpy()
         label = int(belief.argmax())
-        return Decision(belief, label, self.class_names[label], action,
-                        float(self.actions[action]), out.q[0].cpu().numpy())
+        return Decision(
+            belief,
+            label,
+            self.class_names[label],
+            action,
+            float(self.actions[action]),
+            out.q[0].cpu().numpy(),
+        )

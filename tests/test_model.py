@@ -33,9 +33,18 @@ def count(module: torch.nn.Module) -> int:
 def test_table2_units_and_parameters() -> None:
     net = DAORNetwork(136, 10, "dirichlet")
     t = net.trunk
-    layers = {"conv1": t.conv[0], "conv2": t.conv[1], "conv3": t.conv[2], "relu1": t.relu1,
-              "relu2": t.relu2, "softmax": t.softmax, "state": net.fusion,
-              "relu3": net.head.relu3, "relu4": net.head.relu4, "lu": net.head.lu}
+    layers = {
+        "conv1": t.conv[0],
+        "conv2": t.conv[1],
+        "conv3": t.conv[2],
+        "relu1": t.relu1,
+        "relu2": t.relu2,
+        "softmax": t.softmax,
+        "state": net.fusion,
+        "relu3": net.head.relu3,
+        "relu4": net.head.relu4,
+        "lu": net.head.lu,
+    }
     for name, _, params in TABLE2:
         assert count(layers[name]) == params, name
     x = torch.zeros(2, 3, 64, 64)
@@ -76,10 +85,13 @@ def test_dirichlet_alpha_gradient_matches_eq9() -> None:
     dirichlet_log_pdf(torch.tensor(np.log(beliefs)), alpha).sum().backward()
     expected = n * digamma(alpha_np.sum()) - n * digamma(alpha_np) + np.log(beliefs).sum(0)
     np.testing.assert_allclose(alpha.grad.numpy(), expected, rtol=1e-9, atol=1e-9)
-    value = (n * (gammaln(alpha_np.sum()) - gammaln(alpha_np).sum())
-             + ((alpha_np - 1) * np.log(beliefs)).sum())
-    assert dirichlet_log_pdf(torch.tensor(np.log(beliefs)), alpha).sum().item() == \
-        pytest.approx(value)
+    value = (
+        n * (gammaln(alpha_np.sum()) - gammaln(alpha_np).sum())
+        + ((alpha_np - 1) * np.log(beliefs)).sum()
+    )
+    assert dirichlet_log_pdf(torch.tensor(np.log(beliefs)), alpha).sum().item() == pytest.approx(
+        value
+    )
 
 
 def test_layer_log_likelihoods_equal_the_per_unit_pdf() -> None:
@@ -104,8 +116,9 @@ def test_initial_alpha_makes_dirichlet_equal_naive_bayes() -> None:
         log_b = torch.log_softmax(torch.randn(3, 6), -1)
         action = None if t == 0 else torch.randint(4, (3,))
         s_dr, s_nb = dr.update(s_dr, log_b, action), nb.update(s_nb, floored_log(log_b), action)
-    torch.testing.assert_close(dr.label_log_posterior(s_dr), nb.label_log_posterior(s_nb),
-                               rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(
+        dr.label_log_posterior(s_dr), nb.label_log_posterior(s_nb), rtol=1e-4, atol=1e-4
+    )
 
 
 def test_repeated_view_sharpens_naive_bayes_but_not_a_calibrated_dirichlet() -> None:
@@ -153,7 +166,8 @@ def test_zero_beliefs_are_safe_and_alpha_positive() -> None:
     assert torch.isfinite(fusion.negative_log_likelihood(belief.log(), torch.tensor([0]), None))
     assert floored_log(torch.tensor([[0.0, 1.0]]).log()).exp().sum().item() == pytest.approx(1.0)
     assert floored_log(torch.tensor([[0.0, 1.0]]).log())[0, 0].exp().item() == pytest.approx(
-        BELIEF_FLOOR / (1 + 2 * BELIEF_FLOOR))
+        BELIEF_FLOOR / (1 + 2 * BELIEF_FLOOR)
+    )
     with torch.no_grad():
         fusion.log_alpha.fill_(-50.0)
     assert (fusion.alpha > 0).all()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -22,8 +23,7 @@ from daor.train.metrics import read_metrics
 
 
 def tiny(toy_path: Path, out: Path, **kw) -> object:
-    base = dict(data=str(toy_path), out=str(out), iterations=4, batch_size=4,
-                checkpoint_every=2)
+    base = dict(data=str(toy_path), out=str(out), iterations=4, batch_size=4, checkpoint_every=2)
     base.update(kw)
     return preset("quick", **base)
 
@@ -33,10 +33,17 @@ def test_paper_preset_is_the_papers_protocol() -> None:
     assert (c.iterations, c.batch_size, c.moves, c.lr) == (4000, 128, 5, 0.1)
     assert c.lr_milestones == (400, 800, 1200, 1500) and c.lr_decay == 0.5
     assert [lr_at(c, i) for i in (0, 399, 400, 800, 1200, 1500, 3999)] == [
-        0.1, 0.1, 0.05, 0.025, 0.0125, 0.00625, 0.00625]
+        0.1,
+        0.1,
+        0.05,
+        0.025,
+        0.0125,
+        0.00625,
+        0.00625,
+    ]
     eps = [epsilon_at(c, i) for i in range(c.iterations)]
     assert eps[0] == pytest.approx(0.9) and eps[-1] == pytest.approx(0.1)
-    assert all(a >= b for a, b in zip(eps, eps[1:], strict=False))  # step-wise, falling
+    assert all(a >= b for a, b in itertools.pairwise(eps))  # step-wise, falling
     assert len({round(e, 6) for e in eps}) == 9
 
 
@@ -76,8 +83,17 @@ def test_gradients_are_routed_as_the_paper_says() -> None:
 
 @pytest.mark.slow
 def test_short_run_lowers_the_loss_and_beats_chance(toy_path: Path, tmp_path: Path) -> None:
-    run = train(tiny(toy_path, tmp_path / "r", iterations=24, batch_size=16, encoding="nb",
-                     checkpoint_every=24), tensorboard=False)
+    run = train(
+        tiny(
+            toy_path,
+            tmp_path / "r",
+            iterations=24,
+            batch_size=16,
+            encoding="nb",
+            checkpoint_every=24,
+        ),
+        tensorboard=False,
+    )
     rows = read_metrics(run / "metrics.csv")
     cl = [float(r["losses/cl"]) for r in rows]
     assert np.mean(cl[-4:]) < np.mean(cl[:4]) - 0.2
@@ -132,8 +148,19 @@ def test_recognizer_api_for_a_robot(toy_store, toy_path: Path, tmp_path: Path) -
     first = rec.observe(images[0], angle=float(angles[0]))
     assert first.belief.shape == (4,) and first.belief.sum() == pytest.approx(1.0, abs=1e-5)
     assert 0 <= first.action < 10 and first.rotation == pytest.approx(
-        [-np.pi / 4, -np.pi / 8, -np.pi / 16, -np.pi / 32, -np.pi / 64,
-         np.pi / 64, np.pi / 32, np.pi / 16, np.pi / 8, np.pi / 4][first.action])
+        [
+            -np.pi / 4,
+            -np.pi / 8,
+            -np.pi / 16,
+            -np.pi / 32,
+            -np.pi / 64,
+            np.pi / 64,
+            np.pi / 32,
+            np.pi / 16,
+            np.pi / 8,
+            np.pi / 4,
+        ][first.action]
+    )
     second = rec.observe(images[1], angle=float(angles[1]))
     rec.reset()
     again = rec.observe(images[0], angle=float(angles[0]))

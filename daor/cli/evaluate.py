@@ -15,8 +15,12 @@ def register(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--no-revisit", action="store_true", help="only actions to unseen frames")
     p.add_argument("--steps", type=int, default=5, help="actions per episode (default 5)")
     p.add_argument("--split", choices=("test", "train"), default="test")
-    p.add_argument("--episodes", type=int, default=None,
-                   help="a seeded sample of this many start frames (default: every frame)")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help="a seeded sample of this many start frames (default: every frame)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -29,8 +33,10 @@ def format_accuracy(result: dict) -> str:
     head = "actions   " + " ".join(f"{t:>6}" for t in steps)
     row = "accuracy  " + " ".join(f"{100 * a:>5.1f}%" for a in result["accuracy"])
     mode = "no revisits" if result["no_revisit"] else "revisits allowed"
-    return (f"policy {result['policy']} ({mode}), {result['episodes']} {result['split']} "
-            f"episodes\n{head}\n{row}")
+    return (
+        f"policy {result['policy']} ({mode}), {result['episodes']} {result['split']} "
+        f"episodes\n{head}\n{row}"
+    )
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
@@ -44,13 +50,20 @@ def run_evaluate(args: argparse.Namespace) -> int:
     if args.episodes is not None and args.episodes < 1:
         raise InputError(f"--episodes must be at least 1, got {args.episodes}")
     run = TrainedRun.load(args.run, device=args.device)
-    results, env = evaluate(run, [args.policy], args.no_revisit, args.steps, args.split,
-                            args.episodes, args.seed)
+    results, env = evaluate(
+        run, [args.policy], args.no_revisit, args.steps, args.split, args.episodes, args.seed
+    )
     result = results[0].to_json(env, env.num_actions)
     path = write_evaluation(run.path, result)
     if args.json:
-        print(json.dumps({k: result[k] for k in ("policy", "no_revisit", "steps", "episodes",
-                                                 "split", "accuracy")}))
+        print(
+            json.dumps(
+                {
+                    k: result[k]
+                    for k in ("policy", "no_revisit", "steps", "episodes", "split", "accuracy")
+                }
+            )
+        )
     else:
         print(format_accuracy(result))
         print(f"wrote {path}")

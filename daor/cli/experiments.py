@@ -16,8 +16,13 @@ def _add_grid_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ray-address", default=None, help="a Ray cluster (default: a local Ray)")
     p.add_argument("--iterations", type=int, default=None, help="override the preset's")
     p.add_argument("--batch-size", type=int, default=None, help="override the preset's")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override any training option, e.g. --set gamma=0.8")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override any training option, e.g. --set gamma=0.8",
+    )
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -47,14 +52,21 @@ def parse_overrides(args: argparse.Namespace) -> dict[str, Any]:
     for item in args.set:
         key, sep, value = item.partition("=")
         key = key.strip().replace("-", "_")
-        if not sep or key not in fields or key in ("data", "out", "encoding", "no_revisit",
-                                                   "arm", "seed", "preset"):
+        if (
+            not sep
+            or key not in fields
+            or key in ("data", "out", "encoding", "no_revisit", "arm", "seed", "preset")
+        ):
             raise InputError(f"--set {item!r}: expected KEY=VALUE with a training option as KEY")
         kind = str(fields[key].type)
         try:
-            out[key] = (tuple(int(v) for v in value.split(",") if v) if key == "lr_milestones"
-                        else value.lower() in ("1", "true", "yes") if kind == "bool"
-                        else {"int": int, "float": float}.get(kind, str)(value))
+            out[key] = (
+                tuple(int(v) for v in value.split(",") if v)
+                if key == "lr_milestones"
+                else value.lower() in ("1", "true", "yes")
+                if kind == "bool"
+                else {"int": int, "float": float}.get(kind, str)(value)
+            )
         except ValueError:
             raise InputError(f"--set {item!r}: {value!r} is not a valid {kind}") from None
     if args.iterations is not None:
@@ -81,9 +93,18 @@ def progress_factory(disable: bool):
 def run_reproduce(args: argparse.Namespace) -> int:
     from daor.experiments.reproduce import reproduce
 
-    _, md = reproduce(args.data, args.out, args.seeds, args.arms, args.preset, args.executor,
-                      args.ray_address, parse_overrides(args), tuple(args.variants),
-                      progress_factory=progress_factory(args.no_progress))
+    _, md = reproduce(
+        args.data,
+        args.out,
+        args.seeds,
+        args.arms,
+        args.preset,
+        args.executor,
+        args.ray_address,
+        parse_overrides(args),
+        tuple(args.variants),
+        progress_factory=progress_factory(args.no_progress),
+    )
     print(md)
     print(f"wrote {args.out}/table.md and {args.out}/results.csv")
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+from pathlib import Path
 
 from daor.train.config import TrainConfig, preset
 
@@ -28,10 +29,20 @@ def register(commands: argparse._SubParsersAction) -> None:
             p.add_argument(flag, type=int, nargs="*", default=None, help=help_text)
         else:
             kind = {"int": int, "float": float, "str": str}[str(f.type)]
-            choices = {"encoding": ("nb", "dirichlet"), "arm": ("left", "right"),
-                       "preset": ("quick", "paper"), "optimizer": ("sgd", "adam")}.get(f.name)
-            p.add_argument(flag, type=kind, default=None, choices=choices,
-                           required=f.name in _REQUIRED, help=help_text)
+            choices = {
+                "encoding": ("nb", "dirichlet"),
+                "arm": ("left", "right"),
+                "preset": ("quick", "paper"),
+                "optimizer": ("sgd", "adam"),
+            }.get(f.name)
+            p.add_argument(
+                flag,
+                type=kind,
+                default=None,
+                choices=choices,
+                required=f.name in _REQUIRED,
+                help=help_text,
+            )
     p.add_argument("--resume", action="store_true", help="carry on an interrupted run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)
@@ -47,20 +58,65 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     return preset(args.preset or "quick", **overrides)
 
 
-def progress_bar(total: int, desc: str, disable: bool = False):
-    """A tqdm bar on stderr that shows the latest losses and accuracy."""
-    from tqdm import tqdm
+class _LazyBar:
+    """A tqdm bar on stderr that appears at the first update, so that an error found before
+    any work (a bad store, an impossible option) stays the only line on stderr."""
 
-    bar = tqdm(total=total, desc=desc, unit="it", file=sys.stderr, disable=disable,
-               dynamic_ncols=True)
+    def __init__(self, total: int, desc: str, disable: bool) -> None:
+        self.total, self.desc, self.disable = total, desc, disable
+        self._bar = None
 
-    def update(done: int, total: int, metrics: dict[str, float]) -> None:
+    def update(self, done: int, total: int, metrics: dict[str, float]) -> None:
+        if self.disable:
+            return
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(
+                total=self.total, desc=self.desc, unit="it", file=sys.stderr, dynamic_ncols=True
+            )
+        bar = self._bar
         bar.n = done
-        bar.set_postfix(loss=f"{metrics['losses/total']:.3f}", acc=f"{metrics['train/accuracy']:.2f}",
-                        eps=f"{metrics['schedule/epsilon']:.1f}", refresh=False)
+        bar.set_postfix(
+            loss=f"{metrics['losses/total']:.3f}",
+            acc=f"{metrics['train/accuracy']:.2f}",
+            eps=f"{metrics['schedule/epsilon']:.1f}",
+            refresh=False,
+        )
         bar.refresh()
 
-    return bar, update
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+def progress_bar(total: int, desc: str, disable: bool = False):
+    """(bar, update): a tqdm bar on stderr that shows the latest losses and accuracy. It is
+    drawn at the first `update(done, total, metrics)`; `bar.close()` ends it."""
+    bar = _LazyBar(total, desc, disable)
+    return bar, bar.update
+
+
+def check_resume(config: TrainConfig) -> None:
+    """`--resume` needs a run to carry on: a folder that `daor train` started (config.json).
+
+    A started run with no checkpoint yet (interrupted before the first) starts over.
+    """
+    from daor.errors import RunError
+    from daor.train.algorithm import CONFIG_NAME
+    from daor.train.checkpoint import CHECKPOINT_NAME
+
+    run_dir = Path(config.out)
+    if not run_dir.exists():
+        raise RunError(
+            f"{run_dir}: no such run directory to resume (leave out --resume to start a new run)"
+        )
+    if not run_dir.is_dir():
+        raise RunError(f"{run_dir}: not a directory")
+    if not (run_dir / CONFIG_NAME).exists():
+        what = "a checkpoint but no" if (run_dir / CHECKPOINT_NAME).exists() else "no"
+        raise RunError(f"{run_dir}: holds {what} {CONFIG_NAME}: no run to resume")
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -68,6 +124,8 @@ def run_train(args: argparse.Namespace) -> int:
 
     config = config_from_args(args)
     config.validate()
+    if args.resume:
+        check_resume(config)
     bar, update = progress_bar(config.iterations, f"train {config.encoding}", args.no_progress)
     try:
         run = train(config, resume=args.resume, progress=update)

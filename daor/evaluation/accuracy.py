@@ -46,34 +46,58 @@ class Evaluation:
     episodes: int
     record: EpisodeRecord = field(repr=False)
 
-    def to_json(self, env: RotationEnv, num_actions: int, samples: int = SAMPLE_EPISODES
-                ) -> dict[str, Any]:
+    def to_json(
+        self, env: RotationEnv, num_actions: int, samples: int = SAMPLE_EPISODES
+    ) -> dict[str, Any]:
         """Accuracy per step, action statistics, and a few sample episodes."""
         r = self.record
         h = num_actions
-        counts = torch.stack([torch.bincount(r.actions[:, t], minlength=h)
-                              for t in range(self.steps)]) if self.steps else torch.zeros(0, h)
-        transitions = [torch.bincount(r.actions[:, t] * h + r.actions[:, t + 1],
-                                      minlength=h * h).view(h, h).tolist()
-                       for t in range(self.steps - 1)]
+        counts = (
+            torch.stack([torch.bincount(r.actions[:, t], minlength=h) for t in range(self.steps)])
+            if self.steps
+            else torch.zeros(0, h)
+        )
+        transitions = [
+            torch.bincount(r.actions[:, t] * h + r.actions[:, t + 1], minlength=h * h)
+            .view(h, h)
+            .tolist()
+            for t in range(self.steps - 1)
+        ]
         pick = torch.linspace(0, r.start.shape[0] - 1, min(samples, r.start.shape[0])).long()
-        sample = [{
-            "frames": env.global_frame[r.frames[i]].tolist(),
-            "angles": env.frame_angle[r.frames[i]].tolist(),
-            "actions": r.actions[i].tolist(),
-            "label": int(r.labels[i]),
-            "predicted": r.predicted[i].tolist(),
-            "true_posterior": r.true_posterior[i].tolist(),
-        } for i in pick.tolist()]
-        return {"policy": self.policy, "no_revisit": self.no_revisit, "steps": self.steps,
-                "split": self.split, "episodes": self.episodes, "accuracy": self.accuracy,
-                "action_counts": counts.tolist(), "transitions": transitions,
-                "actions": list(env.actions), "class_names": env.class_names,
-                "samples": sample}
+        sample = [
+            {
+                "frames": env.global_frame[r.frames[i]].tolist(),
+                "angles": env.frame_angle[r.frames[i]].tolist(),
+                "actions": r.actions[i].tolist(),
+                "label": int(r.labels[i]),
+                "predicted": r.predicted[i].tolist(),
+                "true_posterior": r.true_posterior[i].tolist(),
+            }
+            for i in pick.tolist()
+        ]
+        return {
+            "policy": self.policy,
+            "no_revisit": self.no_revisit,
+            "steps": self.steps,
+            "split": self.split,
+            "episodes": self.episodes,
+            "accuracy": self.accuracy,
+            "action_counts": counts.tolist(),
+            "transitions": transitions,
+            "actions": list(env.actions),
+            "class_names": env.class_names,
+            "samples": sample,
+        }
 
 
-def make_policy(name: str, net: DAORNetwork, env: RotationEnv, train_env: RotationEnv | None,
-                train_beliefs: torch.Tensor | None, bins: int = 12) -> Policy:
+def make_policy(
+    name: str,
+    net: DAORNetwork,
+    env: RotationEnv,
+    train_env: RotationEnv | None,
+    train_beliefs: torch.Tensor | None,
+    bins: int = 12,
+) -> Policy:
     """Build a policy by name; infogain needs the training frames' beliefs."""
     if name == "daor":
         return GreedyPolicy()
@@ -87,49 +111,77 @@ def make_policy(name: str, net: DAORNetwork, env: RotationEnv, train_env: Rotati
         assert train_env is not None and train_beliefs is not None
         low = float(min(train_env.frame_angle.min(), env.frame_angle.min()))
         high = float(max(train_env.frame_angle.max(), env.frame_angle.max()))
-        conf = confusion_by_view(train_beliefs.argmax(-1).cpu(), train_env.frame_label.cpu(),
-                                 angle_bins(train_env.frame_angle.cpu(), low, high, bins),
-                                 net.num_classes, bins)
+        conf = confusion_by_view(
+            train_beliefs.argmax(-1).cpu(),
+            train_env.frame_label.cpu(),
+            angle_bins(train_env.frame_angle.cpu(), low, high, bins),
+            net.num_classes,
+            bins,
+        )
         return InfoGainPolicy(conf.to(env.device), angle_bins(env.frame_angle, low, high, bins))
     raise ValueError(f"unknown policy {name!r}")
 
 
 @torch.no_grad()
 def run_episodes(
-    net: DAORNetwork, env: RotationEnv, policy: Policy, log_beliefs: torch.Tensor,
-    features: torch.Tensor, start: torch.Tensor, steps: int, generator: torch.Generator,
+    net: DAORNetwork,
+    env: RotationEnv,
+    policy: Policy,
+    log_beliefs: torch.Tensor,
+    features: torch.Tensor,
+    start: torch.Tensor,
+    steps: int,
+    generator: torch.Generator,
 ) -> EpisodeRecord:
     """Play episodes from `start` with `policy`, reusing per-frame network outputs."""
     b = start.shape[0]
     env.reset(start=start)
     labels = env.labels()
     rows = torch.arange(b, device=env.device)
-    out = net.step_from_belief(log_beliefs[env.frame], None, features[env.frame],
-                               net.initial_state(b, env.device), None)
-    actions, predicted, true_post = [], [out.label_log_posterior.argmax(-1)], [
-        out.label_log_posterior[rows, labels]]
+    out = net.step_from_belief(
+        log_beliefs[env.frame], None, features[env.frame], net.initial_state(b, env.device), None
+    )
+    actions, predicted, true_post = (
+        [],
+        [out.label_log_posterior.argmax(-1)],
+        [out.label_log_posterior[rows, labels]],
+    )
     for t in range(steps):
         cand = env.candidates()
         if isinstance(policy, OracleLookahead):
-            ahead = torch.stack([net.step_from_belief(
-                log_beliefs[cand[:, a]], None, features[cand[:, a]], out.state,
-                torch.full((b,), a, device=env.device)).label_log_posterior[rows, labels]
-                for a in range(env.num_actions)], dim=1)
+            ahead = torch.stack(
+                [
+                    net.step_from_belief(
+                        log_beliefs[cand[:, a]],
+                        None,
+                        features[cand[:, a]],
+                        out.state,
+                        torch.full((b,), a, device=env.device),
+                    ).label_log_posterior[rows, labels]
+                    for a in range(env.num_actions)
+                ],
+                dim=1,
+            )
             policy.next_true_log_posterior = ahead
-        situation = Situation(t, out.q, env.allowed(), out.label_log_posterior, env.frame, cand,
-                              labels, generator)
+        situation = Situation(
+            t, out.q, env.allowed(), out.label_log_posterior, env.frame, cand, labels, generator
+        )
         action = policy.act(situation)
         env.step(action)
-        out = net.step_from_belief(log_beliefs[env.frame], None, features[env.frame],
-                                   out.state, action)
+        out = net.step_from_belief(
+            log_beliefs[env.frame], None, features[env.frame], out.state, action
+        )
         actions.append(action)
         predicted.append(out.label_log_posterior.argmax(-1))
         true_post.append(out.label_log_posterior[rows, labels])
     empty = torch.zeros(b, 0, dtype=torch.long, device=env.device)
     return EpisodeRecord(
-        start=start, actions=torch.stack(actions, 1) if actions else empty,
-        frames=env.visited.clone(), predicted=torch.stack(predicted, 1),
-        true_posterior=torch.stack(true_post, 1).exp(), labels=labels,
+        start=start,
+        actions=torch.stack(actions, 1) if actions else empty,
+        frames=env.visited.clone(),
+        predicted=torch.stack(predicted, 1),
+        true_posterior=torch.stack(true_post, 1).exp(),
+        labels=labels,
     )
 
 
@@ -142,8 +194,14 @@ def start_frames(env: RotationEnv, episodes: int | None, seed: int) -> torch.Ten
 
 
 def evaluate(
-    run: TrainedRun, policies: list[str], no_revisit: bool, steps: int = 5,
-    split: str = "test", episodes: int | None = None, seed: int = 0, chunk: int = 4096,
+    run: TrainedRun,
+    policies: list[str],
+    no_revisit: bool,
+    steps: int = 5,
+    split: str = "test",
+    episodes: int | None = None,
+    seed: int = 0,
+    chunk: int = 4096,
 ) -> tuple[list[Evaluation], RotationEnv]:
     """Evaluate `policies` on `split` of the run's arm; the trunk runs once per frame."""
     if steps < 0:
@@ -161,12 +219,20 @@ def evaluate(
     for name in policies:
         policy = make_policy(name, run.net, env, train_env, train_b)
         g = torch.Generator().manual_seed(seed)
-        parts = [run_episodes(run.net, env, policy, log_b, feat, starts[lo : lo + chunk], steps, g)
-                 for lo in range(0, starts.shape[0], chunk)]
-        record = EpisodeRecord(*[torch.cat([getattr(p, f) for p in parts]) for f in
-                                 ("start", "actions", "frames", "predicted", "true_posterior",
-                                  "labels")])
+        parts = [
+            run_episodes(run.net, env, policy, log_b, feat, starts[lo : lo + chunk], steps, g)
+            for lo in range(0, starts.shape[0], chunk)
+        ]
+        record = EpisodeRecord(
+            *[
+                torch.cat([getattr(p, f) for p in parts])
+                for f in ("start", "actions", "frames", "predicted", "true_posterior", "labels")
+            ]
+        )
         correct = (record.predicted == record.labels[:, None]).float().mean(0)
-        results.append(Evaluation(name, no_revisit, steps, split, correct.tolist(),
-                                  int(starts.shape[0]), record))
+        results.append(
+            Evaluation(
+                name, no_revisit, steps, split, correct.tolist(), int(starts.shape[0]), record
+            )
+        )
     return results, env

@@ -31,8 +31,9 @@ def write_evaluation(run_dir: Path, result: dict[str, Any]) -> Path:
     return path
 
 
-def read_evaluation(run_dir: Path, policy: str, no_revisit: bool, split: str = "test"
-                    ) -> dict[str, Any]:
+def read_evaluation(
+    run_dir: Path, policy: str, no_revisit: bool, split: str = "test"
+) -> dict[str, Any]:
     path = Path(run_dir) / "eval" / f"{eval_name(policy, no_revisit, split)}.json"
     if not path.exists():
         raise RunError(f"{run_dir}: no evaluation {path.name}")

@@ -26,8 +26,9 @@ class TrainedRun:
     net: DAORNetwork
 
     @classmethod
-    def load(cls, run_dir: str | Path, store: TrackStore | None = None,
-             device: str = "cpu") -> TrainedRun:
+    def load(
+        cls, run_dir: str | Path, store: TrackStore | None = None, device: str = "cpu"
+    ) -> TrainedRun:
         run_dir = Path(run_dir)
         if not run_dir.is_dir():
             raise RunError(f"{run_dir}: no such run directory")

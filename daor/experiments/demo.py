@@ -22,8 +22,13 @@ def demo_store(out: Path, seed: int) -> Path:
     path = out / "data" / f"sim-small-seed{seed}.h5"
     if not path.exists():
         print(f"simulating the small GERMS-like store into {path} ...", file=sys.stderr)
-        arrays = simulate(config_from("small"), seed=seed, workers=default_workers(),
-                          progress=True, preset="small")
+        arrays = simulate(
+            config_from("small"),
+            seed=seed,
+            workers=default_workers(),
+            progress=True,
+            preset="small",
+        )
         write_store(path, arrays)
     return path
 
@@ -34,10 +39,18 @@ def demo(args: argparse.Namespace, overrides: dict[str, Any], progress_factory: 
     began = time.perf_counter()
     out = Path(args.out).resolve()
     store = demo_store(out, args.seed)
-    _, table = reproduce(str(store), str(out), seeds=args.seeds, arms=[args.arm],
-                         preset_name=args.preset, executor=args.executor,
-                         ray_address=args.ray_address, overrides=overrides,
-                         progress_factory=progress_factory, base_seed=args.seed)
+    _, table = reproduce(
+        str(store),
+        str(out),
+        seeds=args.seeds,
+        arms=[args.arm],
+        preset_name=args.preset,
+        executor=args.executor,
+        ray_address=args.ray_address,
+        overrides=overrides,
+        progress_factory=progress_factory,
+        base_seed=args.seed,
+    )
     report = write_report(out)
     print(table)
     minutes = (time.perf_counter() - began) / 60

@@ -12,8 +12,11 @@ from daor.experiments.grid import RunSpec, is_finished, run_one
 EXECUTORS = ("local", "ray")
 
 
-def run_local(specs: list[RunSpec], on_done: Callable[[dict[str, Any]], None],
-              progress_factory: Callable[[RunSpec], Any] | None = None) -> list[dict[str, Any]]:
+def run_local(
+    specs: list[RunSpec],
+    on_done: Callable[[dict[str, Any]], None],
+    progress_factory: Callable[[RunSpec], Any] | None = None,
+) -> list[dict[str, Any]]:
     """Each run in this process, in order; a progress bar per training."""
     out = []
     for spec in specs:
@@ -35,8 +38,12 @@ def _ray_task(spec_dict: dict[str, Any]) -> dict[str, Any]:
     return run_one(RunSpec(**spec_dict))
 
 
-def run_ray(specs: list[RunSpec], on_done: Callable[[dict[str, Any]], None],
-            address: str | None = None, cpus_per_run: int = 1) -> list[dict[str, Any]]:
+def run_ray(
+    specs: list[RunSpec],
+    on_done: Callable[[dict[str, Any]], None],
+    address: str | None = None,
+    cpus_per_run: int = 1,
+) -> list[dict[str, Any]]:
     """Each run a Ray task: on a local Ray started here, or on the cluster at `address`.
 
     Ray workers must be able to import daor and read the store at the same path.
@@ -56,8 +63,9 @@ def run_ray(specs: list[RunSpec], on_done: Callable[[dict[str, Any]], None],
             raise InputError(f"cannot reach the Ray cluster at {address}: {err}") from None
     try:
         task = ray.remote(num_cpus=cpus_per_run)(_ray_task)
-        pending = {task.remote({**s.to_dict(), "threads": s.threads or cpus_per_run}): s
-                   for s in specs}
+        pending = {
+            task.remote({**s.to_dict(), "threads": s.threads or cpus_per_run}): s for s in specs
+        }
         out = []
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
@@ -71,15 +79,22 @@ def run_ray(specs: list[RunSpec], on_done: Callable[[dict[str, Any]], None],
             ray.shutdown()
 
 
-def run_all(specs: list[RunSpec], executor: str, on_done: Callable[[dict[str, Any]], None],
-            address: str | None = None, progress_factory: Any = None) -> list[dict[str, Any]]:
+def run_all(
+    specs: list[RunSpec],
+    executor: str,
+    on_done: Callable[[dict[str, Any]], None],
+    address: str | None = None,
+    progress_factory: Any = None,
+) -> list[dict[str, Any]]:
     """Run every spec with `executor`; finished runs are only read back, not rerun."""
     if executor not in EXECUTORS:
         raise InputError(f"unknown executor {executor!r} (local|ray)")
     todo = [s for s in specs if not is_finished(s)]
     if len(todo) < len(specs):
-        print(f"{len(specs) - len(todo)} of {len(specs)} runs already finished; skipping them",
-              file=sys.stderr)
+        print(
+            f"{len(specs) - len(todo)} of {len(specs)} runs already finished; skipping them",
+            file=sys.stderr,
+        )
     if executor == "ray" and todo:
         done = run_ray(todo, on_done, address)
     else:

@@ -15,15 +15,18 @@ from typing import Any
 
 import torch
 
-from daor.evaluation.accuracy import POLICIES, evaluate
+from daor.evaluation.accuracy import evaluate
 from daor.evaluation.results import eval_name, write_evaluation
 from daor.evaluation.trained_run import TrainedRun
 from daor.train.algorithm import SUMMARY_NAME, train
 from daor.train.config import preset
 
 #: variant → (encoding, no_revisit)
-VARIANTS: dict[str, tuple[str, bool]] = {"NB": ("nb", False), "DR": ("dirichlet", False),
-                                          "DN": ("dirichlet", True)}
+VARIANTS: dict[str, tuple[str, bool]] = {
+    "NB": ("nb", False),
+    "DR": ("dirichlet", False),
+    "DN": ("dirichlet", True),
+}
 #: The policies of Table 3 first, then the extra baselines.
 GRID_POLICIES = ("random", "daor", "sequential", "infogain", "oracle")
 VISUALISED_SPLITS = ("train",)  # the DAOR policy is also run on training tracks (Fig. 7)
@@ -74,17 +77,24 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
         torch.set_num_threads(spec.threads)
     encoding, no_revisit = VARIANTS[spec.variant]
     if not is_finished(spec):
-        config = preset(spec.preset, data=spec.data, out=str(spec.run_dir), encoding=encoding,
-                        no_revisit=no_revisit, arm=spec.arm, seed=spec.seed,
-                        **dict(spec.overrides))
+        config = preset(
+            spec.preset,
+            data=spec.data,
+            out=str(spec.run_dir),
+            encoding=encoding,
+            no_revisit=no_revisit,
+            arm=spec.arm,
+            seed=spec.seed,
+            **dict(spec.overrides),
+        )
         if not (spec.run_dir / SUMMARY_NAME).exists():
             train(config, resume=True, progress=progress)
         run = TrainedRun.load(spec.run_dir)
-        results, env = evaluate(run, list(spec.policies), no_revisit, spec.steps, "test",
-                                seed=spec.seed)
+        results, env = evaluate(
+            run, list(spec.policies), no_revisit, spec.steps, "test", seed=spec.seed
+        )
         for split in VISUALISED_SPLITS:
-            more, train_env = evaluate(run, ["daor"], no_revisit, spec.steps, split,
-                                       seed=spec.seed)
+            more, train_env = evaluate(run, ["daor"], no_revisit, spec.steps, split, seed=spec.seed)
             write_evaluation(spec.run_dir, more[0].to_json(train_env, train_env.num_actions))
         for r in results:
             write_evaluation(spec.run_dir, r.to_json(env, env.num_actions))
@@ -95,12 +105,33 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
     return summary
 
 
-def grid(data: str, out_dir: str, seeds: int, arms: list[str], preset_name: str = "quick",
-         variants: tuple[str, ...] = ("NB", "DR", "DN"), base_seed: int = 0,
-         overrides: dict[str, Any] | None = None, policies: tuple[str, ...] = GRID_POLICIES,
-         threads: int = 0) -> list[RunSpec]:
+def grid(
+    data: str,
+    out_dir: str,
+    seeds: int,
+    arms: list[str],
+    preset_name: str = "quick",
+    variants: tuple[str, ...] = ("NB", "DR", "DN"),
+    base_seed: int = 0,
+    overrides: dict[str, Any] | None = None,
+    policies: tuple[str, ...] = GRID_POLICIES,
+    threads: int = 0,
+) -> list[RunSpec]:
     """All runs of the grid, in a fixed order."""
     items = tuple(sorted((overrides or {}).items()))
-    return [RunSpec(v, arm, base_seed + s, str(data), str(out_dir), preset_name, items, policies,
-                    threads=threads)
-            for arm in arms for v in variants for s in range(seeds)]
+    return [
+        RunSpec(
+            v,
+            arm,
+            base_seed + s,
+            str(data),
+            str(out_dir),
+            preset_name,
+            items,
+            policies,
+            threads=threads,
+        )
+        for arm in arms
+        for v in variants
+        for s in range(seeds)
+    ]

@@ -33,10 +33,18 @@ def check_grid_inputs(data: str, seeds: int, arms: list[str]) -> None:
 
 
 def reproduce(
-    data: str, out_dir: str, seeds: int = 1, arms: list[str] | None = None,
-    preset_name: str = "quick", executor: str = "local", ray_address: str | None = None,
-    overrides: dict[str, Any] | None = None, variants: tuple[str, ...] = ("NB", "DR", "DN"),
-    policies: tuple[str, ...] = GRID_POLICIES, progress_factory: Any = None, base_seed: int = 0,
+    data: str,
+    out_dir: str,
+    seeds: int = 1,
+    arms: list[str] | None = None,
+    preset_name: str = "quick",
+    executor: str = "local",
+    ray_address: str | None = None,
+    overrides: dict[str, Any] | None = None,
+    variants: tuple[str, ...] = ("NB", "DR", "DN"),
+    policies: tuple[str, ...] = GRID_POLICIES,
+    progress_factory: Any = None,
+    base_seed: int = 0,
 ) -> tuple[list[dict[str, Any]], str]:
     """Run the grid into `out_dir`; write results.csv and table.md; return them."""
     arms = arms or ["left", "right"]
@@ -44,19 +52,30 @@ def reproduce(
     check_grid_inputs(data, seeds, arms)
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    specs: list[RunSpec] = grid(data, str(out), seeds, arms, preset_name, variants, base_seed,
-                                overrides, policies)
-    manifest = {"data": data, "seeds": seeds, "arms": arms, "preset": preset_name,
-                "variants": list(variants), "policies": list(policies),
-                "overrides": overrides or {}, "runs": [s.name for s in specs]}
+    specs: list[RunSpec] = grid(
+        data, str(out), seeds, arms, preset_name, variants, base_seed, overrides, policies
+    )
+    manifest = {
+        "data": data,
+        "seeds": seeds,
+        "arms": arms,
+        "preset": preset_name,
+        "variants": list(variants),
+        "policies": list(policies),
+        "overrides": overrides or {},
+        "runs": [s.name for s in specs],
+    }
     write_text_atomic(out / MANIFEST, json.dumps(manifest, indent=2))
     count = {"done": 0}
 
     def on_done(summary: dict[str, Any]) -> None:
         count["done"] += 1
         acc = summary.get("daor") or []
-        print(f"[{count['done']}/{len(specs)}] {summary['name']}: DAOR accuracy "
-              + " ".join(f"{100 * a:.1f}" for a in acc), file=sys.stderr)
+        print(
+            f"[{count['done']}/{len(specs)}] {summary['name']}: DAOR accuracy "
+            + " ".join(f"{100 * a:.1f}" for a in acc),
+            file=sys.stderr,
+        )
 
     summaries = run_all(specs, executor, on_done, ray_address, progress_factory)
     title = f"daor reproduce: {Path(data).name}, preset {preset_name}"

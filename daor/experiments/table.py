@@ -13,8 +13,13 @@ import numpy as np
 
 from daor.atomic import write_text_atomic
 
-POLICY_LABELS = {"random": "Rnd", "daor": "DAOR", "sequential": "Seq", "infogain": "InfoGain",
-                 "oracle": "Oracle"}
+POLICY_LABELS = {
+    "random": "Rnd",
+    "daor": "DAOR",
+    "sequential": "Seq",
+    "infogain": "InfoGain",
+    "oracle": "Oracle",
+}
 #: Rows that use the true label: shown, but never bold.
 REFERENCE_POLICIES = ("oracle",)
 
@@ -50,9 +55,17 @@ def long_rows(summaries: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for s in sorted(summaries, key=lambda s: (s["arm"], s["variant"], s["seed"])):
         for policy in POLICY_LABELS:
             for t, acc in enumerate(s.get(policy) or []):
-                rows.append({"arm": s["arm"], "variant": s["variant"], "policy": policy,
-                             "row": row_name(s["variant"], policy), "seed": s["seed"],
-                             "actions": t, "accuracy": acc})
+                rows.append(
+                    {
+                        "arm": s["arm"],
+                        "variant": s["variant"],
+                        "policy": policy,
+                        "row": row_name(s["variant"], policy),
+                        "seed": s["seed"],
+                        "actions": t,
+                        "accuracy": acc,
+                    }
+                )
     return rows
 
 
@@ -73,9 +86,14 @@ def aggregate(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, np.nd
 def _order(rows: list[str]) -> list[str]:
     variants = ["NB", "DR", "DN"]
     labels = list(POLICY_LABELS.values())
-    return sorted(rows, key=lambda r: (labels.index(r.split("-", 1)[1]) >= 2,
-                                       variants.index(r.split("-")[0]) if r.split("-")[0]
-                                       in variants else 9, labels.index(r.split("-", 1)[1])))
+    return sorted(
+        rows,
+        key=lambda r: (
+            labels.index(r.split("-", 1)[1]) >= 2,
+            variants.index(r.split("-")[0]) if r.split("-")[0] in variants else 9,
+            labels.index(r.split("-", 1)[1]),
+        ),
+    )
 
 
 def markdown_table(rows: list[dict[str, Any]], title: str = "") -> str:
@@ -87,13 +105,18 @@ def markdown_table(rows: list[dict[str, Any]], title: str = "") -> str:
         names = _order(list(table))
         steps = len(next(iter(table.values()))["mean"])
         seeds = max(v["n"] for v in table.values())
-        ranked = [n for n in names if not any(n.endswith(POLICY_LABELS[p])
-                                               for p in REFERENCE_POLICIES)]
+        ranked = [
+            n for n in names if not any(n.endswith(POLICY_LABELS[p]) for p in REFERENCE_POLICIES)
+        ]
         best = [max((table[n]["mean"][t] for n in ranked), default=None) for t in range(steps)]
         head = "| policy | " + " | ".join(str(t) for t in range(steps)) + " |"
         sep = "|---|" + "---|" * steps
-        parts += [f"## {arm.capitalize()} arm: test accuracy (%) after 0-{steps - 1} actions, "
-                  f"mean ± std over {seeds} seed{'s' if seeds != 1 else ''}\n", head, sep]
+        parts += [
+            f"## {arm.capitalize()} arm: test accuracy (%) after 0-{steps - 1} actions, "
+            f"mean ± std over {seeds} seed{'s' if seeds != 1 else ''}\n",
+            head,
+            sep,
+        ]
         for n in names:
             cells = []
             for t in range(steps):
@@ -105,13 +128,21 @@ def markdown_table(rows: list[dict[str, Any]], title: str = "") -> str:
             parts.append(f"| {n} | " + " | ".join(cells) + " |")
         paper = PAPER_TABLE3.get(arm, {})
         if paper:
-            parts += ["", f"Paper, GERMS, {arm} arm (Malmir et al. 2016, Table 3), for reference:",
-                      "", head.replace("policy", "paper"), "|---|" + "---|" * 6]
-            parts += [f"| {n} | " + " | ".join(f"{x:.1f}" for x in v) + " |"
-                      for n, v in paper.items()]
+            parts += [
+                "",
+                f"Paper, GERMS, {arm} arm (Malmir et al. 2016, Table 3), for reference:",
+                "",
+                head.replace("policy", "paper"),
+                "|---|" + "---|" * 6,
+            ]
+            parts += [
+                f"| {n} | " + " | ".join(f"{x:.1f}" for x in v) + " |" for n, v in paper.items()
+            ]
         parts.append("")
-    parts.append("Bold: the best mean of each column among the policies that do not see the "
-                 "true label (Oracle does, as an upper reference).")
+    parts.append(
+        "Bold: the best mean of each column among the policies that do not see the "
+        "true label (Oracle does, as an upper reference)."
+    )
     return "\n".join(parts) + "\n"
 
 
@@ -124,8 +155,15 @@ def results_csv(rows: list[dict[str, Any]]) -> str:
 
 
 def read_results_csv(text: str) -> list[dict[str, Any]]:
-    return [{**r, "seed": int(r["seed"]), "actions": int(r["actions"]),
-             "accuracy": float(r["accuracy"])} for r in csv.DictReader(io.StringIO(text))]
+    return [
+        {
+            **r,
+            "seed": int(r["seed"]),
+            "actions": int(r["actions"]),
+            "accuracy": float(r["accuracy"]),
+        }
+        for r in csv.DictReader(io.StringIO(text))
+    ]
 
 
 def write_tables(out_dir: Any, summaries: list[dict[str, Any]], title: str = "") -> str:

@@ -19,8 +19,12 @@ from daor.policies.base import Situation, best_allowed
 
 
 def confusion_by_view(
-    predicted: torch.Tensor, labels: torch.Tensor, view_bin: torch.Tensor, num_classes: int,
-    bins: int, smoothing: float = 1.0
+    predicted: torch.Tensor,
+    labels: torch.Tensor,
+    view_bin: torch.Tensor,
+    num_classes: int,
+    bins: int,
+    smoothing: float = 1.0,
 ) -> torch.Tensor:
     """(bins, C, C) P(ŷ | o, bin) from training frames, with Laplace `smoothing`."""
     counts = torch.full((bins, num_classes, num_classes), smoothing, dtype=torch.float64)
@@ -40,8 +44,9 @@ class InfoGainPolicy:
 
     name = "infogain"
 
-    def __init__(self, confusion: torch.Tensor, candidate_bins: torch.Tensor,
-                 chunk: int = 512) -> None:
+    def __init__(
+        self, confusion: torch.Tensor, candidate_bins: torch.Tensor, chunk: int = 512
+    ) -> None:
         self.confusion = confusion  # (bins, C, C)
         self.frame_bin = candidate_bins  # (num_frames,) view bin of each local frame
         self.chunk = chunk

@@ -31,16 +31,16 @@ class TrainConfig:
     preset: str = field(default="quick", metadata={"help": "quick|paper"})
     seed: int = field(default=0, metadata={"help": "fixes every random choice"})
     device: str = field(default="cpu", metadata={"help": "cpu|cuda"})
-    iterations: int = field(default=120, metadata={"help": "training iterations"})
+    iterations: int = field(default=100, metadata={"help": "training iterations"})
     batch_size: int = field(default=32, metadata={"help": "episodes per iteration"})
     moves: int = field(default=5, metadata={"help": "moves per interaction sequence"})
     gamma: float = field(default=0.9, metadata={"help": "discount factor"})
     optimizer: str = field(default="adam", metadata={"help": "sgd|adam"})
-    lr: float = field(default=5e-4, metadata={"help": "learning rate of the network"})
+    lr: float = field(default=1e-3, metadata={"help": "learning rate of the network"})
     momentum: float = field(default=0.9, metadata={"help": "SGD momentum"})
     weight_decay: float = field(default=0.0, metadata={"help": "L2 weight decay"})
     lr_milestones: tuple[int, ...] = field(
-        default=(12, 24, 36, 45), metadata={"help": "iterations after which lr is multiplied"}
+        default=(50, 75), metadata={"help": "iterations after which lr is multiplied"}
     )
     lr_decay: float = field(default=0.5, metadata={"help": "lr factor at each milestone"})
     alpha_lr: float = field(default=0.02, metadata={"help": "learning rate of the Dirichlet α"})
@@ -103,8 +103,9 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
 
     `paper`: the protocol of Section 5.1 (SGD, lr 0.1, 4000 iterations of 128 episodes).
     `quick`: the same algorithm sized for 2 CPU cores in about three minutes (the demo, CI):
-    fewer and smaller batches, Adam so that so few steps still learn, milestones at the
-    paper's fractions of the run (10%, 20%, 30%, 37.5%).
+    100 iterations of 32 episodes, Adam (lr 1e-3) so that so few steps still learn, halved
+    after 50% and 75% of the run (the paper's milestones, at 10-37.5% of 4000 iterations,
+    would leave a short run most of its steps at 1/16 of the rate).
     """
     if name == "paper":
         base = TrainConfig(
