@@ -180,3 +180,20 @@ def test_belief_store_network_skips_the_trunk() -> None:
     out = net.step(beliefs, net.initial_state(3), None)
     assert out.logits is None and out.q.shape == (3, 10)
     torch.testing.assert_close(out.features, beliefs)
+
+
+def test_fast_local_response_norm_equals_torchs() -> None:
+    """The trunk's LRN (a faster channel-window mean) gives torch's values and gradients."""
+    from daor.model.trunk import LocalResponseNorm
+
+    torch.manual_seed(0)
+    for size in (1, 2, 3, 5):
+        x = torch.randn(2, 7, 5, 4, requires_grad=True)
+        y = x.detach().clone().requires_grad_(True)
+        ours = LocalResponseNorm(size, alpha=1e-4, beta=0.75, k=2.0)(x)
+        ref = torch.nn.LocalResponseNorm(size, alpha=1e-4, beta=0.75, k=2.0)(y)
+        torch.testing.assert_close(ours, ref, rtol=0, atol=0)
+        g = torch.randn_like(ours)
+        ours.backward(g)
+        ref.backward(g)
+        torch.testing.assert_close(x.grad, y.grad, rtol=1e-6, atol=1e-7)

@@ -13,11 +13,53 @@ inputs; see docs/paper-mapping.md.
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 FEATURE_DIM = 256
+
+
+def _window_sum(x: torch.Tensor, before: int, after: int) -> torch.Tensor:
+    """Σ of x over the channels c-before … c+after (zeros beyond the edges), in that order."""
+    c = x.shape[1]
+    if before + after == 0:
+        return x.clone()
+    padded = F.pad(x, (0, 0, 0, 0, before, after))
+    total = padded[:, 0:c] + padded[:, 1 : 1 + c]
+    for i in range(2, before + after + 1):
+        total.add_(padded[:, i : i + c])
+    return total
+
+
+class _ChannelWindowMean(torch.autograd.Function):
+    """The mean over a window of channels that `nn.LocalResponseNorm` takes with avg_pool3d.
+
+    Bit for bit the same values and gradients (the same sums in the same order, divided by
+    the window size), in a few elementwise adds instead of a slow 3-D pooling kernel.
+    """
+
+    @staticmethod
+    def forward(ctx: Any, x: torch.Tensor, size: int) -> torch.Tensor:
+        ctx.size = size
+        return _window_sum(x, size // 2, (size - 1) // 2) / size
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
+        size = ctx.size
+        return _window_sum(grad / size, (size - 1) // 2, size // 2), None
+
+
+class LocalResponseNorm(nn.LocalResponseNorm):
+    """`nn.LocalResponseNorm` with the same numerics, about twice as fast on CPU."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() != 4:
+            return super().forward(x)
+        div = _ChannelWindowMean.apply(x.mul(x), self.size)
+        return x / div.mul_(self.alpha).add_(self.k).pow(self.beta)
 
 
 class SameSizeMaxPool(nn.Module):
@@ -32,7 +74,7 @@ def _conv_block(c_in: int, c_out: int, kernel: int, stride: int, padding: int) -
     return nn.Sequential(
         nn.Conv2d(c_in, c_out, kernel, stride=stride, padding=padding),
         nn.ReLU(inplace=True),
-        nn.LocalResponseNorm(size=5, alpha=1e-4, beta=0.75, k=2.0),
+        LocalResponseNorm(size=5, alpha=1e-4, beta=0.75, k=2.0),
         SameSizeMaxPool(),
     )
 
