@@ -100,7 +100,8 @@ class ManifestRow:
 
 
 def safe_join(root: Path, relative: str, what: str, base: str = "") -> Path:
-    """`root / base / relative`, refusing absolute paths and '..' escapes (a lexical check)."""
+    """`root / base / relative`, refusing absolute paths, '..' escapes (a lexical check) and
+    symbolic links that lead outside `root` (checked on the resolved path)."""
     text = relative.strip()
     if not text:
         raise InputError(f"{what}: empty path")
@@ -116,7 +117,16 @@ def safe_join(root: Path, relative: str, what: str, base: str = "") -> Path:
             parts.append(part)
     if not parts:
         raise InputError(f"{what}: {text!r} names the dataset folder itself")
-    return root.joinpath(*parts)
+    joined = root.joinpath(*parts)
+    try:
+        inside = joined.resolve().is_relative_to(root.resolve())
+    except (OSError, RuntimeError):  # a symlink loop
+        inside = False
+    if not inside:
+        raise InputError(
+            f"{what}: {text!r} leads outside the dataset folder {root} (through a symbolic link)"
+        )
+    return joined
 
 
 def _read_csv(path: Path, required: Sequence[str]) -> list[dict[str, str]]:

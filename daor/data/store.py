@@ -158,8 +158,6 @@ def write_store(path: str | os.PathLike[str], arrays: TrackArrays) -> Path:
     final = Path(path)
     strings = h5py.string_dtype("utf-8")
     with atomic_path(final) as tmp, h5py.File(tmp, "w") as f:
-        f.attrs["format"] = FORMAT
-        f.attrs["version"] = VERSION
         f.attrs.create("class_names", np.array(arrays.class_names, dtype=object), dtype=strings)
         f.attrs["source"] = json.dumps(arrays.source, sort_keys=True)
         frames = f.create_group("frames")
@@ -177,6 +175,11 @@ def write_store(path: str | os.PathLike[str], arrays: TrackArrays) -> Path:
         for name in ("arm", "session", "split"):
             values = np.array([str(v) for v in getattr(arrays, f"track_{name}")], dtype=object)
             tracks.create_dataset(name, data=values, dtype=strings)
+        # The format mark goes last, after everything else is on disk: a file cut short at any
+        # point (even the hidden temporary one, opened by name) lacks it and never validates.
+        f.flush()
+        f.attrs["version"] = VERSION
+        f.attrs["format"] = FORMAT
     return final
 
 

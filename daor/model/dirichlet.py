@@ -12,8 +12,9 @@ column. The first view is seen before any action: it is fused into every column 
 1/H (the geometric mean of its H action-conditional likelihoods), so it too counts once.
 
 Beliefs are floored before the logarithm, B̃ = (B + ε) / (1 + Cε), so exact zeros (possible in
-stored beliefs) are safe. α = exp(ρ) is positive by construction; ρ starts at log(1 + e_o),
-for which Dirichlet fusion equals Naive Bayes exactly (see `init_alpha`).
+stored beliefs) are safe. α = exp(ρ) is positive by construction, and finite (ρ is clamped to
+±10); ρ starts at log(1 + e_o), for which Dirichlet fusion equals Naive Bayes exactly
+(see `init_alpha`).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import torch
 from torch import nn
 
 BELIEF_FLOOR = 1e-4
+LOG_ALPHA_BOUND = 10.0
 
 
 def floored_log(log_belief: torch.Tensor, floor: float = BELIEF_FLOOR) -> torch.Tensor:
@@ -58,8 +60,12 @@ class DirichletFusion(nn.Module):
 
     @property
     def alpha(self) -> torch.Tensor:
-        """The Dirichlet parameters α_{o,a} (C, H, C), all positive."""
-        return self.log_alpha.exp()
+        """The Dirichlet parameters α_{o,a} (C, H, C), all positive and finite.
+
+        log α is clamped to [−10, 10] (α in [4.5e-5, 2.2e4]) so that no step, however large,
+        overflows α to infinity and the likelihoods to NaN.
+        """
+        return self.log_alpha.clamp(-LOG_ALPHA_BOUND, LOG_ALPHA_BOUND).exp()
 
     @property
     def state_dim(self) -> int:

@@ -39,7 +39,7 @@ from daor.train.checkpoint import (
     save_weights,
 )
 from daor.train.config import TrainConfig, epsilon_at
-from daor.train.metrics import METRICS, MetricsLog
+from daor.train.metrics import METRICS, MetricsLog, read_metrics
 
 CONFIG_NAME = "config.json"
 SUMMARY_NAME = "summary.json"
@@ -191,6 +191,12 @@ def train_iteration(
     return metrics
 
 
+def _last_metrics(run_dir: Path) -> dict[str, float]:
+    """The last row of the run's metrics.csv (also right when a resume had nothing to do)."""
+    last = read_metrics(run_dir / "metrics.csv")[-1]
+    return {k: float(v) for k, v in last.items() if k != "iteration"}
+
+
 def _check_resumable(run_dir: Path, config: TrainConfig) -> TrainConfig:
     saved_path = run_dir / CONFIG_NAME
     if not saved_path.exists():
@@ -272,7 +278,7 @@ def train(
         "iterations": config.iterations,
         "seconds_this_session": time.perf_counter() - began,
         "images_per_iteration": config.batch_size * config.moves * 2,
-        "final": metrics if config.iterations > start else None,
+        "final": _last_metrics(run_dir),
         "classes": env.class_names,
         "actions": list(env.actions),
         "image_shape": list(env.observations.shape[1:]),

@@ -3,7 +3,9 @@
 `checkpoint.pt` holds the model, the optimiser, the learning-rate schedule, every random
 generator's state and the iteration, saved with torch.save and read back with
 ``torch.load(weights_only=True)``, which refuses anything but tensors and plain containers.
-The final weights are also written as `model.safetensors` for other tools.
+The final weights are also written as `model.safetensors` for other tools, with the metadata
+``format=daor-weights, version=1``; weights of another version are refused (weights without
+the metadata, e.g. converted by another tool, are read).
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors import safe_open
+from safetensors.torch import save_file
 
 from daor.atomic import atomic_path
 from daor.errors import RunError
@@ -21,6 +24,8 @@ CHECKPOINT_FORMAT = "daor-checkpoint"
 CHECKPOINT_VERSION = 1
 CHECKPOINT_NAME = "checkpoint.pt"
 WEIGHTS_NAME = "model.safetensors"
+WEIGHTS_FORMAT = "daor-weights"
+WEIGHTS_VERSION = "1"  # safetensors metadata are strings
 
 
 def save_checkpoint(run_dir: Path, payload: dict[str, Any]) -> Path:
@@ -57,16 +62,27 @@ def save_weights(run_dir: Path, state_dict: dict[str, torch.Tensor]) -> Path:
     """Write the model's weights as safetensors, atomically."""
     path = Path(run_dir) / WEIGHTS_NAME
     with atomic_path(path) as tmp:
-        save_file({k: v.detach().cpu().contiguous() for k, v in state_dict.items()}, str(tmp))
+        save_file({k: v.detach().cpu().contiguous() for k, v in state_dict.items()}, str(tmp),
+                  metadata={"format": WEIGHTS_FORMAT, "version": WEIGHTS_VERSION})
     return path
 
 
 def load_weights(run_dir: Path) -> dict[str, torch.Tensor]:
-    """Read `model.safetensors` of a run."""
+    """Read `model.safetensors` of a run; RunError if missing, damaged or of another version."""
     path = Path(run_dir) / WEIGHTS_NAME
     if not path.exists():
         raise RunError(f"{run_dir}: holds no trained weights ({WEIGHTS_NAME}); is it finished?")
     try:
-        return load_file(str(path))
+        with safe_open(str(path), framework="pt", device="cpu") as f:
+            meta = f.metadata() or {}
+            weights = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (not a dict)
     except Exception as err:
         raise RunError(f"{path}: unreadable weights ({type(err).__name__})") from None
+    if "format" in meta and meta.get("format") != WEIGHTS_FORMAT:
+        raise RunError(f"{path}: weights of format {meta.get('format')!r}, not {WEIGHTS_FORMAT!r}")
+    if "format" in meta and meta.get("version") != WEIGHTS_VERSION:
+        raise RunError(
+            f"{path}: weights format version {meta.get('version')!r}, "
+            f"this daor reads version {WEIGHTS_VERSION!r}"
+        )
+    return weights

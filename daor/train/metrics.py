@@ -49,7 +49,7 @@ class MetricsLog:
     def __init__(self, run_dir: Path, resume_from: int = 0, tensorboard: bool = True) -> None:
         self.path = Path(run_dir) / "metrics.csv"
         rows = read_metrics(self.path) if resume_from > 0 and self.path.exists() else []
-        rows = [r for r in rows if int(r["iteration"]) <= resume_from]
+        rows = _rows_up_to(rows, resume_from)
         buf = io.StringIO()
         writer = csv.DictWriter(buf, COLUMNS, lineterminator="\n")
         writer.writeheader()
@@ -74,6 +74,26 @@ class MetricsLog:
         self._file.close()
         if self._tb is not None:
             self._tb.close()
+
+
+def _rows_up_to(rows: list[dict[str, str]], last: int) -> list[dict[str, str]]:
+    """The complete rows of iterations 1..`last`, one per iteration, in order.
+
+    A run killed while writing a row leaves a partial last line (perhaps "1" of "12", which
+    would read as iteration 1): rows with a missing or non-numeric field are dropped.
+    """
+    kept: dict[int, dict[str, str]] = {}
+    for row in rows:
+        if any(row.get(c) in (None, "") for c in COLUMNS) or None in row:
+            continue
+        try:
+            iteration = int(row["iteration"])
+            [float(row[k]) for k in METRICS]
+        except ValueError:
+            continue
+        if 1 <= iteration <= last:
+            kept.setdefault(iteration, {c: row[c] for c in COLUMNS})
+    return [kept[i] for i in sorted(kept)]
 
 
 def read_metrics(path: Path) -> list[dict[str, str]]:
