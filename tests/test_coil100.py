@@ -13,11 +13,11 @@ from daor.cli import main
 from daor.data.coil100 import (
     import_coil100,
     is_train_view,
-    nearest_neighbour_labels,
     scan_coil100,
     single_view_nn_accuracy,
 )
 from daor.data.images import load_image, load_images
+from daor.data.nearest_neighbour import nearest_neighbour_labels
 from daor.data.store import TrackStore, write_store
 from daor.errors import InputError
 

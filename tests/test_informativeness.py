@@ -12,10 +12,10 @@ import torch
 
 from daor.cli import main
 from daor.data.informativeness import (
-    nearest_labels,
     relative_angles,
     view_informativeness,
 )
+from daor.data.nearest_neighbour import nearest_neighbour_labels
 from daor.data.store import TrackArrays, write_store
 from daor.errors import InputError
 
@@ -92,7 +92,7 @@ def test_nearest_labels_matches_brute_force() -> None:
     train, test = torch.randn(50, 7, generator=gen), torch.randn(30, 7, generator=gen)
     labels = np.arange(50) % 5
     brute = labels[torch.cdist(test, train).argmin(dim=1).numpy()]
-    assert np.array_equal(nearest_labels(train, labels, test), brute)
+    assert np.array_equal(nearest_neighbour_labels(train, labels, test), brute)
 
 
 def test_relative_angles_from_each_tracks_first_frame() -> None:

@@ -22,6 +22,7 @@ import numpy as np
 from PIL import Image
 
 from daor.data.images import load_images
+from daor.data.nearest_neighbour import nearest_neighbour_labels
 from daor.data.store import ARMS, TrackArrays
 from daor.errors import InputError
 
@@ -197,21 +198,6 @@ def downsample(images: np.ndarray, size: int) -> np.ndarray:
     out = np.empty((n, size, size, 3), dtype=np.float32)
     for i, img in enumerate(images):
         out[i] = np.asarray(Image.fromarray(img).resize((size, size), Image.Resampling.BILINEAR))
-    return out
-
-
-def nearest_neighbour_labels(
-    train: np.ndarray, train_labels: np.ndarray, test: np.ndarray, batch: int = 1024
-) -> np.ndarray:
-    """Label of each `test` row's nearest `train` row (squared Euclidean distance, vectorised)."""
-    train = train.reshape(len(train), -1).astype(np.float64)
-    test = test.reshape(len(test), -1).astype(np.float64)
-    train_sq = (train**2).sum(axis=1)
-    out = np.empty(len(test), dtype=np.asarray(train_labels).dtype)
-    for start in range(0, len(test), batch):
-        block = test[start : start + batch]
-        dist = train_sq[None, :] - 2.0 * block @ train.T  # |x|^2 is the same along a row
-        out[start : start + batch] = np.asarray(train_labels)[dist.argmin(axis=1)]
     return out
 
 

@@ -16,11 +16,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from daor.data.nearest_neighbour import nearest_neighbour_labels
 from daor.data.store import ARMS, TrackStore, open_store
 from daor.errors import InputError
 
 THUMBNAIL = 16  # thumbnails are THUMBNAIL x THUMBNAIL x 3
-_CHUNK = 1024  # test frames per distance matrix
 
 
 def _features(store: TrackStore, frames: np.ndarray) -> torch.Tensor:
@@ -34,18 +34,6 @@ def _features(store: TrackStore, frames: np.ndarray) -> torch.Tensor:
     small = (small / small.sum(dim=1, keepdim=True).clamp_min(1e-3)).flatten(1)  # chromaticity
     small = small - small.mean(dim=1, keepdim=True)
     return small / small.norm(dim=1, keepdim=True).clamp_min(1e-6)
-
-
-def nearest_labels(train: torch.Tensor, train_labels: np.ndarray,
-                   test: torch.Tensor) -> np.ndarray:
-    """The label of each test row's nearest train row (squared distances by matrix product)."""
-    train_sq = (train * train).sum(dim=1)
-    labels = torch.from_numpy(np.asarray(train_labels, dtype=np.int64))
-    out = []
-    for chunk in torch.split(test, _CHUNK):
-        dist = train_sq[None, :] - 2.0 * chunk @ train.T  # |test|^2 is constant per row
-        out.append(labels[dist.argmin(dim=1)])
-    return torch.cat(out).numpy() if out else np.zeros(0, dtype=np.int64)
 
 
 def relative_angles(frame_track: np.ndarray, frame_angle: np.ndarray) -> np.ndarray:
@@ -92,7 +80,9 @@ def _measure(store: TrackStore, arm: str | None, bins: int) -> dict[str, Any]:
         raise InputError(f"{store.path}: needs train and test frames"
                          + ("" if arm is None else f" of the {arm} arm"))
     labels = a.track_label[a.frame_track]
-    predicted = nearest_labels(_features(store, train), labels[train], _features(store, test))
+    predicted = nearest_neighbour_labels(
+        _features(store, train).numpy(), labels[train], _features(store, test).numpy()
+    )
     correct = predicted == labels[test]
     width = math.pi / bins
     rel = relative_angles(a.frame_track, a.frame_angle)[test]
