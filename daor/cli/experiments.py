@@ -63,6 +63,8 @@ def parse_overrides(args: argparse.Namespace) -> dict[str, Any]:
             out[key] = (
                 tuple(int(v) for v in value.split(",") if v)
                 if key == "lr_milestones"
+                else tuple(float(v) for v in value.split(",") if v)
+                if key == "actions"
                 else value.lower() in ("1", "true", "yes")
                 if kind == "bool"
                 else {"int": int, "float": float}.get(kind, str)(value)

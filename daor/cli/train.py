@@ -25,8 +25,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         help_text = f.metadata.get("help", "")
         if f.type in ("bool", bool):
             p.add_argument(flag, action="store_true", default=None, help=help_text)
-        elif f.name == "lr_milestones":
-            p.add_argument(flag, type=int, nargs="*", default=None, help=help_text)
+        elif f.name in ("lr_milestones", "actions"):
+            kind = int if f.name == "lr_milestones" else float
+            p.add_argument(flag, type=kind, nargs="*", default=None, help=help_text)
         else:
             kind = {"int": int, "float": float, "str": str}[str(f.type)]
             choices = {
@@ -54,7 +55,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     for f in dataclasses.fields(TrainConfig):
         value = getattr(args, f.name)
         if value is not None and f.name != "preset":
-            overrides[f.name] = tuple(value) if f.name == "lr_milestones" else value
+            overrides[f.name] = tuple(value) if isinstance(value, list) else value
     return preset(args.preset or "quick", **overrides)
 
 

@@ -208,11 +208,15 @@ def evaluate(
         raise ValueError("steps must be non-negative")
     device = next(run.net.parameters()).device
     store_path = run.config.data
-    env = RotationEnv(store_path, split, run.config.arm, no_revisit=no_revisit, device=device)
+    env = RotationEnv(
+        store_path, split, run.config.arm, run.config.actions, no_revisit, device=device
+    )
     log_b, feat = per_frame_outputs(run.net, env)
     train_env = train_b = None
     if "infogain" in policies:
-        train_env = RotationEnv(store_path, "train", run.config.arm, device=device)
+        train_env = RotationEnv(
+            store_path, "train", run.config.arm, run.config.actions, device=device
+        )
         train_b, _ = per_frame_outputs(run.net, train_env)
     starts = start_frames(env, episodes, seed)
     results = []

@@ -41,7 +41,7 @@ class TrainedRun:
             raise RunError(f"{config_path}: unreadable ({err})") from None
         weights = load_weights(run_dir)
         store = store if store is not None else open_store(config.data)
-        env = RotationEnv(store, "train", config.arm, device=device)
+        env = RotationEnv(store, "train", config.arm, config.actions, device=device)
         net = build_network(config, env)
         try:
             net.load_state_dict(weights)

@@ -37,7 +37,7 @@ class SequentialPolicy:
     name = "sequential"
 
     def __init__(self, offsets: tuple[float, ...]) -> None:
-        self.offsets = torch.tensor(offsets)
+        self.offsets = torch.tensor(offsets, dtype=torch.float32)
 
     def act(self, s: Situation) -> torch.Tensor:
         offsets = self.offsets.to(s.q.device)

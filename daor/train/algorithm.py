@@ -235,7 +235,9 @@ def train(
         raise RunError(f"{run_dir}: already holds a run; pass --resume or another --out")
 
     store = open_store(config.data, in_memory=True)
-    env = RotationEnv(store, "train", config.arm, no_revisit=config.no_revisit, device=device)
+    env = RotationEnv(
+        store, "train", config.arm, config.actions, no_revisit=config.no_revisit, device=device
+    )
     rng = RandomState.from_seed(config.seed, device)
     net = build_network(config, env).to(device)
     optimizer = build_optimizer(config, net)

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from daor.env.actions import PAPER_ACTIONS
 from daor.errors import InputError
 
 PRESETS = ("quick", "paper")
@@ -47,6 +49,9 @@ class TrainConfig:
     epsilon_start: float = field(default=0.9, metadata={"help": "ε at the first iteration"})
     epsilon_end: float = field(default=0.1, metadata={"help": "ε at the last stage"})
     epsilon_stages: int = field(default=9, metadata={"help": "steps of the ε schedule"})
+    actions: tuple[float, ...] = field(
+        default=PAPER_ACTIONS, metadata={"help": "rotations in radians (default: the paper's 10)"}
+    )
     grad_clip: float = field(default=10.0, metadata={"help": "max gradient norm (0: none)"})
     dropout: float = field(default=0.5, metadata={"help": "dropout of ReLU1 and ReLU2"})
     checkpoint_every: int = field(default=20, metadata={"help": "iterations between checkpoints"})
@@ -77,6 +82,10 @@ class TrainConfig:
             ),
             (self.epsilon_stages >= 1, "epsilon_stages must be at least 1"),
             (0.0 <= self.dropout < 1.0, f"dropout must be in [0, 1), got {self.dropout}"),
+            (
+                len(self.actions) >= 1 and all(math.isfinite(a) for a in self.actions),
+                "actions must be at least one finite offset",
+            ),
             (self.checkpoint_every >= 1, "checkpoint_every must be at least 1"),
         ]
         for ok, message in checks:
@@ -93,6 +102,8 @@ class TrainConfig:
         if unknown:
             raise InputError(f"unknown training option {unknown[0]!r}")
         values = dict(values)
+        if "actions" in values:
+            values["actions"] = tuple(float(a) for a in values["actions"])
         if "lr_milestones" in values:
             values["lr_milestones"] = tuple(int(m) for m in values["lr_milestones"])
         return cls(**values)

@@ -1,0 +1,73 @@
+"""Accuracy against the number of actions, on a hand-made case with known answers."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from daor.cli import main
+from daor.data.store import TrackArrays, write_store
+from daor.evaluation.accuracy import POLICIES, evaluate
+from daor.evaluation.trained_run import TrainedRun
+from daor.train import preset, train
+
+# Two test tracks (labels a=0, b=1) whose per-frame beliefs are given; one action (+1 rad),
+# so every policy moves the same way: one frame on, staying put at the track's end.
+TEST_BELIEFS = {0: [[0.4, 0.6], [0.9, 0.1], [0.45, 0.55]], 1: [[0.2, 0.8], [0.7, 0.3]]}
+# Naive Bayes by hand, one episode per test frame (f0, f1, f2, g0, g1), after 0, 1, 2 actions:
+#   f0: [.4,.6] wrong; ×[.9,.1] right; ×[.45,.55] right     f1: right, right, right
+#   f2: wrong, and stays at the track's end                 g1: wrong, wrong, wrong
+#   g0: [.2,.8] right; ×[.7,.3] right; ×[.7,.3] again wrong
+EXPECTED = [2 / 5, 3 / 5, 2 / 5]
+
+
+def belief_store(path: Path) -> Path:
+    beliefs, track, angle, labels, splits = [], [], [], [], []
+    tracks = [(0, "test", TEST_BELIEFS[0]), (1, "test", TEST_BELIEFS[1]),
+              (0, "train", [[0.6, 0.4], [0.7, 0.3]]), (1, "train", [[0.3, 0.7], [0.1, 0.9]])]
+    for t, (label, split, rows) in enumerate(tracks):
+        labels.append(label)
+        splits.append(split)
+        for i, row in enumerate(rows):
+            beliefs.append(row)
+            track.append(t)
+            angle.append(float(i))
+    arrays = TrackArrays(
+        class_names=["a", "b"], frame_track=np.array(track, dtype=np.int32),
+        frame_angle=np.array(angle, dtype=np.float32),
+        track_label=np.array(labels, dtype=np.int32), track_arm=np.array(["left"] * 4),
+        track_session=np.array(["day1"] * 4), track_split=np.array(splits),
+        beliefs=np.array(beliefs, dtype=np.float32))
+    return write_store(path, arrays)
+
+
+def test_known_accuracy_for_every_policy(tmp_path: Path) -> None:
+    store = belief_store(tmp_path / "beliefs.h5")
+    run_dir = train(preset("quick", data=str(store), out=str(tmp_path / "run"), encoding="nb",
+                           iterations=1, batch_size=2, moves=2, actions=(1.0,)),
+                    tensorboard=False)
+    run = TrainedRun.load(run_dir)
+    results, _ = evaluate(run, list(POLICIES), no_revisit=False, steps=2)
+    for r in results:
+        assert r.episodes == 5
+        np.testing.assert_allclose(r.accuracy, EXPECTED, rtol=0, atol=1e-7, err_msg=r.policy)
+        assert r.record.frames[:, 0].tolist() == [0, 1, 2, 3, 4]
+    no_revisit, _ = evaluate(run, ["daor"], no_revisit=True, steps=2)
+    np.testing.assert_allclose(no_revisit[0].accuracy, EXPECTED, rtol=0, atol=1e-7)
+
+
+def test_cli_evaluate_json_and_files(toy_path: Path, tmp_path: Path, capsys) -> None:
+    run = train(preset("quick", data=str(toy_path), out=str(tmp_path / "r"), iterations=1,
+                       batch_size=2), tensorboard=False)
+    assert main(["evaluate", str(run), "--policy", "random", "--steps", "3", "--json",
+                 "--episodes", "40"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["policy"] == "random" and out["steps"] == 3 and out["episodes"] == 40
+    assert out["no_revisit"] is False and len(out["accuracy"]) == 4
+    assert all(0.0 <= a <= 1.0 for a in out["accuracy"])
+    saved = json.loads((run / "eval" / "random-test.json").read_text())
+    assert saved["accuracy"] == out["accuracy"]
+    assert (run / "eval" / "random-test.csv").read_text().startswith("actions,accuracy\n0,")
+    assert set(POLICIES) == {"daor", "random", "sequential", "infogain", "oracle"}

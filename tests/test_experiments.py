@@ -1,0 +1,71 @@
+"""The experiment grid: the Table 3 writer, and reproduce end to end with both executors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from daor.experiments.reproduce import reproduce
+from daor.experiments.table import (
+    PAPER_TABLE3,
+    long_rows,
+    markdown_table,
+    read_results_csv,
+    results_csv,
+)
+
+
+def summary(variant: str, seed: int, daor: list[float], random: list[float], oracle=None):
+    s = {"name": f"{variant}-left-s{seed}", "variant": variant, "arm": "left", "seed": seed,
+         "daor": daor, "random": random}
+    if oracle is not None:
+        s["oracle"] = oracle
+    return s
+
+
+def test_table_means_stds_bold_and_paper_rows() -> None:
+    summaries = [
+        summary("DN", 0, [0.40, 0.50], [0.40, 0.44], oracle=[0.40, 0.90]),
+        summary("DN", 1, [0.42, 0.54], [0.42, 0.46], oracle=[0.42, 0.92]),
+        summary("NB", 0, [0.30, 0.35], [0.30, 0.33]),
+    ]
+    rows = long_rows(summaries)
+    assert len(rows) == 2 * 2 * 3 + 2 * 2  # DN: 3 policies × 2 seeds × 2 steps; NB: 2 × 2
+    md = markdown_table(rows)
+    ours = md.split("Paper, GERMS")[0]
+    lines = {line.split(" | ")[0].strip("| "): line for line in ours.splitlines() if "|" in line}
+    assert "**41.0 ± 1.0**" in lines["DN-DAOR"] and "**52.0 ± 2.0**" in lines["DN-DAOR"]
+    assert "45.0 ± 1.0" in lines["DN-Rnd"] and "**" not in lines["DN-Rnd"].split("|")[3]
+    assert "**" not in lines["DN-Oracle"]  # the oracle sees the label: never bold
+    assert "30.0 ± 0.0" in lines["NB-Rnd"]
+    assert ours.index("| NB-Rnd |") < ours.index("| DN-DAOR |") < ours.index("| DN-Oracle |")
+    for name, values in PAPER_TABLE3["left"].items():
+        assert f"| {name} | " + " | ".join(f"{v:.1f}" for v in values) + " |" in md
+    assert read_results_csv(results_csv(rows)) == [
+        {**r, "accuracy": pytest.approx(r["accuracy"])} for r in rows
+    ]
+
+
+@pytest.mark.slow
+def test_reproduce_local_then_ray_give_the_same_table(toy_path: Path, tmp_path: Path,
+                                                      capsys) -> None:
+    options = dict(seeds=1, arms=["left"], overrides={"iterations": 1, "batch_size": 2},
+                   variants=("NB", "DN"))
+    local, md_local = reproduce(str(toy_path), str(tmp_path / "local"), **options)
+    assert {s["name"] for s in local} == {"NB-left-s0", "DN-left-s0"}
+    for name in ("table.md", "results.csv", "experiment.json"):
+        assert (tmp_path / "local" / name).exists()
+    assert (tmp_path / "local/runs/DN-left-s0/eval/daor-norevisit-train.json").exists()
+    # A rerun finds the finished runs and does not train again.
+    before = (tmp_path / "local/runs/NB-left-s0/model.safetensors").stat().st_mtime_ns
+    capsys.readouterr()
+    _, md_again = reproduce(str(toy_path), str(tmp_path / "local"), **options)
+    assert "2 of 2 runs already finished" in capsys.readouterr().err
+    assert (tmp_path / "local/runs/NB-left-s0/model.safetensors").stat().st_mtime_ns == before
+    assert md_again == md_local
+    pytest.importorskip("ray")
+    _, md_ray = reproduce(str(toy_path), str(tmp_path / "ray"), executor="ray", **options)
+    assert md_ray == md_local
+    ray_csv = (tmp_path / "ray/results.csv").read_text()
+    assert ray_csv == (tmp_path / "local/results.csv").read_text()
