@@ -42,3 +42,13 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> None:
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
     """Write `text` (UTF-8) to `path` atomically."""
     write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def remove_stale_temporaries(folder: str | os.PathLike[str]) -> None:
+    """Delete the hidden temporaries that writers killed mid-write (kill -9) left in `folder`.
+
+    Only for folders with one writer at a time, such as a run directory: a temporary of a
+    live writer there would be deleted too.
+    """
+    for stale in Path(folder).glob(".*.tmp"):
+        stale.unlink(missing_ok=True)

@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 
+from daor.atomic import remove_stale_temporaries
 from daor.evaluation.accuracy import evaluate
 from daor.evaluation.results import eval_name, write_evaluation
 from daor.evaluation.trained_run import TrainedRun
@@ -90,6 +91,8 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
         if not (spec.run_dir / SUMMARY_NAME).exists():
             train(config, resume=True, progress=progress)
         run = TrainedRun.load(spec.run_dir)
+        if (spec.run_dir / "eval").is_dir():
+            remove_stale_temporaries(spec.run_dir / "eval")
         results, env = evaluate(
             run, list(spec.policies), no_revisit, spec.steps, "test", seed=spec.seed
         )

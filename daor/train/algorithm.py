@@ -27,7 +27,7 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from daor.atomic import write_text_atomic
+from daor.atomic import remove_stale_temporaries, write_text_atomic
 from daor.data.store import open_store
 from daor.env.rotation import RotationEnv
 from daor.errors import InputError, RunError
@@ -249,6 +249,7 @@ def train(
         rng.load_state_dict(ckpt["rng"])
         start = int(ckpt["iteration"])
     run_dir.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(run_dir)
     write_text_atomic(run_dir / CONFIG_NAME, config.to_json())
     log = MetricsLog(run_dir, resume_from=start, tensorboard=tensorboard)
     began = time.perf_counter()
