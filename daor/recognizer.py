@@ -23,9 +23,8 @@ import torch
 
 from daor.errors import InputError, RunError
 from daor.model.network import DAORNetwork
-from daor.train.algorithm import CONFIG_NAME, SUMMARY_NAME
+from daor.train.algorithm import SUMMARY_NAME, read_config
 from daor.train.checkpoint import load_weights
-from daor.train.config import TrainConfig
 
 
 @dataclass
@@ -59,10 +58,9 @@ class ActiveRecognizer:
     @classmethod
     def load(cls, run_dir: str | Path, device: str = "cpu") -> ActiveRecognizer:
         run_dir = Path(run_dir)
-        for name in (CONFIG_NAME, SUMMARY_NAME):
-            if not (run_dir / name).exists():
-                raise RunError(f"{run_dir}: no {name}; is it a finished training run?")
-        config = TrainConfig.from_dict(json.loads((run_dir / CONFIG_NAME).read_text()))
+        config = read_config(run_dir)
+        if not (run_dir / SUMMARY_NAME).exists():
+            raise RunError(f"{run_dir}: no {SUMMARY_NAME}; is it a finished training run?")
         summary = json.loads((run_dir / SUMMARY_NAME).read_text())
         shape = summary["image_shape"]
         image_size = int(shape[0]) if len(shape) == 3 else None

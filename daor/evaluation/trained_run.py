@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,7 +11,7 @@ from daor.data.store import TrackStore, open_store
 from daor.env.rotation import RotationEnv
 from daor.errors import RunError
 from daor.model.network import DAORNetwork
-from daor.train.algorithm import CONFIG_NAME, build_network
+from daor.train.algorithm import build_network, read_config
 from daor.train.checkpoint import load_weights
 from daor.train.config import TrainConfig
 
@@ -30,15 +29,7 @@ class TrainedRun:
         cls, run_dir: str | Path, store: TrackStore | None = None, device: str = "cpu"
     ) -> TrainedRun:
         run_dir = Path(run_dir)
-        if not run_dir.is_dir():
-            raise RunError(f"{run_dir}: no such run directory")
-        config_path = run_dir / CONFIG_NAME
-        if not config_path.exists():
-            raise RunError(f"{run_dir}: not a run directory (no {CONFIG_NAME})")
-        try:
-            config = TrainConfig.from_dict(json.loads(config_path.read_text()))
-        except ValueError as err:
-            raise RunError(f"{config_path}: unreadable ({err})") from None
+        config = read_config(run_dir)
         weights = load_weights(run_dir)
         store = store if store is not None else open_store(config.data)
         env = RotationEnv(store, "train", config.arm, config.actions, device=device)

@@ -197,14 +197,22 @@ def _last_metrics(run_dir: Path) -> dict[str, float]:
     return {k: float(v) for k, v in last.items() if k != "iteration"}
 
 
-def _check_resumable(run_dir: Path, config: TrainConfig) -> TrainConfig:
-    saved_path = run_dir / CONFIG_NAME
-    if not saved_path.exists():
-        raise RunError(f"{run_dir}: no {CONFIG_NAME} to resume from")
+def read_config(run_dir: str | Path) -> TrainConfig:
+    """The configuration a run directory was trained with; RunError if it is not a run."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise RunError(f"{run_dir}: no such run directory")
+    path = run_dir / CONFIG_NAME
+    if not path.exists():
+        raise RunError(f"{run_dir}: not a run directory (no {CONFIG_NAME})")
     try:
-        saved = TrainConfig.from_dict(json.loads(saved_path.read_text()))
-    except ValueError as err:
-        raise RunError(f"{saved_path}: unreadable ({err})") from None
+        return TrainConfig.from_dict(json.loads(path.read_text()))
+    except (ValueError, TypeError, InputError) as err:  # bad JSON, a non-object, unknown keys
+        raise RunError(f"{path}: unreadable ({err})") from None
+
+
+def _check_resumable(run_dir: Path, config: TrainConfig) -> TrainConfig:
+    saved = read_config(run_dir)
     if saved != config:
         diff = [k for k in vars(config) if getattr(config, k) != getattr(saved, k)]
         raise RunError(f"{run_dir}: --resume with other options than the run's ({diff[0]})")
