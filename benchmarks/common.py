@@ -92,7 +92,7 @@ def train_setup(
     """The paper preset (SGD, batch `batch`, 5 moves) on `store`'s left training tracks."""
     config = preset("paper", batch_size=batch, encoding=encoding, device=device, seed=seed)
     env = RotationEnv(TrackStore(store, in_memory=True), "train", "left", device=device)
-    rng = RandomState.from_seed(seed, env.device)
+    rng = RandomState.from_seed(seed)
     net = build_network(config, env).to(device)
     return TrainSetup(config, env, net, build_optimizer(config, net), rng)
 

@@ -17,16 +17,19 @@ def eval_name(policy: str, no_revisit: bool, split: str) -> str:
     return f"{policy}{'-norevisit' if no_revisit else ''}-{split}"
 
 
+def eval_path(run_dir: str | Path, policy: str, no_revisit: bool, split: str) -> Path:
+    """RUN/eval/NAME.json: where an evaluation of a run is written."""
+    return Path(run_dir) / "eval" / f"{eval_name(policy, no_revisit, split)}.json"
+
+
 def write_evaluation(run_dir: Path, result: dict[str, Any]) -> Path:
     """Write RUN/eval/NAME.json (everything) and NAME.csv (accuracy per step), atomically."""
-    stem = eval_name(result["policy"], result["no_revisit"], result["split"])
-    folder = Path(run_dir) / "eval"
+    path = eval_path(run_dir, result["policy"], result["no_revisit"], result["split"])
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["actions", "accuracy"])
     w.writerows([t, f"{a:.6f}"] for t, a in enumerate(result["accuracy"]))
-    write_text_atomic(folder / f"{stem}.csv", buf.getvalue())
-    path = folder / f"{stem}.json"
+    write_text_atomic(path.with_suffix(".csv"), buf.getvalue())
     write_text_atomic(path, json.dumps(result, indent=1))
     return path
 
@@ -34,7 +37,8 @@ def write_evaluation(run_dir: Path, result: dict[str, Any]) -> Path:
 def read_evaluation(
     run_dir: Path, policy: str, no_revisit: bool, split: str = "test"
 ) -> dict[str, Any]:
-    path = Path(run_dir) / "eval" / f"{eval_name(policy, no_revisit, split)}.json"
+    """The evaluation written by `write_evaluation`; RunError if there is none."""
+    path = eval_path(run_dir, policy, no_revisit, split)
     if not path.exists():
         raise RunError(f"{run_dir}: no evaluation {path.name}")
     return json.loads(path.read_text())

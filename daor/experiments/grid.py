@@ -8,7 +8,6 @@ revisit rule: the paper's DN-RND is also forced to visit novel poses.
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -17,7 +16,7 @@ import torch
 
 from daor.atomic import remove_stale_temporaries
 from daor.evaluation.accuracy import evaluate
-from daor.evaluation.results import eval_name, write_evaluation
+from daor.evaluation.results import eval_path, read_evaluation, write_evaluation
 from daor.evaluation.trained_run import TrainedRun
 from daor.train.algorithm import SUMMARY_NAME, train
 from daor.train.config import preset
@@ -63,9 +62,9 @@ class RunSpec:
 def expected_outputs(spec: RunSpec) -> list[Path]:
     """The files a finished run has; a rerun skips runs that have them all."""
     _, no_revisit = VARIANTS[spec.variant]
-    evals = [eval_name(p, no_revisit, "test") for p in spec.policies]
-    evals += [eval_name("daor", no_revisit, s) for s in VISUALISED_SPLITS]
-    return [spec.run_dir / SUMMARY_NAME] + [spec.run_dir / "eval" / f"{e}.json" for e in evals]
+    evals = [eval_path(spec.run_dir, p, no_revisit, "test") for p in spec.policies]
+    evals += [eval_path(spec.run_dir, "daor", no_revisit, s) for s in VISUALISED_SPLITS]
+    return [spec.run_dir / SUMMARY_NAME, *evals]
 
 
 def is_finished(spec: RunSpec) -> bool:
@@ -103,8 +102,7 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
             write_evaluation(spec.run_dir, r.to_json(env, env.num_actions))
     summary = {"name": spec.name, "variant": spec.variant, "arm": spec.arm, "seed": spec.seed}
     for policy in spec.policies:
-        path = spec.run_dir / "eval" / f"{eval_name(policy, no_revisit, 'test')}.json"
-        summary[policy] = json.loads(path.read_text())["accuracy"]
+        summary[policy] = read_evaluation(spec.run_dir, policy, no_revisit)["accuracy"]
     return summary
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import re
 from dataclasses import dataclass, field
@@ -12,8 +11,9 @@ from typing import Any
 import numpy as np
 
 from daor.errors import InputError
-from daor.evaluation.results import eval_name
+from daor.evaluation.results import eval_path
 from daor.experiments.table import read_results_csv
+from daor.train.metrics import read_metrics as read_metric_rows
 
 MANIFEST = "experiment.json"
 RESULTS = "results.csv"
@@ -36,7 +36,7 @@ class Run:
 
     def evaluation(self, policy: str, split: str = "test") -> dict[str, Any] | None:
         """The run's eval JSON for `policy` on `split`, or None if it was not written."""
-        path = self.path / "eval" / f"{eval_name(policy, self.no_revisit, split)}.json"
+        path = eval_path(self.path, policy, self.no_revisit, split)
         if not path.exists():
             return None
         try:
@@ -158,8 +158,7 @@ def read_metrics(path: Path) -> dict[str, np.ndarray]:
     """A metrics CSV as column → float array (NaN where empty); {} if missing."""
     if not path.exists():
         return {}
-    with path.open(newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = read_metric_rows(path)
     if not rows:
         return {}
     return {k: np.array([_float(r.get(k)) for r in rows]) for k in rows[0]}

@@ -10,8 +10,6 @@ from typing import Any
 DPI = 160
 #: One colour per state encoding (variant), used in every figure.
 VARIANT_COLOURS = {"NB": "#1f77b4", "DR": "#d95f02", "DN": "#1b9e77"}
-VARIANT_NAMES = {"NB": "Naive Bayes (NB)", "DR": "Dirichlet, repeats allowed (DR)",
-                 "DN": "Dirichlet, no revisits (DN)"}
 #: One colour and line style per policy, for panels that compare policies of one variant.
 POLICY_STYLES: dict[str, dict[str, Any]] = {
     "daor": {"color": "#222222", "linestyle": "-", "marker": "o"},

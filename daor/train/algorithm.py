@@ -97,7 +97,7 @@ class RandomState:
     policy: torch.Generator
 
     @classmethod
-    def from_seed(cls, seed: int, device: torch.device) -> RandomState:
+    def from_seed(cls, seed: int) -> RandomState:
         torch.manual_seed(seed)  # dropout draws from the global generators
         return cls(
             torch.Generator().manual_seed(seed * 2 + 1), torch.Generator().manual_seed(seed * 2 + 2)
@@ -246,7 +246,7 @@ def train(
     env = RotationEnv(
         store, "train", config.arm, config.actions, no_revisit=config.no_revisit, device=device
     )
-    rng = RandomState.from_seed(config.seed, device)
+    rng = RandomState.from_seed(config.seed)
     net = build_network(config, env).to(device)
     optimizer = build_optimizer(config, net)
     start = 0
