@@ -4,13 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from daor.experiments.reproduce import reproduce
+from daor.experiments.statistics import mean_ci
 from daor.experiments.table import (
     PAPER_TABLE3,
     long_rows,
     markdown_table,
+    paired_differences,
     read_results_csv,
     results_csv,
 )
@@ -24,7 +27,7 @@ def summary(variant: str, seed: int, daor: list[float], random: list[float], ora
     return s
 
 
-def test_table_means_stds_bold_and_paper_rows() -> None:
+def test_table_means_cis_bold_and_paper_rows() -> None:
     summaries = [
         summary("DN", 0, [0.40, 0.50], [0.40, 0.44], oracle=[0.40, 0.90]),
         summary("DN", 1, [0.42, 0.54], [0.42, 0.46], oracle=[0.42, 0.92]),
@@ -33,18 +36,37 @@ def test_table_means_stds_bold_and_paper_rows() -> None:
     rows = long_rows(summaries)
     assert len(rows) == 2 * 2 * 3 + 2 * 2  # DN: 3 policies × 2 seeds × 2 steps; NB: 2 × 2
     md = markdown_table(rows)
-    ours = md.split("Paper, GERMS")[0]
+    ours = md.split("Paired difference")[0]
     lines = {line.split(" | ")[0].strip("| "): line for line in ours.splitlines() if "|" in line}
-    assert "**41.0 ± 1.0**" in lines["DN-DAOR"] and "**52.0 ± 2.0**" in lines["DN-DAOR"]
-    assert "45.0 ± 1.0" in lines["DN-Rnd"] and "**" not in lines["DN-Rnd"].split("|")[3]
+    # two seeds: half-width t(0.975, 1) · s / √2 = 12.706 · s / √2
+    assert "**41.0 ± 12.7**" in lines["DN-DAOR"] and "**52.0 ± 25.4**" in lines["DN-DAOR"]
+    assert "45.0 ± 12.7" in lines["DN-Rnd"] and "**" not in lines["DN-Rnd"].split("|")[3]
     assert "**" not in lines["DN-Oracle"]  # the oracle sees the label: never bold
-    assert "30.0 ± 0.0" in lines["NB-Rnd"]
+    assert "| 30.0 | 33.0 |" in lines["NB-Rnd"]  # one seed: no interval
     assert ours.index("| NB-Rnd |") < ours.index("| DN-DAOR |") < ours.index("| DN-Oracle |")
     for name, values in PAPER_TABLE3["left"].items():
         assert f"| {name} | " + " | ".join(f"{v:.1f}" for v in values) + " |" in md
     assert read_results_csv(results_csv(rows)) == [
         {**r, "accuracy": pytest.approx(r["accuracy"])} for r in rows
     ]
+
+
+def test_paired_differences_to_random_with_cis() -> None:
+    summaries = [
+        summary("DN", s, [0.40, 0.40 + d], [0.40, 0.40], oracle=[0.40, 0.30 + d])
+        for s, d in enumerate((0.06, 0.08, 0.07))
+    ]
+    diffs = paired_differences(long_rows(summaries))["left"]
+    assert set(diffs) == {"DN-DAOR", "DN-Oracle"}
+    assert diffs["DN-DAOR"]["mean"].tolist() == pytest.approx([0.0, 7.0])
+    # s = 1 point over 3 seeds: 4.303 · 1 / √3 = 2.484
+    assert diffs["DN-DAOR"]["ci"][1] == pytest.approx(4.303 / np.sqrt(3))
+    md = markdown_table(long_rows(summaries))
+    diff_rows = md.split("Paired difference")[1].split("Paper, GERMS")[0]
+    assert "| DN-DAOR | +0.0 ± 0.0 | **+7.0 ± 2.5** |" in diff_rows
+    assert "| DN-Oracle | +0.0 ± 0.0 | -3.0 ± 2.5 |" not in diff_rows  # -3 excludes 0: bold
+    assert "**-3.0 ± 2.5**" in diff_rows
+    assert mean_ci(np.array([[1.0, 2.0]]))[1].tolist() == [pytest.approx(np.nan, nan_ok=True)] * 2
 
 
 @pytest.mark.slow

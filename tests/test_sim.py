@@ -17,7 +17,7 @@ from daor.data.store import TrackStore, validate_arrays
 from daor.errors import InputError
 
 TINY = PRESETS["tiny"]
-FAST = replace(TINY, num_objects=3, frames=4, frames_std=0.0, image_size=32)
+FAST = replace(TINY, num_objects=3, num_families=1, frames=4, frames_std=0.0, image_size=32)
 
 
 @pytest.fixture(scope="module")
@@ -84,31 +84,50 @@ def test_shared_palette_and_families() -> None:
     assert len(objects) == 20 and len({o.name for o in objects}) == 20
     assert {o.colour for o in objects} == set(PALETTE)
     families = Counter(o.mesh for o in objects)
-    assert sorted(families.values())[-3:] == [4, 4, 4]
-    for mesh in (m for m, n in families.items() if n > 1):
+    assert sorted(families.values()) == [4] * 5  # 5 families of 4, no single objects
+    for mesh in families:
         members = [o for o in objects if o.mesh == mesh]
         assert len({o.colour for o in members}) == 1
         assert sum(o.mark is None for o in members) == 1
-    assert "duck-plain" in {o.name for o in objects}
+        marks = [o.mark for o in members if o.mark is not None]
+        assert len({m.spot for m in marks}) == 3 and len({m.colour for m in marks}) == 3
+        assert all(m.colour != members[0].colour for m in marks)
+    assert {"duck-plain", "duck-mark-green-front", "duck-mark-blue-left"} <= {
+        o.name for o in objects
+    }
     assert len(make_objects(PRESETS["paper"])) == 136
 
 
-def test_family_members_differ_only_where_the_mark_shows() -> None:
-    """Same scene, plain vs marked member: the mark shows little at the start, a lot later."""
+def test_each_mark_shows_over_its_own_part_of_the_sweep() -> None:
+    """Same scene, plain vs each marked member: the marks show at different angles."""
     objects = make_objects(TINY)
-    plain, marked = objects[0], objects[1]
-    assert plain.mesh == marked.mesh and plain.mark is None and marked.mark is not None
-    scene = replace(plan_tracks(TINY, 0)[0].scene, frames=24)
+    plain, marked = objects[0], objects[1:3]
+    assert all(o.mesh == plain.mesh and o.mark is not None for o in marked)
+    assert plain.mark is None
+    scene = replace(plan_tracks(TINY, 0)[0].scene, frames=24, tv_seed=None)
     renderer = Renderer(TINY.camera())
     try:
         a, _ = renderer.render_track(plain, scene)
-        b, _ = renderer.render_track(marked, scene)
+        shown = []
+        for obj in marked:
+            b, _ = renderer.render_track(obj, scene)
+            shown.append((a != b).any(axis=3).sum(axis=(1, 2)))  # pixels that differ per frame
     finally:
         renderer.close()
-    pixels = (a != b).any(axis=3).sum(axis=(1, 2))  # pixels that tell them apart, per frame
-    assert pixels.max() > 60  # a clear mark near the end of the sweep...
-    assert pixels[:6].mean() < 0.35 * pixels.max()  # ...barely visible in the first quarter
-    assert pixels.sum() < 0.05 * a[..., 0].size  # and only ever a small part of the image
+    front, left = shown  # tiny's families have the front and the left mark
+    for pixels in shown:
+        assert pixels.max() > 60  # a clear mark somewhere in the sweep...
+        assert (pixels < 0.2 * pixels.max()).sum() >= 5  # ...and hidden or nearly so elsewhere
+        assert pixels.sum() < 0.08 * a[..., 0].size  # only ever a small part of the image
+    assert np.argmax(left) < np.argmax(front)  # the left mark faces the camera first
+
+
+def test_the_screen_behind_changes_from_frame_to_frame() -> None:
+    scene = plan_tracks(TINY, 0)[0].scene
+    colours = scene.tv_colours()
+    assert colours.shape == (scene.frames, 24, 3) and 0 <= colours.min() <= colours.max() <= 1
+    assert np.abs(np.diff(colours, axis=0)).mean() > 0.01  # the "video" moves
+    assert np.array_equal(colours, replace(scene).tv_colours())  # and is fixed by its seed
 
 
 def test_decimate_keeps_meshes_small_and_unit() -> None:

@@ -91,6 +91,8 @@ def test_short_run_lowers_the_loss_and_beats_chance(toy_path: Path, tmp_path: Pa
             batch_size=16,
             encoding="nb",
             checkpoint_every=24,
+            validation_tracks=0,  # Algorithm 1 on all training tracks, as the paper
+            augment=False,
         ),
         tensorboard=False,
     )
@@ -166,3 +168,72 @@ def test_recognizer_api_for_a_robot(toy_store, toy_path: Path, tmp_path: Path) -
     again = rec.observe(images[0], angle=float(angles[0]))
     np.testing.assert_allclose(again.belief, first.belief, rtol=1e-5)
     assert second.label_name in toy_store.class_names
+
+
+def test_cached_head_step_equals_the_full_step(toy_path: Path) -> None:
+    """One move on cached trunk outputs gives Algorithm 1's targets and head and α gradients."""
+    from daor.env.rotation import RotationEnv
+    from daor.train.algorithm import train_iteration
+    from daor.train.cached_q import head_iteration
+    from daor.train.random_state import RandomState
+
+    env = RotationEnv(toy_path, "train", "left", no_revisit=True)
+    torch.manual_seed(0)
+    net = DAORNetwork(env.num_classes, env.num_actions, "dirichlet", 64, dropout=0.0)
+    with torch.no_grad():
+        net.fusion.log_alpha.add_(0.3 * torch.randn_like(net.fusion.log_alpha))
+        net.temperature.fill_(1.7)
+    log_b, _, feat = net.perceive_frames(env.observations)
+    config = preset("quick", moves=1, batch_size=16, augment=False, grad_clip=0.0)
+    params = net.action_parameters() + net.belief_parameters()
+    results = []
+    for cached in (False, True):
+        rng = RandomState.from_seed(5, seed_global=False)
+        sgd = torch.optim.SGD(net.parameters(), lr=0.0)  # gradients only: weights stay
+        if cached:
+            m = head_iteration(net, env, log_b, feat, sgd, 16, 1, config.gamma, 0.5, rng,
+                               train_alpha=True)
+            metrics = (m["head/rl"], m["head/reward"])
+        else:
+            m = train_iteration(net, env, sgd, config, 0.5, rng)
+            metrics = (m["losses/rl"], m["train/reward"])
+        results.append((metrics, [p.grad.clone() for p in params], env.visited.clone()))
+    (full, g_full, seen_full), (cached, g_cached, seen_cached) = results
+    assert torch.equal(seen_full, seen_cached)  # the same episodes and actions
+    assert cached == pytest.approx(full, rel=1e-5)  # the same C_RL (so targets) and rewards
+    for a, b in zip(g_full, g_cached, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    assert g_full[-1].abs().sum() > 0  # α did get a gradient
+
+
+def test_validation_tracks_are_whole_held_out_training_tracks(toy_path: Path) -> None:
+    from daor.data.store import open_store
+    from daor.data.validation import validation_tracks
+    from daor.env.rotation import RotationEnv
+
+    a = open_store(toy_path).arrays
+    held = validation_tracks(a, "left", 1, seed=0)
+    assert len(held) == a.num_classes  # one track per object
+    assert set(a.track_label[held].tolist()) == set(range(a.num_classes))
+    assert (a.track_split[held] == "train").all() and (a.track_arm[held] == "left").all()
+    assert not np.array_equal(held, validation_tracks(a, "left", 1, seed=1)) or a.num_classes < 2
+    train_env = RotationEnv(toy_path, "train", "left", exclude_tracks=held)
+    val_env = RotationEnv(toy_path, "train", "left", only_tracks=held)
+    train_tracks = set(train_env.frame_track.tolist())
+    assert train_tracks.isdisjoint(val_env.frame_track.tolist())  # no frame of a held-out track
+    assert set(val_env.frame_track.tolist()) == set(held.tolist())
+    assert train_env.num_frames + val_env.num_frames == RotationEnv(toy_path).num_frames
+    assert len(validation_tracks(a, "left", 0, seed=0)) == 0
+    assert len(validation_tracks(a, "left", 5, seed=0)) == a.num_classes  # keeps one to train
+
+
+def test_finished_run_reports_calibration_and_head_phase(toy_path: Path, tmp_path: Path) -> None:
+    run = train(tiny(toy_path, tmp_path / "r", head_iterations=3, head_batch=64), tensorboard=False)
+    summary = json.loads((run / "summary.json").read_text())
+    assert len(summary["validation_tracks"]) == 4
+    cal = summary["calibration"]
+    assert 0.05 <= cal["temperature"] <= 20 and 0 <= cal["ece"] <= 1
+    assert summary["alpha_fit"]["nll"] <= summary["alpha_fit"]["nll_before"]
+    assert summary["head"]["episodes"] == 3 * 64
+    net = TrainedRun.load(run).net
+    assert float(net.temperature) == pytest.approx(cal["temperature"])

@@ -35,7 +35,8 @@ def format_accuracy(result: dict) -> str:
     mode = "no revisits" if result["no_revisit"] else "revisits allowed"
     return (
         f"policy {result['policy']} ({mode}), {result['episodes']} {result['split']} "
-        f"episodes\n{head}\n{row}"
+        f"episodes\n{head}\n{row}\n"
+        f"expected calibration error of single-frame beliefs: {result['ece']:.3f}"
     )
 
 
@@ -60,7 +61,9 @@ def run_evaluate(args: argparse.Namespace) -> int:
             json.dumps(
                 {
                     k: result[k]
-                    for k in ("policy", "no_revisit", "steps", "episodes", "split", "accuracy")
+                    for k in (
+                        "policy", "no_revisit", "steps", "episodes", "split", "accuracy", "ece"
+                    )
                 }
             )
         )

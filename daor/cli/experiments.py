@@ -39,8 +39,10 @@ def register(commands: argparse._SubParsersAction) -> None:
     d.add_argument("--out", default="daor-demo", help="where everything goes (default daor-demo)")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--arm", choices=("left", "right"), default="left")
+    d.add_argument("--variants", nargs="+", default=["DN"], choices=("NB", "DR", "DN"),
+                   help="models to train (default DN: the paper's best)")
     _add_grid_options(d)
-    d.set_defaults(func=run_demo)
+    d.set_defaults(func=run_demo, seeds=3)
 
 
 def parse_overrides(args: argparse.Namespace) -> dict[str, Any]:

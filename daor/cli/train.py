@@ -7,7 +7,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from daor.train.config import TrainConfig, preset
+from daor.train.config import ALPHA_FITS, HEAD_SPLITS, TrainConfig, preset
 
 _REQUIRED = ("data", "out")
 _SHORT_HELP = {"data": "--data", "out": "--out"}
@@ -24,7 +24,9 @@ def register(commands: argparse._SubParsersAction) -> None:
         flag = "--" + f.name.replace("_", "-")
         help_text = f.metadata.get("help", "")
         if f.type in ("bool", bool):
-            p.add_argument(flag, action="store_true", default=None, help=help_text)
+            # a field that is on by default can be switched off: --augment / --no-augment
+            action = argparse.BooleanOptionalAction if f.default is True else "store_true"
+            p.add_argument(flag, action=action, default=None, help=help_text)
         elif f.name in ("lr_milestones", "actions"):
             kind = int if f.name == "lr_milestones" else float
             p.add_argument(flag, type=kind, nargs="*", default=None, help=help_text)
@@ -35,6 +37,8 @@ def register(commands: argparse._SubParsersAction) -> None:
                 "arm": ("left", "right"),
                 "preset": ("quick", "paper"),
                 "optimizer": ("sgd", "adam"),
+                "alpha_fit": ALPHA_FITS,
+                "head_split": HEAD_SPLITS,
             }.get(f.name)
             p.add_argument(
                 flag,

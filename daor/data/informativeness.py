@@ -5,6 +5,10 @@ frame (Euclidean distance between small, per-image standardised thumbnails; beli
 belief store). Its accuracy, grouped by the frame's angle relative to its track's first
 frame, shows which parts of the rotation tell the objects apart. If some bins are much
 better than others, an agent that chooses where to look can beat one that looks anywhere.
+
+Beside it, the fusion gain (`daor/data/fusion_gain.py`): the same classifier's accuracy
+after the votes of 1, 2, ... random views of the test track are summed. A flat curve means
+that a track's views err together, and no policy can gain by looking again.
 """
 
 from __future__ import annotations
@@ -16,11 +20,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from daor.data.nearest_neighbour import nearest_neighbour_labels
+from daor.data.fusion_gain import fusion_curve, random_view_sets, vote_log_beliefs
+from daor.data.nearest_neighbour import class_distances
 from daor.data.store import ARMS, TrackStore, open_store
 from daor.errors import InputError
 
 THUMBNAIL = 16  # thumbnails are THUMBNAIL x THUMBNAIL x 3
+FUSION_VIEWS = 6  # the fusion gain is reported for 1 .. FUSION_VIEWS random views
 
 
 def _features(store: TrackStore, frames: np.ndarray) -> torch.Tensor:
@@ -80,10 +86,15 @@ def _measure(store: TrackStore, arm: str | None, bins: int) -> dict[str, Any]:
         raise InputError(f"{store.path}: needs train and test frames"
                          + ("" if arm is None else f" of the {arm} arm"))
     labels = a.track_label[a.frame_track]
-    predicted = nearest_neighbour_labels(
-        _features(store, train).numpy(), labels[train], _features(store, test).numpy()
+    distances = class_distances(
+        _features(store, train).numpy(), labels[train], _features(store, test).numpy(),
+        store.num_classes,
     )
+    predicted = distances.argmin(axis=1)
     correct = predicted == labels[test]
+    shortest = int(np.bincount(a.frame_track[test])[np.unique(a.frame_track[test])].min())
+    views = random_view_sets(a.frame_track[test], min(FUSION_VIEWS, shortest) - 1, seed=0)
+    fused = fusion_curve(vote_log_beliefs(distances), labels[test], views)
     width = math.pi / bins
     rel = relative_angles(a.frame_track, a.frame_angle)[test]
     which = np.minimum((rel / width).astype(np.int64), bins - 1)
@@ -114,6 +125,8 @@ def _measure(store: TrackStore, arm: str | None, bins: int) -> dict[str, Any]:
         "worst_bin_accuracy": min(known),
         "bins": per_bin,
         "per_class": per_class,
+        "fusion": {"views": list(range(1, len(fused) + 1)), "accuracy": fused,
+                   "gain": fused[-1] - fused[0]},
     }
 
 
@@ -132,9 +145,16 @@ def format_informativeness(result: dict[str, Any]) -> str:
         bar = "" if b["accuracy"] is None else "#" * round(40 * b["accuracy"])
         span = f"{b['lo_deg']:>5.0f} - {b['hi_deg']:<5.0f}"
         lines.append(f"{span} {b['test_frames']:>7} {acc:>9}  {bar}")
+    fusion = result["fusion"]
     lines += [
         "",
         f"overall {result['accuracy']:.3f}; best bin {result['best_bin_accuracy']:.3f}, "
         f"worst bin {result['worst_bin_accuracy']:.3f}",
+        "",
+        "fusion gain: accuracy after the votes of 1.."
+        f"{fusion['views'][-1]} random views of each test track",
+        "   views " + " ".join(f"{v:>6d}" for v in fusion["views"]),
+        "accuracy " + " ".join(f"{x:>6.3f}" for x in fusion["accuracy"]),
+        f"gain {100 * fusion['gain']:+.1f} points from 1 to {fusion['views'][-1]} views",
     ]
     return "\n".join(lines)

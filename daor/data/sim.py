@@ -8,8 +8,11 @@ random natural grasps; per object, 3 random day-1 and 2 random day-2 tracks are 
 and the rest for testing. Background clutter and lighting change from track to track.
 
 Active recognition matters by construction: all objects share a 4-colour palette, and
-"families" of objects share one mesh and colour and differ only in a small disc (the mark)
-on their front, which the camera sees over a limited range of the rotation.
+"families" of objects share one mesh and colour and differ only in where a small disc (the
+mark) sits on their side: the front, 65 degrees left or 65 degrees right, or nowhere. The
+camera sees each spot over a different part of the rotation, so one view rules out some
+members and only several views tell them all apart. A screen behind the object plays a
+"video" that changes from frame to frame, as the TV behind GERMS's robot did.
 See docs/simulator.md.
 """
 
@@ -26,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from daor.data.sim_scene import (
+    MARK_COLOURS,
     MARK_SPOTS,
     PALETTE,
     Camera,
@@ -54,7 +58,7 @@ class SimConfig:
     """Every parameter of the simulator; the presets are instances of it."""
 
     num_objects: int = 20
-    num_families: int = 3  # groups of objects that differ only in their mark
+    num_families: int = 5  # groups of objects that differ only in their mark
     family_size: int = 4  # one plain member and family_size - 1 marked ones
     frames: int = 68  # mean frames per track
     frames_std: float = 5.0  # per-track spread of the frame count (GERMS: 157 ± 12)
@@ -67,14 +71,19 @@ class SimConfig:
     start_jitter_deg: float = 6.0
     day2_yaw_deg: float = 35.0  # natural grasps turn the object by up to this much...
     day2_tilt_deg: float = 15.0  # ...and tilt it by up to this much about each horizontal axis
-    clutter_min: int = 4
-    clutter_max: int = 8
+    clutter_min: int = 2
+    clutter_max: int = 4
     clutter_drift: float = 0.02  # world units per frame: the background moves a little
-    camera_jitter: float = 0.06
+    camera_jitter: float = 0.04
+    light_variation: float = 0.5  # scale of the per-track light's randomness (0: one light)
+    wall_variation: float = 1.0  # scale of the per-track wall tint's randomness (0: one grey)
     camera_distance: float = 4.2
     camera_fov_deg: float = 42.0
     arm_tilt_deg: float = 25.0
-    mark_facing_deg: float = 135.0
+    mark_facing_deg: float = 90.0  # the sweep angle at which the front faces the camera
+    tv: bool = True  # a screen playing "video" behind the object
+    tv_shot_frames: float = 6.0  # mean frames between the video's cuts
+    wobble_deg: float = 5.0  # the object shifts in the grasp by up to this much each frame
     shadows: bool = False
 
     def camera(self) -> Camera:
@@ -91,10 +100,9 @@ class SimConfig:
 
 
 PRESETS: dict[str, SimConfig] = {
-    "tiny": SimConfig(num_objects=6, num_families=1, family_size=3, frames=16, frames_std=2.0,
-                      clutter_min=3, clutter_max=5),
+    "tiny": SimConfig(num_objects=6, num_families=2, family_size=3, frames=16, frames_std=2.0),
     "small": SimConfig(),
-    "paper": SimConfig(num_objects=136, num_families=12, family_size=4, frames=150,
+    "paper": SimConfig(num_objects=136, num_families=34, family_size=4, frames=150,
                        frames_std=15.0),
 }
 
@@ -108,8 +116,8 @@ def validate_config(cfg: SimConfig) -> None:
         (cfg.num_families * cfg.family_size <= cfg.num_objects,
          f"{cfg.num_families} families of {cfg.family_size} need at least "
          f"{cfg.num_families * cfg.family_size} objects, got {cfg.num_objects}"),
-        (cfg.family_size <= 1 + len(MARK_SPOTS) * (len(PALETTE) - 1),
-         f"family_size must be at most {1 + len(MARK_SPOTS) * (len(PALETTE) - 1)}"),
+        (cfg.family_size <= 1 + len(MARK_SPOTS) * (len(MARK_COLOURS) - 1),
+         f"family_size must be at most {1 + len(MARK_SPOTS) * (len(MARK_COLOURS) - 1)}"),
         (cfg.num_objects <= len(mesh_names()), f"at most {len(mesh_names())} objects"),
         (cfg.frames >= 2, "frames must be at least 2"),
         (cfg.frames_std >= 0, "frames_std must be non-negative"),
@@ -130,14 +138,23 @@ def validate_config(cfg: SimConfig) -> None:
 
 
 def _mark_variants(body: str) -> list[Mark]:
-    """The marks a family of body colour `body` can use, in order."""
-    return [Mark(c, spot) for spot in MARK_SPOTS for c in PALETTE if c != body]
+    """The marks a family of body colour `body` can use, in order.
+
+    The first three members' marks each have their own colour and their own spot (front,
+    left, right), so a view that shows a mark names the member, and a view that shows a spot
+    bare rules one out; larger families repeat colours at the other spots.
+    """
+    colours = [c for c in MARK_COLOURS if c != body]
+    spots = list(MARK_SPOTS)
+    first = [Mark(c, spot) for c, spot in zip(colours, spots)]
+    rest = [Mark(c, spot) for c in colours for spot in spots if Mark(c, spot) not in first]
+    return first + rest
 
 
 def _family_member_name(mesh: str, mark: Mark | None) -> str:
     if mark is None:
         return f"{mesh}-plain"
-    return f"{mesh}-mark-{mark.colour}" + ("" if mark.spot == "high" else f"-{mark.spot}")
+    return f"{mesh}-mark-{mark.colour}-{mark.spot}"
 
 
 def make_objects(cfg: SimConfig) -> list[ObjectSpec]:
@@ -150,8 +167,7 @@ def make_objects(cfg: SimConfig) -> list[ObjectSpec]:
     objects = []
     for f in range(cfg.num_families):
         mesh, body = next(meshes), colours[f % len(colours)]
-        marks: list[Mark | None] = [None, *_mark_variants(body)]
-        for mark in marks[: cfg.family_size]:
+        for mark in [None, *_mark_variants(body)][: cfg.family_size]:
             objects.append(ObjectSpec(_family_member_name(mesh, mark), mesh, body, mark))
     for j in range(cfg.num_objects - len(objects)):
         mesh = next(meshes)
@@ -174,6 +190,20 @@ class TrackPlan:
 
 def _uniform3(rng: np.random.Generator, lo: float, hi: float) -> tuple[float, float, float]:
     return tuple(float(x) for x in rng.uniform(lo, hi, 3))
+
+
+def _around(rng: np.random.Generator, centre: tuple[float, ...], spread: tuple[float, ...],
+            scale: float) -> tuple[float, ...]:
+    """Uniform in centre ± scale * spread, per coordinate."""
+    u = rng.uniform(-1.0, 1.0, len(centre))
+    return tuple(float(c + scale * s * x) for c, s, x in zip(centre, spread, u, strict=True))
+
+
+def _wall(rng: np.random.Generator, variation: float) -> tuple[float, float, float]:
+    """A grey back wall (0.5 ± 0.15) with a slight tint (± 0.06 per channel), both scaled."""
+    grey = 0.5 + variation * 0.15 * float(rng.uniform(-1.0, 1.0))
+    r, g, b = (grey + variation * 0.06 * float(x) for x in rng.uniform(-1.0, 1.0, 3))
+    return (r, g, b)
 
 
 def _clutter(cfg: SimConfig, rng: np.random.Generator) -> tuple[Clutter, ...]:
@@ -203,13 +233,15 @@ def _scene(cfg: SimConfig, rng: np.random.Generator, arm: str,
         sweep=math.radians(cfg.sweep_deg),
         frames=frames,
         camera_offset=_uniform3(rng, -cfg.camera_jitter, cfg.camera_jitter),
-        light_direction=(float(rng.uniform(-1, 1)), float(rng.uniform(-1.2, -0.3)),
-                         float(rng.uniform(0.2, 1.2))),
-        light_rgb=_uniform3(rng, 0.75, 1.0),
-        light_coeffs=(float(rng.uniform(0.35, 0.65)), float(rng.uniform(0.35, 0.7)),
-                      float(rng.uniform(0.0, 0.3))),
-        wall_rgb=tuple(float(x) for x in rng.uniform(0.35, 0.65) + rng.uniform(-0.06, 0.06, 3)),
+        light_direction=_around(rng, (0.0, -0.75, 0.7), (1.0, 0.45, 0.5), cfg.light_variation),
+        light_rgb=_around(rng, (0.875,) * 3, (0.125,) * 3, cfg.light_variation),
+        light_coeffs=_around(rng, (0.5, 0.525, 0.15), (0.15, 0.175, 0.15), cfg.light_variation),
+        wall_rgb=_wall(rng, cfg.wall_variation),
         clutter=_clutter(cfg, rng),
+        tv_seed=int(rng.integers(2**31)) if cfg.tv else None,
+        tv_shot_frames=cfg.tv_shot_frames,
+        wobble_deg=cfg.wobble_deg,
+        wobble_seed=int(rng.integers(2**31)),
     )
 
 

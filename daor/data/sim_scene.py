@@ -23,7 +23,10 @@ PALETTE: dict[str, tuple[float, float, float]] = {
     "blue": (0.20, 0.36, 0.88),
     "yellow": (0.92, 0.80, 0.18),
 }
-"""The shared body and mark colours: colour alone never names an object."""
+"""The shared body colours: colour alone never names an object."""
+
+MARK_COLOURS: dict[str, tuple[float, float, float]] = {**PALETTE, "white": (0.95, 0.95, 0.92)}
+"""The colours a mark can take: the palette's other colours, then white."""
 
 # Meshes from pybullet_data (zlib licence): name -> (path, base rotation as XYZ Euler degrees
 # that stands the mesh upright with its front towards +x in the object frame).
@@ -41,11 +44,22 @@ NAMED_MESHES: dict[str, tuple[str, tuple[float, float, float]]] = {
 }
 NUM_BLOBS = 1000  # random_urdfs/000..999: procedurally generated blobs
 
+_SIDE = math.radians(90.0)
 MARK_SPOTS: dict[str, tuple[float, float, float]] = {
-    "high": (1.0, 0.0, 0.45),
-    "low": (1.0, 0.0, -0.45),
+    "front": (1.0, 0.0, 0.0),
+    "left": (math.cos(_SIDE), math.sin(_SIDE), 0.0),
+    "right": (math.cos(_SIDE), -math.sin(_SIDE), 0.0),
 }
-"""Where a family's mark sits: a direction in the object frame (the front is +x)."""
+"""Where a family member's mark sits: a direction in the object frame (the front is +x).
+
+The spots are 90 degrees apart around the wrist axis, so the camera sees each over a
+different part of the 180-degree sweep: a single view shows at most one or two of them, and
+only a sequence of views shows them all (docs/simulator.md)."""
+
+MARK_RADIUS = 0.4
+TV_TILES = (6, 4)  # columns, rows of the screen behind the object
+TV_CENTRE = (0.0, 5.5, 0.4)
+TV_SIZE = (6.4, 4.6)  # width, height in world units
 
 GRIPPER_RGBA = (0.30, 0.30, 0.33, 1.0)
 
@@ -94,10 +108,40 @@ class TrackScene:
     light_coeffs: tuple[float, float, float]  # ambient, diffuse, specular
     wall_rgb: tuple[float, float, float]
     clutter: tuple[Clutter, ...] = field(default_factory=tuple)
+    tv_seed: int | None = None  # a screen playing "video" behind the object (None: no screen)
+    tv_shot_frames: float = 6.0  # mean frames between cuts of the video
+    wobble_deg: float = 0.0  # the object shifts in the grasp by up to this much each frame
+    wobble_seed: int = 0
 
     def angles(self) -> np.ndarray:
         """The joint angle of every frame (float32, strictly increasing)."""
         return (self.start_angle + np.linspace(0.0, self.sweep, self.frames)).astype(np.float32)
+
+    def wobble(self) -> list[tuple[float, ...]]:
+        """Per frame, the small turn (quaternion) by which the held object has shifted in the
+        grasp: a soft toy in a two-finger grip is never quite still. Fixed by `wobble_seed`."""
+        rng = np.random.default_rng(self.wobble_seed)
+        angles = rng.uniform(-self.wobble_deg, self.wobble_deg, (self.frames, 3))
+        return [grasp_quaternion(*(float(x) for x in a)) for a in angles]
+
+    def tv_colours(self) -> np.ndarray:
+        """(frames, tiles, 3) colours of the screen's tiles: a "video" of random shots.
+
+        Each shot gives every tile a random colour; within a shot the colours drift a
+        little from frame to frame, and a cut (on average every `tv_shot_frames` frames)
+        starts a new shot, as GERMS's TV did behind the robot. Deterministic in `tv_seed`.
+        """
+        tiles = TV_TILES[0] * TV_TILES[1]
+        rng = np.random.default_rng(self.tv_seed)
+        cut = rng.random(self.frames) < 1.0 / max(self.tv_shot_frames, 1.0)
+        cut[0] = True
+        shot = np.cumsum(cut) - 1
+        shots = int(shot[-1]) + 1
+        colour = rng.uniform(0.05, 0.95, (shots, tiles, 3))
+        grey = rng.uniform(0.2, 0.7, (shots, tiles, 1))
+        base = (0.5 * colour + 0.5 * grey)[shot]  # a screen's colours are muted
+        drift = np.cumsum(rng.normal(0.0, 0.03, (self.frames, tiles, 3)), axis=0)
+        return np.clip(base + drift - drift[np.flatnonzero(cut)[shot]], 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -109,7 +153,7 @@ class Camera:
     fov_deg: float = 42.0
     target_z: float = 0.35
     arm_tilt_deg: float = 25.0  # wrist axis from vertical, towards the arm's side
-    mark_facing_deg: float = 120.0  # relative angle at which an unrotated grasp faces the mark
+    mark_facing_deg: float = 90.0  # relative angle at which an unrotated grasp faces the front
     shadows: bool = False
 
 
@@ -294,8 +338,8 @@ class Renderer:
         parts = [(self._body(shape, (0, 0, 0)), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))]
         if obj.mark is not None:
             point, direction = mark_pose(obj.mesh, obj.mark.spot)
-            disc = self._visual(PALETTE[obj.mark.colour], shapeType=p.GEOM_CYLINDER,
-                                radius=0.24, length=0.04)
+            disc = self._visual(MARK_COLOURS[obj.mark.colour], shapeType=p.GEOM_CYLINDER,
+                                radius=MARK_RADIUS, length=0.04)
             centre = tuple(point + 0.02 * direction)
             turn = _quat_between(np.array([0.0, 0.0, 1.0]), direction)
             parts.append((self._body(disc, centre), centre, turn))
@@ -328,6 +372,21 @@ class Renderer:
             bodies.append((self._body(shape, item.position), item))
         return bodies
 
+    def _build_tv(self, scene: TrackScene) -> list[int]:
+        """The screen's tiles, left to right and top to bottom (none without a screen)."""
+        if scene.tv_seed is None:
+            return []
+        p = self.p
+        cols, rows = TV_TILES
+        w, h = TV_SIZE[0] / cols, TV_SIZE[1] / rows
+        tile = self._visual((0.5, 0.5, 0.5), shapeType=p.GEOM_BOX,
+                            halfExtents=[w / 2, 0.05, h / 2])
+        cx, cy, cz = TV_CENTRE
+        return [
+            self._body(tile, (cx + (i - (cols - 1) / 2) * w, cy, cz + ((rows - 1) / 2 - j) * h))
+            for j in range(rows) for i in range(cols)
+        ]
+
     def _wrist_frames(self, scene: TrackScene, angles: np.ndarray) -> list[tuple[float, ...]]:
         """The wrist orientation (quaternion) at every joint angle."""
         p, side = self.p, arm_side(scene.arm)
@@ -359,12 +418,16 @@ class Renderer:
         held = self._build_object(obj)
         gripper = self._build_gripper()
         clutter = self._build_background(scene)
+        tv = self._build_tv(scene)
+        tv_rgb = scene.tv_colours() if tv else None
         view, proj = self._view(scene)
         angles = scene.angles()
         size = cam.image_size
         images = np.empty((len(angles), size, size, 3), dtype=np.uint8)
+        wobble = scene.wobble()
         for i, wrist in enumerate(self._wrist_frames(scene, angles)):
-            _, obj_q = p.multiplyTransforms((0, 0, 0), wrist, (0, 0, 0), scene.grasp)
+            _, held_q = p.multiplyTransforms((0, 0, 0), wrist, (0, 0, 0), wobble[i])
+            _, obj_q = p.multiplyTransforms((0, 0, 0), held_q, (0, 0, 0), scene.grasp)
             for body, pos, quat in held:
                 self._place(body, (0, 0, 0), obj_q, pos, quat)
             for body, pos, quat in gripper:
@@ -372,6 +435,9 @@ class Renderer:
             for body, item in clutter:
                 pos = [x + i * v for x, v in zip(item.position, item.velocity, strict=True)]
                 p.resetBasePositionAndOrientation(body, pos, (0, 0, 0, 1), physicsClientId=client)
+            for k, body in enumerate(tv):
+                p.changeVisualShape(body, -1, rgbaColor=[*tv_rgb[i, k], 1.0],
+                                    physicsClientId=client)
             _, _, rgba, _, _ = p.getCameraImage(
                 size, size, view, proj, lightDirection=list(scene.light_direction),
                 lightColor=list(scene.light_rgb), lightDistance=10.0, shadow=int(cam.shadows),

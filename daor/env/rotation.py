@@ -21,6 +21,9 @@ from daor.errors import InputError
 class RotationEnv:
     """Batched episodes over the tracks of `split` and `arm` (None: both arms).
 
+    `exclude_tracks` leaves tracks out (the validation tracks, from training), and
+    `only_tracks` keeps just those of the split and arm (the validation tracks themselves).
+
     State per episode: the current frame and the frames seen so far. Frames are indexed
     locally (0..num_frames-1); `global_frame` maps them back to the store.
     """
@@ -33,6 +36,8 @@ class RotationEnv:
         actions: Sequence[float] = PAPER_ACTIONS,
         no_revisit: bool = False,
         device: str | torch.device = "cpu",
+        exclude_tracks: Sequence[int] = (),
+        only_tracks: Sequence[int] | None = None,
     ) -> None:
         if split not in SPLITS:
             raise InputError(f"unknown split {split!r}, expected one of {list(SPLITS)}")
@@ -45,6 +50,9 @@ class RotationEnv:
         chosen = a.track_split == split
         if arm is not None:
             chosen &= a.track_arm == arm
+        chosen[np.asarray(exclude_tracks, dtype=np.int64)] = False
+        if only_tracks is not None:
+            chosen &= np.isin(np.arange(a.num_tracks), np.asarray(only_tracks, dtype=np.int64))
         tracks = np.flatnonzero(chosen)
         if tracks.size == 0:
             raise InputError(f"{store.path}: no tracks for split {split!r} and arm {arm!r}")

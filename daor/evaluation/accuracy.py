@@ -15,6 +15,7 @@ import torch
 
 from daor.env.rotation import RotationEnv
 from daor.evaluation.trained_run import TrainedRun, per_frame_outputs
+from daor.model.calibration import expected_calibration_error
 from daor.model.network import DAORNetwork
 from daor.policies.base import Policy, Situation
 from daor.policies.infogain import InfoGainPolicy, angle_bins, confusion_by_view
@@ -45,6 +46,7 @@ class Evaluation:
     accuracy: list[float]
     episodes: int
     record: EpisodeRecord = field(repr=False)
+    ece: float = float("nan")  # expected calibration error of the split's single-frame beliefs
 
     def to_json(
         self, env: RotationEnv, num_actions: int, samples: int = SAMPLE_EPISODES
@@ -82,6 +84,7 @@ class Evaluation:
             "split": self.split,
             "episodes": self.episodes,
             "accuracy": self.accuracy,
+            "ece": self.ece,
             "action_counts": counts.tolist(),
             "transitions": transitions,
             "actions": list(env.actions),
@@ -202,8 +205,13 @@ def evaluate(
     episodes: int | None = None,
     seed: int = 0,
     chunk: int = 4096,
+    cache: dict[str, tuple[torch.Tensor, torch.Tensor]] | None = None,
 ) -> tuple[list[Evaluation], RotationEnv]:
-    """Evaluate `policies` on `split` of the run's arm; the trunk runs once per frame."""
+    """Evaluate `policies` on `split` of the run's arm; the trunk runs once per frame.
+
+    `cache` (split → per-frame log beliefs and features) lets several calls on one run share
+    the trunk's outputs.
+    """
     if steps < 0:
         raise ValueError("steps must be non-negative")
     device = next(run.net.parameters()).device
@@ -211,13 +219,21 @@ def evaluate(
     env = RotationEnv(
         store_path, split, run.config.arm, run.config.actions, no_revisit, device=device
     )
-    log_b, feat = per_frame_outputs(run.net, env)
+    cache = {} if cache is None else cache
+
+    def outputs(e: RotationEnv) -> tuple[torch.Tensor, torch.Tensor]:
+        if e.split not in cache:
+            cache[e.split] = per_frame_outputs(run.net, e)
+        return cache[e.split]
+
+    log_b, feat = outputs(env)
+    ece = expected_calibration_error(log_b, env.frame_label)
     train_env = train_b = None
     if "infogain" in policies:
         train_env = RotationEnv(
             store_path, "train", run.config.arm, run.config.actions, device=device
         )
-        train_b, _ = per_frame_outputs(run.net, train_env)
+        train_b, _ = outputs(train_env)
     starts = start_frames(env, episodes, seed)
     results = []
     for name in policies:
@@ -236,7 +252,8 @@ def evaluate(
         correct = (record.predicted == record.labels[:, None]).float().mean(0)
         results.append(
             Evaluation(
-                name, no_revisit, steps, split, correct.tolist(), int(starts.shape[0]), record
+                name, no_revisit, steps, split, correct.tolist(), int(starts.shape[0]), record,
+                ece,
             )
         )
     return results, env

@@ -49,10 +49,5 @@ def per_frame_outputs(
 
     The visual part depends only on the frame, so every policy and step can reuse these.
     """
-    net.eval()
-    beliefs, features = [], []
-    for lo in range(0, env.num_frames, batch):
-        log_belief, _, feat = net.perceive(env.observations[lo : lo + batch])
-        beliefs.append(log_belief)
-        features.append(feat)
-    return torch.cat(beliefs), torch.cat(features)
+    log_beliefs, _, features = net.perceive_frames(env.observations, batch)
+    return log_beliefs, features

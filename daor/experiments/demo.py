@@ -48,6 +48,7 @@ def demo(args: argparse.Namespace, overrides: dict[str, Any], progress_factory: 
         executor=args.executor,
         ray_address=args.ray_address,
         overrides=overrides,
+        variants=tuple(args.variants),
         progress_factory=progress_factory,
         base_seed=args.seed,
     )

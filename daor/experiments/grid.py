@@ -92,11 +92,14 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
         run = TrainedRun.load(spec.run_dir)
         if (spec.run_dir / "eval").is_dir():
             remove_stale_temporaries(spec.run_dir / "eval")
+        cache: dict = {}  # the trunk runs once per frame of each split
         results, env = evaluate(
-            run, list(spec.policies), no_revisit, spec.steps, "test", seed=spec.seed
+            run, list(spec.policies), no_revisit, spec.steps, "test", seed=spec.seed, cache=cache
         )
         for split in VISUALISED_SPLITS:
-            more, train_env = evaluate(run, ["daor"], no_revisit, spec.steps, split, seed=spec.seed)
+            more, train_env = evaluate(
+                run, ["daor"], no_revisit, spec.steps, split, seed=spec.seed, cache=cache
+            )
             write_evaluation(spec.run_dir, more[0].to_json(train_env, train_env.num_actions))
         for r in results:
             write_evaluation(spec.run_dir, r.to_json(env, env.num_actions))

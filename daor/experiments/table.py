@@ -1,5 +1,6 @@
-"""The analogue of the paper's Table 3: accuracy (%) after 0-5 actions, mean ± std over
-seeds, per arm, with the best of each column in bold, and the paper's GERMS numbers beside.
+"""The analogue of the paper's Table 3: accuracy (%) after 0-5 actions, mean ± 95% CI over
+seeds, per arm, with the best of each column in bold, the paired difference of every policy
+to random actions on the same model, and the paper's GERMS numbers beside.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from daor.atomic import write_text_atomic
+from daor.experiments.statistics import excludes_zero, mean_ci
 
 POLICY_LABELS = {
     "random": "Rnd",
@@ -69,18 +71,57 @@ def long_rows(summaries: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
-def aggregate(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, np.ndarray]]]:
-    """arm → row → {"mean", "std", "n"} over seeds, each an array over actions."""
+def _by_seed(rows: list[dict[str, Any]]) -> dict:
+    """arm → (variant, policy) → seed → accuracy (%) per number of actions."""
     acc: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(dict)))
     for r in rows:
-        acc[r["arm"]][r["row"]][r["seed"]][r["actions"]] = 100.0 * float(r["accuracy"])
+        acc[r["arm"]][(r["variant"], r["policy"])][r["seed"]][r["actions"]] = 100.0 * float(
+            r["accuracy"]
+        )
+    return {
+        arm: {key: {s: [v[t] for t in sorted(v)] for s, v in seeds.items()}
+              for key, seeds in by_key.items()}
+        for arm, by_key in acc.items()
+    }
+
+
+def _summarise(samples: np.ndarray) -> dict[str, Any]:
+    mean, ci = mean_ci(samples)
+    return {"mean": mean, "std": samples.std(0), "ci": ci, "n": samples.shape[0]}
+
+
+def aggregate(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, np.ndarray]]]:
+    """arm → row → {"mean", "std", "ci" (95% half-width), "n"} over seeds, arrays over actions."""
+    return {
+        arm: {row_name(*key): _summarise(np.array(list(seeds.values())))
+              for key, seeds in by_key.items()}
+        for arm, by_key in _by_seed(rows).items()
+    }
+
+
+def paired_differences(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]]:
+    """arm → row → summary of (policy − random) on the same model, per seed, in points.
+
+    Both policies of a pair ran on the same trained model and the same start frames, so the
+    per-seed difference removes what the seeds share; only seeds with both are used.
+    """
     out: dict = {}
-    for arm, by_row in acc.items():
+    for arm, by_key in _by_seed(rows).items():
         out[arm] = {}
-        for row, by_seed in by_row.items():
-            m = np.array([[v[t] for t in sorted(v)] for v in by_seed.values()])
-            out[arm][row] = {"mean": m.mean(0), "std": m.std(0), "n": m.shape[0]}
+        for (variant, policy), seeds in by_key.items():
+            base = by_key.get((variant, "random"))
+            if policy == "random" or base is None:
+                continue
+            common = sorted(set(seeds) & set(base))
+            if common:
+                d = np.array([np.subtract(seeds[s], base[s]) for s in common])
+                out[arm][row_name(variant, policy)] = _summarise(d)
     return out
+
+
+def _cell(mean: float, ci: float, signed: bool = False) -> str:
+    value = f"{mean:+.1f}" if signed else f"{mean:.1f}"
+    return value if not np.isfinite(ci) else f"{value} ± {ci:.1f}"
 
 
 def _order(rows: list[str]) -> list[str]:
@@ -111,21 +152,39 @@ def markdown_table(rows: list[dict[str, Any]], title: str = "") -> str:
         best = [max((table[n]["mean"][t] for n in ranked), default=None) for t in range(steps)]
         head = "| policy | " + " | ".join(str(t) for t in range(steps)) + " |"
         sep = "|---|" + "---|" * steps
+        spread = "mean ± 95% CI" if seeds > 1 else "one seed, no interval"
         parts += [
             f"## {arm.capitalize()} arm: test accuracy (%) after 0-{steps - 1} actions, "
-            f"mean ± std over {seeds} seed{'s' if seeds != 1 else ''}\n",
+            f"{spread} over {seeds} seed{'s' if seeds != 1 else ''}\n",
             head,
             sep,
         ]
         for n in names:
             cells = []
             for t in range(steps):
-                mean, std = table[n]["mean"][t], table[n]["std"][t]
-                cell = f"{mean:.1f} ± {std:.1f}"
+                mean = table[n]["mean"][t]
+                cell = _cell(mean, table[n]["ci"][t])
                 if n in ranked and best[t] is not None and np.isclose(mean, best[t]):
                     cell = f"**{cell}**"
                 cells.append(cell)
             parts.append(f"| {n} | " + " | ".join(cells) + " |")
+        diffs = paired_differences(rows).get(arm, {})
+        if diffs:
+            parts += [
+                "",
+                f"Paired difference to random actions on the same model (points, {spread} "
+                "over seeds); bold where the interval excludes 0:",
+                "",
+                head.replace("policy", "policy − Rnd"),
+                sep,
+            ]
+            for n in _order(list(diffs)):
+                cells = []
+                for t in range(steps):
+                    mean, ci = diffs[n]["mean"][t], diffs[n]["ci"][t]
+                    cell = _cell(mean, ci, signed=True)
+                    cells.append(f"**{cell}**" if excludes_zero(mean, ci) else cell)
+                parts.append(f"| {n} | " + " | ".join(cells) + " |")
         paper = PAPER_TABLE3.get(arm, {})
         if paper:
             parts += [

@@ -56,15 +56,45 @@ class DAORNetwork(nn.Module):
         self.fusion = fusion_cls(num_classes, num_actions)
         feature_dim = FEATURE_DIM if self.trunk is not None else num_classes
         self.head = ActionHead(self.fusion.state_dim, feature_dim, num_actions)
+        # B_t = softmax(logits / T): T = 1 is the paper's belief; a temperature fitted on
+        # validation tracks makes the beliefs calibrated (daor/model/calibration.py)
+        self.register_buffer("temperature", torch.ones(()))
 
-    def perceive(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
-        """Observation → (log belief, logits or None, features)."""
+    def scores(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+        """Observation → (unscaled class scores, logits or None, features).
+
+        The scores are the trunk's logits, or a belief store's floored log beliefs.
+        """
         if self.trunk is None:
             belief = obs.float()
             belief = belief / belief.sum(-1, keepdim=True)
             return floored_log(belief.log()), None, belief
         features, logits = self.trunk(preprocess(obs))
-        return torch.log_softmax(logits, dim=-1), logits, features
+        return logits, logits, features
+
+    def perceive(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+        """Observation → (log belief, logits or None, features)."""
+        scores, logits, features = self.scores(obs)
+        return torch.log_softmax(scores / self.temperature, dim=-1), logits, features
+
+    @torch.no_grad()
+    def perceive_frames(
+        self, observations: torch.Tensor, batch: int = 512
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(log beliefs (N, C), unscaled scores (N, C), features (N, F)) of every observation,
+        in eval mode: the visual part depends only on the frame, so these can be reused."""
+        self.eval()
+        parts = [self.scores(observations[lo : lo + batch]) for lo in range(0, len(observations),
+                                                                            batch)]
+        scores = torch.cat([p[0] for p in parts])
+        features = torch.cat([p[2] for p in parts])
+        return torch.log_softmax(scores / self.temperature, dim=-1), scores, features
+
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):  # type: ignore[override]
+        """As nn.Module's; weights saved before the temperature existed load with T = 1."""
+        state_dict = dict(state_dict)
+        state_dict.setdefault("temperature", torch.ones(()))
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
     def initial_state(self, batch_size: int, device: torch.device | str = "cpu") -> torch.Tensor:
         return self.fusion.initial_state(batch_size, device)

@@ -13,15 +13,18 @@ moves on the training tracks of one arm. At every move t:
 4. One gradient step on C_RL + C_CL (eq. 10) and the Dirichlet NLL (eq. 9). Gradients are
    routed as the paper says: ReLU3, ReLU4 and LU see only C_RL; Conv1-3, ReLU1-2 and Softmax
    see C_RL + C_CL; α sees only the likelihood of the observed beliefs.
+
+After the last iteration the `quick` preset (not `paper`) finishes the model on tracks it
+never trained on (`daor/train/calibrate.py`, `daor/train/cached_q.py`): a belief temperature
+and the Dirichlet α fitted on the validation tracks, then Q-learning of the action head on
+cached trunk outputs. docs/paper-mapping.md says why.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -29,9 +32,13 @@ import torch.nn.functional as F
 
 from daor.atomic import remove_stale_temporaries, write_text_atomic
 from daor.data.store import open_store
+from daor.data.validation import validation_tracks
 from daor.env.rotation import RotationEnv
 from daor.errors import InputError, RunError
 from daor.model.network import DAORNetwork
+from daor.train.augment import augment_images
+from daor.train.cached_q import HEAD_EPSILON, train_head
+from daor.train.calibrate import calibrate_temperature, fit_alpha
 from daor.train.checkpoint import (
     CHECKPOINT_NAME,
     load_checkpoint,
@@ -40,6 +47,8 @@ from daor.train.checkpoint import (
 )
 from daor.train.config import TrainConfig, epsilon_at
 from daor.train.metrics import METRICS, MetricsLog, read_metrics
+from daor.train.q_learning import correct_label_reward, epsilon_greedy, td_target
+from daor.train.random_state import RandomState
 
 CONFIG_NAME = "config.json"
 SUMMARY_NAME = "summary.json"
@@ -79,48 +88,6 @@ def lr_at(config: TrainConfig, iteration: int) -> float:
     return config.lr * config.lr_decay**passed
 
 
-def epsilon_greedy(
-    q: torch.Tensor, allowed: torch.Tensor, epsilon: float, generator: torch.Generator
-) -> torch.Tensor:
-    """Best allowed action, or with probability ε a uniformly random allowed one."""
-    greedy = q.masked_fill(~allowed, -math.inf).argmax(dim=-1)
-    random = torch.multinomial(allowed.float().cpu(), 1, generator=generator).squeeze(1)
-    explore = torch.rand(q.shape[0], generator=generator) < epsilon
-    return torch.where(explore.to(q.device), random.to(q.device), greedy)
-
-
-@dataclass
-class RandomState:
-    """Every source of randomness in training: episodes, exploration, and dropout."""
-
-    episodes: torch.Generator
-    policy: torch.Generator
-
-    @classmethod
-    def from_seed(cls, seed: int) -> RandomState:
-        torch.manual_seed(seed)  # dropout draws from the global generators
-        return cls(
-            torch.Generator().manual_seed(seed * 2 + 1), torch.Generator().manual_seed(seed * 2 + 2)
-        )
-
-    def state_dict(self) -> dict[str, torch.Tensor]:
-        states = {
-            "episodes": self.episodes.get_state(),
-            "policy": self.policy.get_state(),
-            "torch": torch.get_rng_state(),
-        }
-        if torch.cuda.is_available():
-            states["cuda"] = torch.cuda.get_rng_state()
-        return states
-
-    def load_state_dict(self, states: dict[str, torch.Tensor]) -> None:
-        self.episodes.set_state(states["episodes"])
-        self.policy.set_state(states["policy"])
-        torch.set_rng_state(states["torch"])
-        if "cuda" in states and torch.cuda.is_available():
-            torch.cuda.set_rng_state(states["cuda"])
-
-
 def train_iteration(
     net: DAORNetwork,
     env: RotationEnv,
@@ -139,19 +106,16 @@ def train_iteration(
     sums = dict.fromkeys(METRICS, 0.0)
     for t in range(config.moves):
         net.train()
-        out = net.step(obs, state, prev_action)  # FeedForward
+        seen = augment_images(obs, rng.augment) if config.augment and env.is_image_store else obs
+        out = net.step(seen, state, prev_action)  # FeedForward
         action = epsilon_greedy(out.q.detach(), env.allowed(), epsilon, rng.policy)
         env.step(action)  # NextImage
         next_obs = env.observe()
         with torch.no_grad():  # LookAhead
             net.eval()
             look = net.step(next_obs, out.state.detach(), action)
-            correct_next = look.label_log_posterior.argmax(-1) == labels
-            reward = correct_next.float() * 2.0 - 1.0  # eq. 11
-            target = reward
-            if t < config.moves - 1:
-                best_next = look.q.masked_fill(~env.allowed(), -math.inf).max(-1).values
-                target = reward + config.gamma * best_next
+            reward = correct_label_reward(look.label_log_posterior, labels)
+            target = td_target(reward, look.q, env.allowed(), config.gamma, t == config.moves - 1)
         q_taken = out.q.gather(1, action[:, None]).squeeze(1)
         c_rl = F.mse_loss(q_taken, target)
         c_cl = (
@@ -189,6 +153,53 @@ def train_iteration(
         (1 + (visited[:, 1:] != visited[:, :-1]).sum(1)).float().mean()
     )
     return metrics
+
+
+def finish(
+    net: DAORNetwork, config: TrainConfig, store, held_out, train_env: RotationEnv
+) -> dict:
+    """After the last iteration: calibrate, fit α and train the head (docs/paper-mapping.md).
+
+    Each step is switched by the config (the paper preset does none) and seeded from the
+    config alone, so a resumed run finishes exactly as an uninterrupted one. The validation
+    frames go through the trunk once; the temperature only rescales their scores.
+    """
+    began = time.perf_counter()
+    generator = torch.Generator().manual_seed(config.seed + 2_000_003)
+    head_rng = RandomState.from_seed(config.seed + 3_000_017, seed_global=False)
+    device = train_env.device
+    out: dict = {"validation_tracks": [int(t) for t in held_out]}
+    val_env = val_cache = None
+    if len(held_out):
+        val_env = RotationEnv(
+            store, "train", config.arm, config.actions, config.no_revisit, device,
+            only_tracks=held_out,
+        )
+        _, scores, features = net.perceive_frames(val_env.observations)
+        out["calibration"] = calibrate_temperature(
+            net, scores, val_env.frame_label, fit=config.calibrate
+        )
+        val_cache = (torch.log_softmax(scores / net.temperature, -1), features)
+    if config.encoding == "dirichlet" and config.alpha_fit == "validation" and val_env:
+        out["alpha_fit"] = fit_alpha(
+            net, val_env, val_cache[0], config.moves, config.alpha_fit_steps, generator
+        )
+        out["alpha_fit"]["seconds"] = time.perf_counter() - began
+    if config.head_iterations > 0:
+        head_env, cache = train_env, None
+        if config.head_split == "validation" and val_env is not None:
+            head_env, cache = val_env, val_cache
+        elif config.head_split == "both":
+            head_env = RotationEnv(
+                store, "train", config.arm, config.actions, config.no_revisit, device
+            )
+        out["head"] = train_head(
+            net, head_env, config.head_iterations, config.head_batch, config.moves,
+            config.gamma, config.head_lr, HEAD_EPSILON, head_rng,
+            config.alpha_lr if config.alpha_fit == "online" else 0.0, cache,
+        )
+    out["seconds_finish"] = time.perf_counter() - began
+    return out
 
 
 def _last_metrics(run_dir: Path) -> dict[str, float]:
@@ -243,8 +254,10 @@ def train(
         raise RunError(f"{run_dir}: already holds a run; pass --resume or another --out")
 
     store = open_store(config.data, in_memory=True)
+    held_out = validation_tracks(store.arrays, config.arm, config.validation_tracks, config.seed)
     env = RotationEnv(
-        store, "train", config.arm, config.actions, no_revisit=config.no_revisit, device=device
+        store, "train", config.arm, config.actions, no_revisit=config.no_revisit, device=device,
+        exclude_tracks=held_out,
     )
     rng = RandomState.from_seed(config.seed)
     net = build_network(config, env).to(device)
@@ -284,15 +297,19 @@ def train(
                 progress(done, config.iterations, metrics)
     finally:
         log.close()
+    main_loop_seconds = time.perf_counter() - began
+    finished = finish(net, config, store, held_out, env)
     save_weights(run_dir, net.state_dict())
     summary = {
         "iterations": config.iterations,
         "seconds_this_session": time.perf_counter() - began,
+        "seconds_iterations": main_loop_seconds,
         "images_per_iteration": config.batch_size * config.moves * 2,
         "final": _last_metrics(run_dir),
         "classes": env.class_names,
         "actions": list(env.actions),
         "image_shape": list(env.observations.shape[1:]),
+        **finished,
     }
     write_text_atomic(run_dir / SUMMARY_NAME, json.dumps(summary, indent=2))
     return run_dir

@@ -19,6 +19,8 @@ from daor.errors import InputError
 
 PRESETS = ("quick", "paper")
 OPTIMIZERS = ("sgd", "adam")
+ALPHA_FITS = ("online", "validation")
+HEAD_SPLITS = ("train", "validation", "both")
 
 
 @dataclass
@@ -56,6 +58,32 @@ class TrainConfig:
     dropout: float = field(default=0.5, metadata={"help": "dropout of ReLU1 and ReLU2"})
     checkpoint_every: int = field(default=20, metadata={"help": "iterations between checkpoints"})
     threads: int = field(default=0, metadata={"help": "CPU threads (0: torch's default)"})
+    validation_tracks: int = field(
+        default=1, metadata={"help": "tracks per object held out of training for validation"}
+    )
+    augment: bool = field(default=True, metadata={"help": "shift and relight training images"})
+    calibrate: bool = field(
+        default=True, metadata={"help": "fit a belief temperature on the validation tracks"}
+    )
+    alpha_fit: str = field(
+        default="validation",
+        metadata={"help": "Dirichlet α from training beliefs as they come (online) or, after "
+                          "training, from the validation tracks' beliefs (validation)"},
+    )
+    alpha_fit_steps: int = field(
+        default=300, metadata={"help": "Adam steps of the validation fit of α"}
+    )
+    head_iterations: int = field(
+        default=200,
+        metadata={"help": "Q-learning iterations of the action head on cached trunk outputs "
+                          "after training (0: none)"},
+    )
+    head_batch: int = field(default=1024, metadata={"help": "episodes per head iteration"})
+    head_lr: float = field(default=1e-3, metadata={"help": "Adam learning rate of the head phase"})
+    head_split: str = field(
+        default="validation",
+        metadata={"help": "tracks the head phase plays on: train|validation|both"},
+    )
 
     def validate(self) -> None:
         """Raise InputError for impossible values."""
@@ -87,6 +115,19 @@ class TrainConfig:
                 "actions must be at least one finite offset",
             ),
             (self.checkpoint_every >= 1, "checkpoint_every must be at least 1"),
+            (self.validation_tracks >= 0, "validation_tracks must be non-negative"),
+            (
+                self.alpha_fit in ALPHA_FITS,
+                f"unknown alpha_fit {self.alpha_fit!r} (online|validation)",
+            ),
+            (self.alpha_fit_steps >= 0, "alpha_fit_steps must be non-negative"),
+            (self.head_iterations >= 0, "head_iterations must be non-negative"),
+            (self.head_batch >= 1, f"head_batch must be at least 1, got {self.head_batch}"),
+            (self.head_lr > 0, "head_lr must be positive"),
+            (
+                self.head_split in HEAD_SPLITS,
+                f"unknown head_split {self.head_split!r} (train|validation|both)",
+            ),
         ]
         for ok, message in checks:
             if not ok:
@@ -129,6 +170,11 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
             lr_milestones=(400, 800, 1200, 1500),
             alpha_lr=0.01,
             checkpoint_every=100,
+            validation_tracks=0,
+            augment=False,
+            calibrate=False,
+            alpha_fit="online",
+            head_iterations=0,
         )
     elif name == "quick":
         base = TrainConfig(preset="quick")
@@ -139,6 +185,10 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
         overrides["lr_milestones"] = tuple(
             max(1, round(m * n / base.iterations)) for m in base.lr_milestones
         )
+    if "iterations" in overrides and "head_iterations" not in overrides and base.head_iterations:
+        # a shorter run gets a proportionally shorter head phase, as it gets earlier milestones
+        n = int(overrides["iterations"])
+        overrides["head_iterations"] = max(1, round(base.head_iterations * n / base.iterations))
     return dataclasses.replace(base, **overrides)
 
 

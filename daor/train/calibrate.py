@@ -1,0 +1,97 @@
+"""Fitting what turns beliefs into evidence, on tracks the trunk never trained on.
+
+A trunk that gets 95% of its training frames right teaches whatever is fitted on those
+frames that its beliefs are reliable; on a new track it is right far less often, yet as
+sure. So, after training, two things are fitted on the validation tracks
+(`daor/data/validation.py`), with the trunk fixed:
+
+1. the belief temperature T (B = softmax(logits / T)), by held-out likelihood
+   (`daor/model/calibration.py`);
+2. the Dirichlet α (paper eq. 9, the same likelihood as Algorithm 1's line 18), from the
+   beliefs that random-policy episodes on the validation tracks observe after each action.
+   It starts again from the Naive Bayes point α = 1 + e_o, so nothing of the overconfident
+   training beliefs is kept.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from daor.env.rotation import RotationEnv
+from daor.model.calibration import expected_calibration_error, fit_temperature
+from daor.model.dirichlet import init_alpha
+from daor.model.network import DAORNetwork
+
+ALPHA_FIT_LR = 0.05
+ALPHA_FIT_EPISODES = 512
+
+
+def calibrate_temperature(
+    net: DAORNetwork, scores: torch.Tensor, labels: torch.Tensor, fit: bool = True
+) -> dict[str, float]:
+    """Set `net.temperature` from the validation frames' unscaled scores (if `fit`); return
+    the temperature, the validation accuracy and the ECE before and after."""
+    before = expected_calibration_error(torch.log_softmax(scores / net.temperature, -1), labels)
+    if fit:
+        net.temperature.fill_(fit_temperature(scores, labels))
+    after = expected_calibration_error(torch.log_softmax(scores / net.temperature, -1), labels)
+    return {
+        "temperature": float(net.temperature),
+        "ece_before": before,
+        "ece": after,
+        "accuracy": float((scores.argmax(-1) == labels).float().mean()),
+    }
+
+
+def random_episode_beliefs(
+    env: RotationEnv, moves: int, episodes: int, generator: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(frames, actions, labels), each (episodes, moves + 1), of random-policy episodes.
+
+    The action of the first view is −1: it is seen before any action.
+    """
+    env.reset(episodes, generator=generator)
+    actions = [torch.full((episodes,), -1, dtype=torch.long, device=env.device)]
+    for _ in range(moves):
+        pick = torch.multinomial(env.allowed().float().cpu(), 1, generator=generator).squeeze(1)
+        actions.append(pick.to(env.device))
+        env.step(actions[-1])
+    labels = env.labels()[:, None].expand(-1, moves + 1)
+    return env.visited.clone(), torch.stack(actions, 1), labels
+
+
+def fit_alpha(
+    net: DAORNetwork,
+    env: RotationEnv,
+    log_beliefs: torch.Tensor,
+    moves: int,
+    steps: int,
+    generator: torch.Generator,
+) -> dict[str, float]:
+    """Maximum-likelihood α (eq. 9) on the beliefs of random episodes in `env`.
+
+    `log_beliefs` (N, C) are `env`'s per-frame beliefs. Full-batch Adam on log α, from the
+    Naive Bayes point. Returns the mean negative log-likelihood before and after.
+    """
+    fusion = net.fusion
+    frames, actions, labels = random_episode_beliefs(env, moves, ALPHA_FIT_EPISODES, generator)
+    samples = [(log_beliefs[frames[:, 0]], labels[:, 0], None)] + [
+        (log_beliefs[frames[:, t]], labels[:, t], actions[:, t]) for t in range(1, moves + 1)
+    ]
+
+    def nll() -> torch.Tensor:
+        return torch.stack(
+            [fusion.negative_log_likelihood(b, y, a) for b, y, a in samples]
+        ).mean()
+
+    with torch.no_grad():
+        fusion.log_alpha.copy_(init_alpha(fusion.num_classes, fusion.num_actions).log())
+        before = float(nll())
+    optimizer = torch.optim.Adam([fusion.log_alpha], lr=ALPHA_FIT_LR)
+    for _ in range(steps):
+        optimizer.zero_grad(set_to_none=True)
+        loss = nll()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        return {"nll_before": before, "nll": float(nll())}

@@ -1,0 +1,34 @@
+"""The reinforcement-learning pieces of Algorithm 1, shared by the full training step and
+the head phase on cached outputs (`daor/train/cached_q.py`): ε-greedy exploration, the
+correct-label reward (eq. 11) and the target of C_RL (eq. 2)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+
+def epsilon_greedy(
+    q: torch.Tensor, allowed: torch.Tensor, epsilon: float, generator: torch.Generator
+) -> torch.Tensor:
+    """Best allowed action, or with probability ε a uniformly random allowed one."""
+    greedy = q.masked_fill(~allowed, -math.inf).argmax(dim=-1)
+    random = torch.multinomial(allowed.float().cpu(), 1, generator=generator).squeeze(1)
+    explore = torch.rand(q.shape[0], generator=generator) < epsilon
+    return torch.where(explore.to(q.device), random.to(q.device), greedy)
+
+
+def correct_label_reward(label_log_posterior: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """Eq. 11: +1 where the state's label is right, −1 where it is wrong."""
+    return (label_log_posterior.argmax(-1) == labels).float() * 2.0 - 1.0
+
+
+def td_target(
+    reward: torch.Tensor, next_q: torch.Tensor, allowed: torch.Tensor, gamma: float, last: bool
+) -> torch.Tensor:
+    """R(s_{t+1}) + γ max_a Q(s_{t+1}, a) over the allowed actions; R alone after the last move
+    (Algorithm 1, lines 10-12)."""
+    if last:
+        return reward
+    return reward + gamma * next_q.masked_fill(~allowed, -math.inf).max(-1).values

@@ -1,0 +1,45 @@
+"""Every source of randomness in training, seeded from one number and checkpointed."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+
+@dataclass
+class RandomState:
+    """Every source of randomness in training: episodes, exploration, augmentation, dropout."""
+
+    episodes: torch.Generator
+    policy: torch.Generator
+    augment: torch.Generator
+
+    @classmethod
+    def from_seed(cls, seed: int, seed_global: bool = True) -> RandomState:
+        if seed_global:
+            torch.manual_seed(seed)  # dropout draws from the global generators
+        return cls(
+            torch.Generator().manual_seed(seed * 2 + 1),
+            torch.Generator().manual_seed(seed * 2 + 2),
+            torch.Generator().manual_seed(seed + 1_000_003),
+        )
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        states = {
+            "episodes": self.episodes.get_state(),
+            "policy": self.policy.get_state(),
+            "augment": self.augment.get_state(),
+            "torch": torch.get_rng_state(),
+        }
+        if torch.cuda.is_available():
+            states["cuda"] = torch.cuda.get_rng_state()
+        return states
+
+    def load_state_dict(self, states: dict[str, torch.Tensor]) -> None:
+        self.episodes.set_state(states["episodes"])
+        self.policy.set_state(states["policy"])
+        self.augment.set_state(states["augment"])
+        torch.set_rng_state(states["torch"])
+        if "cuda" in states and torch.cuda.is_available():
+            torch.cuda.set_rng_state(states["cuda"])
