@@ -224,3 +224,21 @@ def test_real_single_view_accuracy_of_the_default_protocol() -> None:
     arrays = import_coil100(REAL)
     assert arrays.num_frames == 7200 and arrays.num_tracks == 200
     assert single_view_nn_accuracy(arrays) == pytest.approx(0.891, abs=0.005)
+
+
+def test_second_training_track_for_validation(tmp_path: Path) -> None:
+    from daor.data.validation import validation_tracks
+
+    arrays = import_coil100(_write_coil(tmp_path / "c"), train_every_deg=90, image_size=8,
+                            warn=_quiet, second_train_offset_deg=30)
+    assert arrays.track_split.tolist() == ["train", "train", "test"] * 3
+    assert np.bincount(arrays.frame_track).tolist() == [4, 4, 4] * 3
+    np.testing.assert_allclose(np.rad2deg(arrays.frame_angle[arrays.frame_track == 1]),
+                               [30, 120, 210, 300], atol=1e-4)
+    np.testing.assert_allclose(np.rad2deg(arrays.frame_angle[arrays.frame_track == 2]),
+                               [60, 150, 240, 330], atol=1e-4)
+    assert arrays.source["second_train_offset_deg"] == 30
+    held = validation_tracks(arrays, "left", 1, seed=0)
+    assert len(held) == 3 and set(arrays.track_split[held]) == {"train"}
+    with pytest.raises(InputError, match="second-train-offset"):
+        import_coil100(tmp_path / "c", second_train_offset_deg=400, warn=_quiet)

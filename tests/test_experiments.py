@@ -69,11 +69,22 @@ def test_paired_differences_to_random_with_cis() -> None:
     assert mean_ci(np.array([[1.0, 2.0]]))[1].tolist() == [pytest.approx(np.nan, nan_ok=True)] * 2
 
 
+@pytest.fixture()
+def keep_threads():
+    """Runs with `threads` set change torch's thread count for the process: restore it."""
+    import torch
+
+    n = torch.get_num_threads()
+    yield
+    torch.set_num_threads(n)
+
+
 @pytest.mark.slow
 def test_reproduce_local_then_ray_give_the_same_table(toy_path: Path, tmp_path: Path,
-                                                      capsys) -> None:
+                                                      capsys, keep_threads) -> None:
+    # the same thread count in both executors: the same arithmetic, so the same bits
     options = dict(seeds=1, arms=["left"], overrides={"iterations": 1, "batch_size": 2},
-                   variants=("NB", "DN"))
+                   variants=("NB", "DN"), threads=1)
     local, md_local = reproduce(str(toy_path), str(tmp_path / "local"), **options)
     assert {s["name"] for s in local} == {"NB-left-s0", "DN-left-s0"}
     for name in ("table.md", "results.csv", "experiment.json"):

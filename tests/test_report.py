@@ -112,7 +112,7 @@ def test_page_is_self_contained_and_has_every_figure(experiment: Path, page: str
 
 def test_table_md_is_rewritten_from_the_runs(experiment: Path, page: str) -> None:
     md = (experiment / "table.md").read_text()
-    assert "| DN-DAOR |" in md and "mean ± std over 2 seeds" in md
+    assert "| DN-DAOR |" in md and "mean ± 95% CI over 2 seeds" in md
     assert (experiment / "results.csv").read_text().startswith("arm,variant,policy")
 
 

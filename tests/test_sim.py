@@ -44,6 +44,19 @@ def test_protocol_counts_per_object(tiny) -> None:
         assert set(tiny.track_arm[day2].tolist()) == {"left", "right"}
         assert (tiny.track_split[day1] == "train").sum() == 3
         assert (tiny.track_split[day2] == "train").sum() == 2
+        for arm in ("left", "right"):  # every arm trains on 1-2 day-1 and 1 day-2 track
+            mine_arm = tiny.track_arm == arm
+            assert 1 <= (day1 & mine_arm & (tiny.track_split == "train")).sum() <= 2
+            assert (day2 & mine_arm & (tiny.track_split == "train")).sum() == 1
+
+
+def test_splits_are_random_within_each_arm() -> None:
+    picks = Counter()
+    for seed in range(40):
+        for t in plan_tracks(TINY, seed):
+            if t.label == 0 and t.session == "day1" and t.split == "train":
+                picks[(t.scene.arm, t.scene.grasp)] += 1
+    assert len(picks) == 6 and min(picks.values()) > 10  # every day-1 grasp trains sometimes
 
 
 def test_angles_sweep_pi_distinct_float32(tiny) -> None:

@@ -213,10 +213,11 @@ def test_validation_tracks_are_whole_held_out_training_tracks(toy_path: Path) ->
 
     a = open_store(toy_path).arrays
     held = validation_tracks(a, "left", 1, seed=0)
-    assert len(held) == a.num_classes  # one track per object
-    assert set(a.track_label[held].tolist()) == set(range(a.num_classes))
+    num_classes = len(a.class_names)
+    assert len(held) == num_classes  # one track per object
+    assert set(a.track_label[held].tolist()) == set(range(num_classes))
     assert (a.track_split[held] == "train").all() and (a.track_arm[held] == "left").all()
-    assert not np.array_equal(held, validation_tracks(a, "left", 1, seed=1)) or a.num_classes < 2
+    assert not np.array_equal(held, validation_tracks(a, "left", 1, seed=1))
     train_env = RotationEnv(toy_path, "train", "left", exclude_tracks=held)
     val_env = RotationEnv(toy_path, "train", "left", only_tracks=held)
     train_tracks = set(train_env.frame_track.tolist())
@@ -224,7 +225,7 @@ def test_validation_tracks_are_whole_held_out_training_tracks(toy_path: Path) ->
     assert set(val_env.frame_track.tolist()) == set(held.tolist())
     assert train_env.num_frames + val_env.num_frames == RotationEnv(toy_path).num_frames
     assert len(validation_tracks(a, "left", 0, seed=0)) == 0
-    assert len(validation_tracks(a, "left", 5, seed=0)) == a.num_classes  # keeps one to train
+    assert len(validation_tracks(a, "left", 5, seed=0)) == num_classes  # keeps one to train
 
 
 def test_finished_run_reports_calibration_and_head_phase(toy_path: Path, tmp_path: Path) -> None:

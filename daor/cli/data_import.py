@@ -49,6 +49,9 @@ def register(commands: argparse._SubParsersAction) -> None:
                       help="training views every DEG degrees, the rest test (default 60)")
     coil.add_argument("--train-offset", type=int, default=0, metavar="DEG",
                       help="angle of the first training view (default 0)")
+    coil.add_argument("--second-train-offset", type=int, default=None, metavar="DEG",
+                      help="views at DEG + k * --train-every form a second training track, "
+                           "which training can hold out for validation (default: none)")
     coil.add_argument("--arm", choices=("left", "right"), default="left",
                       help="arm recorded for every track (default left)")
     coil.set_defaults(func=run_coil100)
@@ -89,7 +92,8 @@ def run_coil100(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     arrays = import_coil100(args.dir, train_every_deg=args.train_every,
                             train_offset_deg=args.train_offset, image_size=args.image_size,
-                            arm=args.arm, workers=args.workers, warn=_warn)
+                            arm=args.arm, workers=args.workers, warn=_warn,
+                            second_train_offset_deg=args.second_train_offset)
     seconds = time.perf_counter() - start
     nn = single_view_nn_accuracy(arrays, size=min(32, args.image_size))
     arrays.source["single_view_nn_accuracy"] = round(nn, 4)

@@ -23,6 +23,8 @@ def _add_grid_options(p: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="override any training option, e.g. --set gamma=0.8",
     )
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch CPU threads per run (default: torch's own choice)")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -108,6 +110,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
         parse_overrides(args),
         tuple(args.variants),
         progress_factory=progress_factory(args.no_progress),
+        threads=args.threads,
     )
     print(md)
     print(f"wrote {args.out}/table.md and {args.out}/results.csv")

@@ -106,19 +106,29 @@ def _check_protocol(train_every: int, train_offset: int, image_size: int, arm: s
 
 
 def _plan_tracks(
-    found: CoilFolder, train_every: int, train_offset: int, warn: Warn
-) -> list[tuple[int, np.ndarray, np.ndarray]]:
-    """(object, train degrees, test degrees) per kept object, in object order."""
+    found: CoilFolder, train_every: int, train_offset: int, warn: Warn,
+    second_offset: int | None = None,
+) -> list[tuple[int, list[np.ndarray], np.ndarray]]:
+    """(object, training tracks' degrees, test degrees) per kept object, in object order.
+
+    With `second_offset`, the views at second_offset + k * train_every form a second
+    training track, which a model can hold out as its validation track.
+    """
     plan = []
     for obj in sorted(found.views):
         degrees = np.array(sorted(found.views[obj]))
         train = is_train_view(degrees, train_every, train_offset)
-        if train.all() or not train.any():
-            missing = "test" if train.all() else "training"
+        second = np.zeros_like(train)
+        if second_offset is not None:
+            second = is_train_view(degrees, train_every, second_offset) & ~train
+        test = ~(train | second)
+        if test.all() or not test.any():
+            missing = "test" if not test.any() else "training"
             warn(f"obj{obj}: skipped: no {missing} view with --train-every {train_every} "
                  f"--train-offset {train_offset} ({len(degrees)} views)")
             continue
-        plan.append((obj, degrees[train], degrees[~train]))
+        tracks = [degrees[train]] + ([degrees[second]] if second.any() else [])
+        plan.append((obj, tracks, degrees[test]))
     if not plan:
         raise InputError(
             f"{found.folder}: no object has both a training and a test view with "
@@ -135,23 +145,29 @@ def import_coil100(
     arm: str = "left",
     workers: int | None = None,
     warn: Warn | None = None,
+    second_train_offset_deg: int | None = None,
 ) -> TrackArrays:
-    """Read a COIL-100 folder into store arrays: per object one train and one test track.
+    """Read a COIL-100 folder into store arrays: per object one train and one test track
+    (two training tracks with `second_train_offset_deg`, see `_plan_tracks`).
 
     `warn` receives one line per ignored-files summary and per skipped object (default:
     `warnings.warn`). Raises InputError for a wrong or empty folder or an unreadable image.
     """
     warn = warn or _warn_default
     _check_protocol(train_every_deg, train_offset_deg, image_size, arm)
+    if second_train_offset_deg is not None and not 0 <= second_train_offset_deg < 360:
+        raise InputError(
+            f"--second-train-offset must be 0..359 degrees, got {second_train_offset_deg}"
+        )
     found = scan_coil100(folder)
     if found.ignored:
         shown = ", ".join(found.ignored[:3]) + (", ..." if len(found.ignored) > 3 else "")
         warn(f"ignored {len(found.ignored)} entries that are not COIL-100 views ({shown})")
-    plan = _plan_tracks(found, train_every_deg, train_offset_deg, warn)
+    plan = _plan_tracks(found, train_every_deg, train_offset_deg, warn, second_train_offset_deg)
 
     paths, frame_track, degrees, labels, splits = [], [], [], [], []
-    for label, (obj, train_deg, test_deg) in enumerate(plan):
-        for split, degs in (("train", train_deg), ("test", test_deg)):
+    for label, (obj, train_tracks, test_deg) in enumerate(plan):
+        for split, degs in [*(("train", t) for t in train_tracks), ("test", test_deg)]:
             frame_track.append(np.full(len(degs), len(labels), dtype=np.int32))
             degrees.append(degs)
             paths.extend(found.views[obj][int(d)] for d in degs)
@@ -174,6 +190,7 @@ def import_coil100(
             "folder": str(found.folder.resolve()),
             "train_every_deg": int(train_every_deg),
             "train_offset_deg": int(train_offset_deg),
+            "second_train_offset_deg": second_train_offset_deg,
             "image_size": int(image_size),
             "arm": arm,
             "session": SESSION,

@@ -146,7 +146,7 @@ def _mark_variants(body: str) -> list[Mark]:
     """
     colours = [c for c in MARK_COLOURS if c != body]
     spots = list(MARK_SPOTS)
-    first = [Mark(c, spot) for c, spot in zip(colours, spots)]
+    first = [Mark(c, spot) for c, spot in zip(colours, spots, strict=False)]
     rest = [Mark(c, spot) for c in colours for spot in spots if Mark(c, spot) not in first]
     return first + rest
 
@@ -251,9 +251,17 @@ def _day2_grasp(cfg: SimConfig, rng: np.random.Generator) -> tuple[float, ...]:
     return grasp_quaternion(float(yaw), float(tilt_x), float(tilt_y))
 
 
-def _split(rng: np.random.Generator, n: int, n_train: int) -> list[str]:
-    train = set(rng.permutation(n)[:n_train].tolist())
-    return ["train" if i in train else "test" for i in range(n)]
+def _split(rng: np.random.Generator, arms: list[str], n_train: int) -> list[str]:
+    """`n_train` random tracks of one session train, spread over the arms as evenly as they
+    go: models are trained one arm at a time, so each arm keeps training tracks of every
+    object (3 of 6 day-1 tracks: 2 of one arm and 1 of the other; 2 of 4 day-2: 1 each)."""
+    by_arm = [rng.permutation([i for i, a in enumerate(arms) if a == arm]).tolist()
+              for arm in ARMS]
+    first = int(rng.integers(len(ARMS)))
+    order = [lst[k] for k in range(len(arms)) for j in range(len(ARMS))
+             for lst in [by_arm[(first + j) % len(ARMS)]] if k < len(lst)]
+    train = set(order[:n_train])
+    return ["train" if i in train else "test" for i in range(len(arms))]
 
 
 def plan_tracks(cfg: SimConfig, seed: int) -> list[TrackPlan]:
@@ -265,7 +273,8 @@ def plan_tracks(cfg: SimConfig, seed: int) -> list[TrackPlan]:
                 for g in DAY1_GRASPS[arm][: cfg.day1_per_arm]]
         arms2 = [ARMS[k % 2] for k in range(cfg.day2_tracks)]
         day2 = [(str(arm), _day2_grasp(cfg, rng)) for arm in rng.permutation(arms2)]
-        splits = _split(rng, len(day1), cfg.train_day1) + _split(rng, len(day2), cfg.train_day2)
+        splits = (_split(rng, [a for a, _ in day1], cfg.train_day1)
+                  + _split(rng, [a for a, _ in day2], cfg.train_day2))
         sessions = ["day1"] * len(day1) + ["day2"] * len(day2)
         for k, ((arm, grasp), session, split) in enumerate(
             zip(day1 + day2, sessions, splits, strict=True)

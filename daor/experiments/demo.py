@@ -51,6 +51,7 @@ def demo(args: argparse.Namespace, overrides: dict[str, Any], progress_factory: 
         variants=tuple(args.variants),
         progress_factory=progress_factory,
         base_seed=args.seed,
+        threads=args.threads,
     )
     report = write_report(out)
     print(table)

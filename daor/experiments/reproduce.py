@@ -45,15 +45,22 @@ def reproduce(
     policies: tuple[str, ...] = GRID_POLICIES,
     progress_factory: Any = None,
     base_seed: int = 0,
+    threads: int = 0,
 ) -> tuple[list[dict[str, Any]], str]:
-    """Run the grid into `out_dir`; write results.csv and table.md; return them."""
+    """Run the grid into `out_dir`; write results.csv and table.md; return them.
+
+    `threads` > 0 fixes torch's CPU threads in every run: results are bit-identical from one
+    executor to another only with the same thread count (a Ray task gets one CPU, so one
+    thread, unless this is set).
+    """
     arms = arms or ["left", "right"]
     data = str(Path(data).resolve())
     check_grid_inputs(data, seeds, arms)
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     specs: list[RunSpec] = grid(
-        data, str(out), seeds, arms, preset_name, variants, base_seed, overrides, policies
+        data, str(out), seeds, arms, preset_name, variants, base_seed, overrides, policies,
+        threads,
     )
     manifest = {
         "data": data,

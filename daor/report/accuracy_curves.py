@@ -15,7 +15,7 @@ from daor.report.style import (
     variant_colour,
 )
 
-Curves = dict[str, dict[str, np.ndarray]]  # row name ("DN-DAOR") → {"mean", "std", "n"}
+Curves = dict[str, dict[str, np.ndarray]]  # row name ("DN-DAOR") → {"mean", "ci", "n", ...}
 #: (title, variants compared) of the variant panels, as in the paper's Figures 3 and 4.
 VARIANT_PANELS = (("NB vs DR: state encoding", ("NB", "DR")),
                   ("DR vs DN: revisits", ("DR", "DN")))
@@ -23,7 +23,8 @@ BASELINES = ("daor", "random", "sequential", "infogain", "oracle")
 
 
 def accuracy_by_arm(summaries: list[dict[str, Any]]) -> dict[str, Curves]:
-    """arm → row → mean, std (percent, over seeds) and n, from per-run summaries."""
+    """arm → row → mean, 95% CI half-width (percent, over seeds) and n, from per-run
+    summaries."""
     return aggregate(long_rows(summaries))
 
 
@@ -41,7 +42,7 @@ def _plot(ax: Any, curve: dict[str, np.ndarray], shift: float, label: str,
           **style: Any) -> None:
     x = np.arange(len(curve["mean"])) + shift
     style = {"capsize": 2.5, "markersize": 4.5, "linewidth": 1.6, "elinewidth": 0.9, **style}
-    ax.errorbar(x, curve["mean"], yerr=curve["std"] if curve["n"] > 1 else None, label=label,
+    ax.errorbar(x, curve["mean"], yerr=curve["ci"] if curve["n"] > 1 else None, label=label,
                 **style)
 
 
@@ -100,7 +101,7 @@ def accuracy_figure(curves: Curves, arm: str, chance: float | None = None) -> An
             if k:
                 ax.set_ylabel("")
                 ax.tick_params(labelleft=True)
-        spread = f"mean ± std over {seeds} seeds" if seeds > 1 else "one seed"
+        spread = f"mean ± 95% CI over {seeds} seeds" if seeds > 1 else "one seed"
         fig.suptitle(f"{arm.capitalize()} arm: test accuracy against the number of actions "
                      f"({spread})", fontsize=11.5)
         fig.tight_layout()

@@ -56,7 +56,7 @@ def accuracy_figures(exp: Experiment) -> list[Figure]:
         base = baseline_variant(curves[arm])
         caption = (
             f"Test label-prediction accuracy against the number of actions taken after the "
-            f"first view, {arm} arm, mean ± std over {_seeds(seeds)} (error bars). "
+            f"first view, {arm} arm, mean ± 95% CI over {_seeds(seeds)} (error bars). "
             "(a) Naive Bayes (NB) against Dirichlet (DR) state encoding, each with the learned "
             "policy (DAOR, solid, filled) and random actions (Rnd, dashed, open): the paper's "
             "Figure 3. (b) Dirichlet with repeated visits (DR) against Dirichlet with no "

@@ -202,6 +202,22 @@ def finish(
     return out
 
 
+def _checkpoint(
+    run_dir: Path, net: DAORNetwork, optimizer: torch.optim.Optimizer, rng: RandomState,
+    iteration: int, finished: str | None = None,
+) -> None:
+    """Save the run's state; `finished` (JSON) marks the weights as finished (`finish`)."""
+    payload = {
+        "model": net.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "rng": rng.state_dict(),
+        "iteration": iteration,
+    }
+    if finished is not None:
+        payload["finished"] = finished
+    save_checkpoint(run_dir, payload)
+
+
 def _last_metrics(run_dir: Path) -> dict[str, float]:
     """The last row of the run's metrics.csv (also right when a resume had nothing to do)."""
     last = read_metrics(run_dir / "metrics.csv")[-1]
@@ -263,12 +279,14 @@ def train(
     net = build_network(config, env).to(device)
     optimizer = build_optimizer(config, net)
     start = 0
+    finished_json = None  # set once the finish has run: a resume then does not run it again
     if resume and (run_dir / CHECKPOINT_NAME).exists():
         ckpt = load_checkpoint(run_dir, map_location=device)
         net.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         rng.load_state_dict(ckpt["rng"])
         start = int(ckpt["iteration"])
+        finished_json = ckpt.get("finished")
     run_dir.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(run_dir)
     write_text_atomic(run_dir / CONFIG_NAME, config.to_json())
@@ -284,21 +302,17 @@ def train(
             log.log(iteration + 1, metrics)
             done = iteration + 1
             if done % config.checkpoint_every == 0 or done == config.iterations:
-                save_checkpoint(
-                    run_dir,
-                    {
-                        "model": net.state_dict(),
-                        "optimizer": optimizer.state_dict(),
-                        "rng": rng.state_dict(),
-                        "iteration": done,
-                    },
-                )
+                _checkpoint(run_dir, net, optimizer, rng, done)
             if progress is not None:
                 progress(done, config.iterations, metrics)
     finally:
         log.close()
     main_loop_seconds = time.perf_counter() - began
-    finished = finish(net, config, store, held_out, env)
+    if finished_json is None:
+        finished = finish(net, config, store, held_out, env)
+        _checkpoint(run_dir, net, optimizer, rng, config.iterations, json.dumps(finished))
+    else:
+        finished = json.loads(finished_json)
     save_weights(run_dir, net.state_dict())
     summary = {
         "iterations": config.iterations,

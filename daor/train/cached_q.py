@@ -58,13 +58,14 @@ def head_iteration(
             reward = correct_label_reward(look.label_log_posterior, labels)
             target = td_target(reward, look.q, env.allowed(), gamma, t == moves - 1)
         q_taken = out.q.gather(1, action[:, None]).squeeze(1)
-        loss = F.mse_loss(q_taken, target)
+        c_rl = F.mse_loss(q_taken, target)
+        loss = c_rl
         if train_alpha:
             loss = loss + net.fusion.negative_log_likelihood(out.log_belief, labels, prev_action)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
-        totals["head/rl"] += float(loss.detach())
+        totals["head/rl"] += float(c_rl.detach())
         totals["head/reward"] += float(reward.mean())
         state, prev_action = out.state.detach(), action
     return {k: v / moves for k, v in totals.items()}

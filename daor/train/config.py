@@ -35,7 +35,7 @@ class TrainConfig:
     preset: str = field(default="quick", metadata={"help": "quick|paper"})
     seed: int = field(default=0, metadata={"help": "fixes every random choice"})
     device: str = field(default="cpu", metadata={"help": "cpu|cuda"})
-    iterations: int = field(default=100, metadata={"help": "training iterations"})
+    iterations: int = field(default=90, metadata={"help": "training iterations"})
     batch_size: int = field(default=32, metadata={"help": "episodes per iteration"})
     moves: int = field(default=5, metadata={"help": "moves per interaction sequence"})
     gamma: float = field(default=0.9, metadata={"help": "discount factor"})
@@ -44,7 +44,7 @@ class TrainConfig:
     momentum: float = field(default=0.9, metadata={"help": "SGD momentum"})
     weight_decay: float = field(default=0.0, metadata={"help": "L2 weight decay"})
     lr_milestones: tuple[int, ...] = field(
-        default=(50, 75), metadata={"help": "iterations after which lr is multiplied"}
+        default=(45, 68), metadata={"help": "iterations after which lr is multiplied"}
     )
     lr_decay: float = field(default=0.5, metadata={"help": "lr factor at each milestone"})
     alpha_lr: float = field(default=0.02, metadata={"help": "learning rate of the Dirichlet α"})
@@ -74,11 +74,11 @@ class TrainConfig:
         default=300, metadata={"help": "Adam steps of the validation fit of α"}
     )
     head_iterations: int = field(
-        default=200,
+        default=150,
         metadata={"help": "Q-learning iterations of the action head on cached trunk outputs "
                           "after training (0: none)"},
     )
-    head_batch: int = field(default=1024, metadata={"help": "episodes per head iteration"})
+    head_batch: int = field(default=512, metadata={"help": "episodes per head iteration"})
     head_lr: float = field(default=1e-3, metadata={"help": "Adam learning rate of the head phase"})
     head_split: str = field(
         default="validation",
@@ -154,10 +154,11 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
     """The named preset with `overrides` applied.
 
     `paper`: the protocol of Section 5.1 (SGD, lr 0.1, 4000 iterations of 128 episodes).
-    `quick`: the same algorithm sized for 2 CPU cores in about three minutes (the demo, CI):
-    100 iterations of 32 episodes, Adam (lr 1e-3) so that so few steps still learn, halved
+    `quick`: the same algorithm sized for 2 CPU cores in under three minutes (the demo, CI):
+    90 iterations of 32 episodes, Adam (lr 1e-3) so that so few steps still learn, halved
     after 50% and 75% of the run (the paper's milestones, at 10-37.5% of 4000 iterations,
-    would leave a short run most of its steps at 1/16 of the rate).
+    would leave a short run most of its steps at 1/16 of the rate); then the finish on the
+    validation tracks (temperature, α, 150 head iterations on cached outputs).
     """
     if name == "paper":
         base = TrainConfig(

@@ -14,6 +14,20 @@ Every metric, by namespace (all are means over the iteration's moves and episode
 - ``train/unique_frames``  mean number of distinct frames seen per episode (1 … moves + 1)
 - ``schedule/epsilon`` ε of the ε-greedy policy
 - ``schedule/lr``      learning rate of the network (α has its own, constant)
+
+What the run does after its last iteration (`quick` preset; `daor/train/algorithm.py`
+`finish`) goes into ``summary.json``:
+
+- ``validation_tracks``   the held-out training tracks (store track ids), one per object
+- ``calibration``         on the validation frames: ``accuracy`` of the single-frame beliefs,
+                          ``ece_before`` / ``ece`` (expected calibration error, 15 bins) at
+                          T = 1 and at the fitted ``temperature``
+- ``alpha_fit``           mean Dirichlet NLL (eq. 9) of the validation episodes' beliefs at the
+                          Naive Bayes start (``nll_before``) and after the fit (``nll``)
+- ``head``                the head phase: ``iterations``, ``episodes``, and the first and last
+                          iteration's ``head/rl`` (C_RL) and ``head/reward`` (mean eq. 11
+                          reward after each move)
+- ``seconds_iterations``, ``seconds_finish``  wall time of Algorithm 1 and of the finish
 """
 
 from __future__ import annotations
