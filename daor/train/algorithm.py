@@ -184,7 +184,6 @@ def finish(
         out["alpha_fit"] = fit_alpha(
             net, val_env, val_cache[0], config.moves, config.alpha_fit_steps, generator
         )
-        out["alpha_fit"]["seconds"] = time.perf_counter() - began
     if config.head_iterations > 0:
         head_env, cache = train_env, None
         if config.head_split == "validation" and val_env is not None:
