@@ -108,3 +108,12 @@ def test_cli_views_table_and_json(store_path: Path, capsys: pytest.CaptureFixtur
     assert main(["data", "views", str(store_path), "--json"]) == 0
     assert len(json.loads(capsys.readouterr().out)["bins"]) == 12
     assert main(["data", "views", str(store_path.parent / "missing.h5")]) == 2
+
+
+def test_fusion_gain_when_only_some_views_tell(store_path: Path) -> None:
+    """Half of each track tells the classes apart: fusing random views of it must help."""
+    fusion = view_informativeness(store_path)["fusion"]
+    assert fusion["views"] == [1, 2, 3, 4, 5, 6]
+    acc = fusion["accuracy"]
+    assert 0.5 <= acc[0] <= 0.8  # the telling half right, the other half a guess among 4
+    assert acc[-1] > acc[0] + 0.15 and fusion["gain"] == pytest.approx(acc[-1] - acc[0])

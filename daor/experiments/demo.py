@@ -1,7 +1,9 @@
 """`daor demo`, the main job: simulate the small store, run a reduced grid, report.
 
-One arm; NB, DR and DN; DAOR against random and the other baselines; the quick preset. On
-2 CPU cores it takes 9-11 minutes (measured), with progress shown throughout.
+One arm; DN (Dirichlet, no revisits) with 3 seeds by default, so that DAOR's paired
+difference to random actions has a confidence interval; the other baselines; the quick
+preset. On 2 CPU cores it takes 11.4 minutes (measured 2026-12-14), with progress shown
+throughout.
 """
 
 from __future__ import annotations
