@@ -75,7 +75,11 @@ class DAORNetwork(nn.Module):
     def perceive(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
         """Observation → (log belief, logits or None, features)."""
         scores, logits, features = self.scores(obs)
-        return torch.log_softmax(scores / self.temperature, dim=-1), logits, features
+        return self.log_beliefs(scores), logits, features
+
+    def log_beliefs(self, scores: torch.Tensor) -> torch.Tensor:
+        """log B = log softmax(scores / T): unscaled scores to the beliefs the network fuses."""
+        return torch.log_softmax(scores / self.temperature, dim=-1)
 
     @torch.no_grad()
     def perceive_frames(
@@ -88,7 +92,7 @@ class DAORNetwork(nn.Module):
                                                                             batch)]
         scores = torch.cat([p[0] for p in parts])
         features = torch.cat([p[2] for p in parts])
-        return torch.log_softmax(scores / self.temperature, dim=-1), scores, features
+        return self.log_beliefs(scores), scores, features
 
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):  # type: ignore[override]
         """As nn.Module's; weights saved before the temperature existed load with T = 1."""

@@ -179,7 +179,7 @@ def finish(
         out["calibration"] = calibrate_temperature(
             net, scores, val_env.frame_label, fit=config.calibrate
         )
-        val_cache = (torch.log_softmax(scores / net.temperature, -1), features)
+        val_cache = (net.log_beliefs(scores), features)
     if config.encoding == "dirichlet" and config.alpha_fit == "validation" and val_env:
         out["alpha_fit"] = fit_alpha(
             net, val_env, val_cache[0], config.moves, config.alpha_fit_steps, generator

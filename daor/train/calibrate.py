@@ -31,10 +31,10 @@ def calibrate_temperature(
 ) -> dict[str, float]:
     """Set `net.temperature` from the validation frames' unscaled scores (if `fit`); return
     the temperature, the validation accuracy and the ECE before and after."""
-    before = expected_calibration_error(torch.log_softmax(scores / net.temperature, -1), labels)
+    before = expected_calibration_error(net.log_beliefs(scores), labels)
     if fit:
         net.temperature.fill_(fit_temperature(scores, labels))
-    after = expected_calibration_error(torch.log_softmax(scores / net.temperature, -1), labels)
+    after = expected_calibration_error(net.log_beliefs(scores), labels)
     return {
         "temperature": float(net.temperature),
         "ece_before": before,
