@@ -206,6 +206,40 @@ def test_cached_head_step_equals_the_full_step(toy_path: Path) -> None:
     assert g_full[-1].abs().sum() > 0  # α did get a gradient
 
 
+def test_trunk_rl_off_gives_the_trunk_the_classification_gradient_alone(toy_path: Path) -> None:
+    """quick keeps C_RL off the trunk: its gradient is C_CL's alone; the head's is unchanged."""
+    from daor.env.rotation import RotationEnv
+    from daor.train.algorithm import train_iteration
+    from daor.train.random_state import RandomState
+
+    env = RotationEnv(toy_path, "train", "left")
+    torch.manual_seed(0)
+    net = DAORNetwork(env.num_classes, env.num_actions, "nb", 64, dropout=0.0)
+    grads = {}
+    for trunk_rl in (True, False):
+        config = preset("quick", encoding="nb", moves=1, batch_size=8, augment=False,
+                        grad_clip=0.0, trunk_rl=trunk_rl)
+        rng = RandomState.from_seed(3, seed_global=False)
+        sgd = torch.optim.SGD(net.parameters(), lr=0.0)  # gradients only: weights stay
+        train_iteration(net, env, sgd, config, 0.5, rng)
+        grads[trunk_rl] = [p.grad.clone() for p in net.parameters()]
+    # the classification cost alone, on the same first views
+    env.reset(8, generator=RandomState.from_seed(3, seed_global=False).episodes)
+    net.train()
+    net.zero_grad(set_to_none=True)
+    _, logits, _ = net.perceive(env.observe())
+    torch.nn.functional.cross_entropy(logits, env.labels()).backward()
+    n_visual = len(net.visual_parameters())
+    cl_grads = [p.grad for p in net.visual_parameters()]
+    for off, cl in zip(grads[False][:n_visual], cl_grads, strict=True):
+        torch.testing.assert_close(off, cl, rtol=1e-5, atol=1e-7)
+    assert any(not torch.allclose(f, c)
+               for f, c in zip(grads[True][:n_visual], cl_grads, strict=True))
+    head = slice(n_visual, n_visual + len(net.action_parameters()))
+    for a, b in zip(grads[False][head], grads[True][head], strict=True):
+        torch.testing.assert_close(a, b)
+
+
 def test_validation_tracks_are_whole_held_out_training_tracks(toy_path: Path) -> None:
     from daor.data.store import open_store
     from daor.data.validation import validation_tracks

@@ -24,8 +24,10 @@ def register(commands: argparse._SubParsersAction) -> None:
         flag = "--" + f.name.replace("_", "-")
         help_text = f.metadata.get("help", "")
         if f.type in ("bool", bool):
-            # a field that is on by default can be switched off: --augment / --no-augment
-            action = argparse.BooleanOptionalAction if f.default is True else "store_true"
+            # a preset may switch a field either way: --augment / --no-augment (a field named
+            # as a negation, such as no_revisit, is only switched on)
+            negated = f.name.startswith("no_")
+            action = "store_true" if negated else argparse.BooleanOptionalAction
             p.add_argument(flag, action=action, default=None, help=help_text)
         elif f.name in ("lr_milestones", "actions"):
             kind = int if f.name == "lr_milestones" else float

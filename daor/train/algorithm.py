@@ -35,6 +35,7 @@ from daor.data.store import open_store
 from daor.data.validation import validation_tracks
 from daor.env.rotation import RotationEnv
 from daor.errors import InputError, RunError
+from daor.model.dirichlet import init_alpha
 from daor.model.network import DAORNetwork
 from daor.train.augment import augment_images
 from daor.train.cached_q import HEAD_EPSILON, train_head
@@ -107,7 +108,10 @@ def train_iteration(
     for t in range(config.moves):
         net.train()
         seen = augment_images(obs, rng.augment) if config.augment and env.is_image_store else obs
-        out = net.step(seen, state, prev_action)  # FeedForward
+        log_belief, logits, features = net.perceive(seen)  # FeedForward
+        if not config.trunk_rl:  # C_RL then trains the head only (docs/paper-mapping.md)
+            log_belief, features = log_belief.detach(), features.detach()
+        out = net.step_from_belief(log_belief, logits, features, state, prev_action)
         action = epsilon_greedy(out.q.detach(), env.allowed(), epsilon, rng.policy)
         env.step(action)  # NextImage
         next_obs = env.observe()
@@ -180,6 +184,9 @@ def finish(
             net, scores, val_env.frame_label, fit=config.calibrate
         )
         val_cache = (net.log_beliefs(scores), features)
+    if config.encoding == "dirichlet" and config.alpha_fit == "none":
+        with torch.no_grad():  # Dirichlet fusion of the calibrated beliefs is then Naive Bayes
+            net.fusion.log_alpha.copy_(init_alpha(net.num_classes, net.num_actions).log())
     if config.encoding == "dirichlet" and config.alpha_fit == "validation" and val_env:
         out["alpha_fit"] = fit_alpha(
             net, val_env, val_cache[0], config.moves, config.alpha_fit_steps, generator

@@ -19,7 +19,7 @@ from daor.errors import InputError
 
 PRESETS = ("quick", "paper")
 OPTIMIZERS = ("sgd", "adam")
-ALPHA_FITS = ("online", "validation")
+ALPHA_FITS = ("online", "validation", "none")
 HEAD_SPLITS = ("train", "validation", "both")
 
 
@@ -35,7 +35,7 @@ class TrainConfig:
     preset: str = field(default="quick", metadata={"help": "quick|paper"})
     seed: int = field(default=0, metadata={"help": "fixes every random choice"})
     device: str = field(default="cpu", metadata={"help": "cpu|cuda"})
-    iterations: int = field(default=90, metadata={"help": "training iterations"})
+    iterations: int = field(default=140, metadata={"help": "training iterations"})
     batch_size: int = field(default=32, metadata={"help": "episodes per iteration"})
     moves: int = field(default=5, metadata={"help": "moves per interaction sequence"})
     gamma: float = field(default=0.9, metadata={"help": "discount factor"})
@@ -44,7 +44,7 @@ class TrainConfig:
     momentum: float = field(default=0.9, metadata={"help": "SGD momentum"})
     weight_decay: float = field(default=0.0, metadata={"help": "L2 weight decay"})
     lr_milestones: tuple[int, ...] = field(
-        default=(45, 68), metadata={"help": "iterations after which lr is multiplied"}
+        default=(100, 125), metadata={"help": "iterations after which lr is multiplied"}
     )
     lr_decay: float = field(default=0.5, metadata={"help": "lr factor at each milestone"})
     alpha_lr: float = field(default=0.02, metadata={"help": "learning rate of the Dirichlet α"})
@@ -53,6 +53,11 @@ class TrainConfig:
     epsilon_stages: int = field(default=9, metadata={"help": "steps of the ε schedule"})
     actions: tuple[float, ...] = field(
         default=PAPER_ACTIONS, metadata={"help": "rotations in radians (default: the paper's 10)"}
+    )
+    trunk_rl: bool = field(
+        default=False,
+        metadata={"help": "let C_RL's gradient reach the visual trunk, as in Algorithm 1 "
+                          "(off: the trunk learns from C_CL alone, the head from C_RL)"},
     )
     grad_clip: float = field(default=10.0, metadata={"help": "max gradient norm (0: none)"})
     dropout: float = field(default=0.5, metadata={"help": "dropout of ReLU1 and ReLU2"})
@@ -67,8 +72,9 @@ class TrainConfig:
     )
     alpha_fit: str = field(
         default="validation",
-        metadata={"help": "Dirichlet α from training beliefs as they come (online) or, after "
-                          "training, from the validation tracks' beliefs (validation)"},
+        metadata={"help": "Dirichlet α from training beliefs as they come (online), after "
+                          "training from the validation tracks' beliefs (validation), or left "
+                          "at the Naive Bayes point after training (none)"},
     )
     alpha_fit_steps: int = field(
         default=300, metadata={"help": "Adam steps of the validation fit of α"}
@@ -118,7 +124,7 @@ class TrainConfig:
             (self.validation_tracks >= 0, "validation_tracks must be non-negative"),
             (
                 self.alpha_fit in ALPHA_FITS,
-                f"unknown alpha_fit {self.alpha_fit!r} (online|validation)",
+                f"unknown alpha_fit {self.alpha_fit!r} (online|validation|none)",
             ),
             (self.alpha_fit_steps >= 0, "alpha_fit_steps must be non-negative"),
             (self.head_iterations >= 0, "head_iterations must be non-negative"),
@@ -155,10 +161,12 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
 
     `paper`: the protocol of Section 5.1 (SGD, lr 0.1, 4000 iterations of 128 episodes).
     `quick`: the same algorithm sized for 2 CPU cores in under three minutes (the demo, CI):
-    90 iterations of 32 episodes, Adam (lr 1e-3) so that so few steps still learn, halved
-    after 50% and 75% of the run (the paper's milestones, at 10-37.5% of 4000 iterations,
-    would leave a short run most of its steps at 1/16 of the rate); then the finish on the
-    validation tracks (temperature, α, 150 head iterations on cached outputs).
+    140 iterations of 32 episodes, Adam (lr 1e-3) so that so few steps still learn, halved
+    after 71% and 89% of the run (the paper's milestones, at 10-37.5% of 4000 iterations,
+    would leave a short run most of its steps at 1/16 of the rate); C_RL trains the head but
+    not the trunk (early Q targets are noise that the trunk cannot afford in 700 steps);
+    then the finish on the validation tracks (temperature, α, 150 head iterations on cached
+    outputs).
     """
     if name == "paper":
         base = TrainConfig(
@@ -176,6 +184,7 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
             calibrate=False,
             alpha_fit="online",
             head_iterations=0,
+            trunk_rl=True,
         )
     elif name == "quick":
         base = TrainConfig(preset="quick")
