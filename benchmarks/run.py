@@ -50,6 +50,7 @@ GOALS = {
     "train_vs_bare_cnn": 0.9,
     "env_transitions_per_s": 1e6,
     "decision_latency_ms": 3.0,
+    "live_steps_per_s": 300.0,
 }
 
 
@@ -67,10 +68,12 @@ class Sizes:
     scaling_classes: tuple[int, ...]
     scaling_full_classes: tuple[int, ...]
     scaling_repeats: int
+    live_episodes: int
 
 
-QUICK = Sizes(1, 2048, 100, 100, 50, 2, (16, 32, 64), (10, 100, 1000), (10, 100), 1)
-FULL = Sizes(4, 4096, 1000, 400, 250, 6, (16, 32, 64, 128), (10, 100, 1000), (10, 100, 1000), 2)
+QUICK = Sizes(1, 2048, 100, 100, 50, 2, (16, 32, 64), (10, 100, 1000), (10, 100), 1, 60)
+FULL = Sizes(4, 4096, 1000, 400, 250, 6, (16, 32, 64, 128), (10, 100, 1000), (10, 100, 1000), 2,
+             400)
 
 
 # ---------------------------------------------------------------- machine and FLOPs
@@ -267,6 +270,54 @@ def bench_sim(sizes: Sizes) -> dict:
             f"{sizes.sim_objects} objects, 1 worker (setup included)"}
 
 
+def _live_episodes(env, episodes: int, seed: int) -> int:
+    """Play `episodes` episodes of random discrete turns; returns the steps taken."""
+    rng = np.random.default_rng(seed)
+    steps = 0
+    for e in range(episodes):
+        env.reset(seed=seed + e)
+        done = False
+        while not done:
+            done = env.step(int(rng.integers(env.action_space.n)))[3]
+            steps += 1
+    return steps
+
+
+def bench_live(sizes: Sizes) -> dict:
+    """Steps per second of `daor/LiveRotation-v0` (small preset, 64×64, 5 moves an
+    episode, resets and their scene building included): one process, then Gymnasium's
+    AsyncVectorEnv with one process per core."""
+    try:
+        import gymnasium as gym
+
+        import daor
+        from daor.env.live import LiveRotationEnv
+    except ImportError as err:
+        return {"available": False, "reason": str(err)}
+    env = LiveRotationEnv(preset="small")
+    _live_episodes(env, 2, seed=10_000)  # connect, load meshes
+    began = time.perf_counter()
+    steps = _live_episodes(env, sizes.live_episodes, seed=0)
+    single = steps / (time.perf_counter() - began)
+    env.close()
+    workers = max(1, os.cpu_count() or 1)
+    vec = gym.vector.AsyncVectorEnv(
+        [lambda: gym.make(daor.LIVE_ENV_ID, preset="small") for _ in range(workers)]
+    )
+    vec.reset(seed=0)
+    rng = np.random.default_rng(0)
+    vec.step(rng.integers(10, size=workers))  # warm-up
+    rounds = sizes.live_episodes * 5 // workers
+    began = time.perf_counter()
+    for _ in range(rounds):
+        vec.step(rng.integers(10, size=workers))  # autoreset at the end of each episode
+    vector = rounds * workers / (time.perf_counter() - began)
+    vec.close()
+    return {"available": True, "steps_per_s": single, "episodes": sizes.live_episodes,
+            "vector_processes": workers, "vector_steps_per_s": vector,
+            "config": "small preset, 64x64, 5 moves an episode, random discrete turns"}
+
+
 def bench_store(tmp: Path, sizes: Sizes) -> dict:
     """Write a ~20k-frame (quick: 4k) store, then time opening it and loading it."""
     arrays = synthetic_arrays(40, frames_per_track=sizes.store_frames_per_track,
@@ -333,6 +384,8 @@ def headline(results: dict) -> dict:
         "env_transitions_per_s": {k: results["env"][k] for k in ("plain", "no_revisit")},
         "decision_latency_ms": {k: results["latency"][k] for k in ("median", "p99")},
         "sim_frames_per_s": results["sim"].get("frames_per_s"),
+        "live_steps_per_s": results["live"].get("steps_per_s"),
+        "live_vector_steps_per_s": results["live"].get("vector_steps_per_s"),
         "store_open_s": results["store"]["open_s"],
         "store_load_s": results["store"]["load_s"],
     }
@@ -346,6 +399,7 @@ def goals(h: dict) -> dict:
         >= GOALS["env_transitions_per_s"],
         "decision_median_under_3ms": h["decision_latency_ms"]["median"]
         < GOALS["decision_latency_ms"],
+        "live_300_steps_per_s": (h["live_steps_per_s"] or 0.0) >= GOALS["live_steps_per_s"],
     }
 
 
@@ -391,6 +445,11 @@ def table(results: dict) -> str:
                             f"{lat['median']:.3f}", "< 3"))
     lines.append(row.format("decision latency ms, p99", f"{lat['p99']:.3f}", ""))
     lines.append(row.format("sim frames/s (1 process)", _fmt(h["sim"].get("frames_per_s")), ""))
+    live = h["live"]
+    lines.append(row.format("live env steps/s (1 process)", _fmt(live.get("steps_per_s")),
+                            ">= 300"))
+    lines.append(row.format(f"live env steps/s ({live.get('vector_processes')} processes, "
+                            "vector)", _fmt(live.get("vector_steps_per_s")), ""))
     s = h["store"]
     lines.append(row.format(f"store open s ({s['frames']} frames)", f"{s['open_s']:.4f}", ""))
     lines.append(row.format(f"store load s ({s['frames']} frames)", f"{s['load_s']:.3f}", ""))
@@ -444,6 +503,7 @@ def run(quick: bool) -> dict:
         results["env"] = timed(meta, "env", lambda: bench_env(store, sizes))
         results["latency"] = timed(meta, "latency", lambda: bench_latency(store, sizes))
         results["sim"] = timed(meta, "sim", lambda: bench_sim(sizes))
+        results["live"] = timed(meta, "live", lambda: bench_live(sizes))
         results["store"] = timed(meta, "store", lambda: bench_store(tmp, sizes))
         results["scaling"] = timed(meta, "scaling", lambda: bench_scaling(tmp, store, sizes))
     meta["load_average_end"] = load_average()

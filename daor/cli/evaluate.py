@@ -11,7 +11,8 @@ from daor.evaluation.accuracy import POLICIES
 def register(commands: argparse._SubParsersAction) -> None:
     p = commands.add_parser("evaluate", help="accuracy against the number of actions")
     p.add_argument("run", help="a trained run directory")
-    p.add_argument("--policy", choices=POLICIES, default="daor")
+    p.add_argument("--policy", choices=POLICIES, default=None,
+                   help="default: daor (with --live: every policy that can act live)")
     p.add_argument("--no-revisit", action="store_true", help="only actions to unseen frames")
     p.add_argument("--steps", type=int, default=5, help="actions per episode (default 5)")
     p.add_argument("--split", choices=("test", "train"), default="test")
@@ -19,8 +20,13 @@ def register(commands: argparse._SubParsersAction) -> None:
         "--episodes",
         type=int,
         default=None,
-        help="a seeded sample of this many start frames (default: every frame)",
+        help="a seeded sample of this many start frames (default: every frame; with "
+        "--live, episodes to play, default 200)",
     )
+    p.add_argument("--live", action="store_true",
+                   help="act in closed loop in the simulator the run's store came from: "
+                   "views rendered at the exact angle turned to (daor, random, sequential, "
+                   "infogain)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -33,11 +39,13 @@ def format_accuracy(result: dict) -> str:
     head = "actions   " + " ".join(f"{t:>6}" for t in steps)
     row = "accuracy  " + " ".join(f"{100 * a:>5.1f}%" for a in result["accuracy"])
     mode = "no revisits" if result["no_revisit"] else "revisits allowed"
-    return (
+    text = (
         f"policy {result['policy']} ({mode}), {result['episodes']} {result['split']} "
-        f"episodes\n{head}\n{row}\n"
-        f"expected calibration error of single-frame beliefs: {result['ece']:.3f}"
+        f"episodes\n{head}\n{row}"
     )
+    if "ece" in result:
+        text += f"\nexpected calibration error of single-frame beliefs: {result['ece']:.3f}"
+    return text
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
@@ -51,8 +59,11 @@ def run_evaluate(args: argparse.Namespace) -> int:
     if args.episodes is not None and args.episodes < 1:
         raise InputError(f"--episodes must be at least 1, got {args.episodes}")
     run = TrainedRun.load(args.run, device=args.device)
+    if args.live:
+        return _run_live(run, args)
     results, env = evaluate(
-        run, [args.policy], args.no_revisit, args.steps, args.split, args.episodes, args.seed
+        run, [args.policy or "daor"], args.no_revisit, args.steps, args.split, args.episodes,
+        args.seed,
     )
     result = results[0].to_json(env, env.num_actions)
     path = write_evaluation(run.path, result)
@@ -70,4 +81,23 @@ def run_evaluate(args: argparse.Namespace) -> int:
     else:
         print(format_accuracy(result))
         print(f"wrote {path}")
+    return 0
+
+
+def _run_live(run, args: argparse.Namespace) -> int:
+    """`--live`: every closed-loop policy (or the one named) on the same episodes."""
+    from daor.evaluation.live import LIVE_POLICIES, evaluate_live
+    from daor.evaluation.results import write_evaluation
+
+    policies = [args.policy] if args.policy else list(LIVE_POLICIES)
+    episodes = 200 if args.episodes is None else args.episodes
+    results = evaluate_live(run, policies, episodes, args.steps, args.no_revisit, args.seed)
+    for result in results:
+        path = write_evaluation(run.path, result)
+        if args.json:
+            print(json.dumps({k: result[k] for k in (
+                "policy", "no_revisit", "steps", "episodes", "split", "accuracy")}))
+        else:
+            print(format_accuracy(result))
+            print(f"wrote {path}")
     return 0

@@ -9,7 +9,7 @@ and the rest for testing. Background clutter and lighting change from track to t
 
 Active recognition matters by construction: all objects share a 4-colour palette, and
 "families" of objects share one mesh and colour and differ only in where a small disc (the
-mark) sits on their side: the front, 65 degrees left or 65 degrees right, or nowhere. The
+mark) sits on their side: the front, 90 degrees left or 90 degrees right, or nowhere. The
 camera sees each spot over a different part of the rotation, so one view rules out some
 members and only several views tell them all apart. A screen behind the object plays a
 "video" that changes from frame to frame, as the TV behind GERMS's robot did.
@@ -249,6 +249,21 @@ def _day2_grasp(cfg: SimConfig, rng: np.random.Generator) -> tuple[float, ...]:
     yaw = rng.uniform(-cfg.day2_yaw_deg, cfg.day2_yaw_deg)
     tilt_x, tilt_y = rng.uniform(-cfg.day2_tilt_deg, cfg.day2_tilt_deg, 2)
     return grasp_quaternion(float(yaw), float(tilt_x), float(tilt_y))
+
+
+def random_scene(cfg: SimConfig, rng: np.random.Generator, arm: str, session: str,
+                 frames: int | None = None) -> TrackScene:
+    """The conditions of one new track as `daor data sim` draws them, for a live episode: a
+    day-1 grasp is one of the arm's fixed ones, a day-2 grasp a natural random one; `frames`
+    (default: drawn as for a track) sizes the per-frame wobble, video and drift."""
+    if session == "day1":
+        grasp = grasp_quaternion(*DAY1_GRASPS[arm][int(rng.integers(cfg.day1_per_arm))])
+    elif session == "day2":
+        grasp = _day2_grasp(cfg, rng)
+    else:
+        raise InputError(f"unknown session {session!r}, expected 'day1' or 'day2'")
+    scene = _scene(cfg, rng, arm, grasp)
+    return scene if frames is None else replace(scene, frames=int(frames))
 
 
 def _split(rng: np.random.Generator, arms: list[str], n_train: int) -> list[str]:

@@ -387,19 +387,15 @@ class Renderer:
             for j in range(rows) for i in range(cols)
         ]
 
-    def _wrist_frames(self, scene: TrackScene, angles: np.ndarray) -> list[tuple[float, ...]]:
-        """The wrist orientation (quaternion) at every joint angle."""
+    def _wrist(self, scene: TrackScene, angle: float) -> tuple[float, ...]:
+        """The wrist orientation (quaternion) at joint `angle` (radians)."""
         p, side = self.p, arm_side(scene.arm)
         tilt = math.radians(self.camera.arm_tilt_deg)
         base = _quat_from_axis_angle((0.0, 1.0, 0.0), -side * tilt)  # z towards the arm's side
         # phase: the grasp's front (+x) faces the camera (-y) at mark_facing_deg after the start
         phase = -math.pi / 2 - side * math.radians(self.camera.mark_facing_deg)
-        return [
-            p.multiplyTransforms((0, 0, 0), base, (0, 0, 0),
-                                 _quat_from_axis_angle((0, 0, 1), phase + side *
-                                                       (a - scene.start_angle)))[1]
-            for a in angles.astype(np.float64)
-        ]
+        turn = _quat_from_axis_angle((0, 0, 1), phase + side * (angle - scene.start_angle))
+        return p.multiplyTransforms((0, 0, 0), base, (0, 0, 0), turn)[1]
 
     def _view(self, scene: TrackScene) -> tuple[list[float], list[float]]:
         p, cam = self.p, self.camera
@@ -411,41 +407,62 @@ class Renderer:
                                             physicsClientId=self.client)
         return view, proj
 
+    def build(self, obj: ObjectSpec, scene: TrackScene) -> None:
+        """Put `obj`, the gripper and `scene` into the renderer, replacing what was there.
+
+        Then `frame` renders the held object at any joint angle: a recorded track is the
+        frames at its angles, a live episode the frames at the angles a policy turns to.
+        """
+        p = self.p
+        p.resetSimulation(physicsClientId=self.client)
+        self._scene = scene
+        self._held = self._build_object(obj)
+        self._gripper = self._build_gripper()
+        self._clutter = self._build_background(scene)
+        self._tv = self._build_tv(scene)
+        self._tv_rgb = scene.tv_colours() if self._tv else None
+        self._view_proj = self._view(scene)
+        self._wobble = scene.wobble()
+
+    def frame(self, angle: float, index: int) -> np.ndarray:
+        """(S, S, 3) uint8 image at joint `angle` (radians) of the built scene.
+
+        `index` (0 ≤ index < scene.frames) picks what changes with time rather than with the
+        angle: the object's wobble in the grasp, the video on the screen, the clutter's drift.
+        """
+        p, cam, client, scene = self.p, self.camera, self.client, self._scene
+        wrist = self._wrist(scene, float(angle))
+        _, held_q = p.multiplyTransforms((0, 0, 0), wrist, (0, 0, 0), self._wobble[index])
+        _, obj_q = p.multiplyTransforms((0, 0, 0), held_q, (0, 0, 0), scene.grasp)
+        for body, pos, quat in self._held:
+            self._place(body, (0, 0, 0), obj_q, pos, quat)
+        for body, pos, quat in self._gripper:
+            self._place(body, (0, 0, 0), wrist, pos, quat)
+        for body, item in self._clutter:
+            pos = [x + index * v for x, v in zip(item.position, item.velocity, strict=True)]
+            p.resetBasePositionAndOrientation(body, pos, (0, 0, 0, 1), physicsClientId=client)
+        for k, body in enumerate(self._tv):
+            p.changeVisualShape(body, -1, rgbaColor=[*self._tv_rgb[index, k], 1.0],
+                                physicsClientId=client)
+        size = cam.image_size
+        view, proj = self._view_proj
+        _, _, rgba, _, _ = p.getCameraImage(
+            size, size, view, proj, lightDirection=list(scene.light_direction),
+            lightColor=list(scene.light_rgb), lightDistance=10.0, shadow=int(cam.shadows),
+            lightAmbientCoeff=scene.light_coeffs[0], lightDiffuseCoeff=scene.light_coeffs[1],
+            lightSpecularCoeff=scene.light_coeffs[2], renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=client,
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[:, :, :3]
+
     def render_track(self, obj: ObjectSpec, scene: TrackScene) -> tuple[np.ndarray, np.ndarray]:
         """Images (F, S, S, 3) uint8 and joint angles (F,) float32 of one track."""
-        p, cam, client = self.p, self.camera, self.client
-        p.resetSimulation(physicsClientId=client)
-        held = self._build_object(obj)
-        gripper = self._build_gripper()
-        clutter = self._build_background(scene)
-        tv = self._build_tv(scene)
-        tv_rgb = scene.tv_colours() if tv else None
-        view, proj = self._view(scene)
+        self.build(obj, scene)
         angles = scene.angles()
-        size = cam.image_size
+        size = self.camera.image_size
         images = np.empty((len(angles), size, size, 3), dtype=np.uint8)
-        wobble = scene.wobble()
-        for i, wrist in enumerate(self._wrist_frames(scene, angles)):
-            _, held_q = p.multiplyTransforms((0, 0, 0), wrist, (0, 0, 0), wobble[i])
-            _, obj_q = p.multiplyTransforms((0, 0, 0), held_q, (0, 0, 0), scene.grasp)
-            for body, pos, quat in held:
-                self._place(body, (0, 0, 0), obj_q, pos, quat)
-            for body, pos, quat in gripper:
-                self._place(body, (0, 0, 0), wrist, pos, quat)
-            for body, item in clutter:
-                pos = [x + i * v for x, v in zip(item.position, item.velocity, strict=True)]
-                p.resetBasePositionAndOrientation(body, pos, (0, 0, 0, 1), physicsClientId=client)
-            for k, body in enumerate(tv):
-                p.changeVisualShape(body, -1, rgbaColor=[*tv_rgb[i, k], 1.0],
-                                    physicsClientId=client)
-            _, _, rgba, _, _ = p.getCameraImage(
-                size, size, view, proj, lightDirection=list(scene.light_direction),
-                lightColor=list(scene.light_rgb), lightDistance=10.0, shadow=int(cam.shadows),
-                lightAmbientCoeff=scene.light_coeffs[0], lightDiffuseCoeff=scene.light_coeffs[1],
-                lightSpecularCoeff=scene.light_coeffs[2], renderer=p.ER_TINY_RENDERER,
-                flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=client,
-            )
-            images[i] = np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[:, :, :3]
+        for i, angle in enumerate(angles.astype(np.float64)):
+            images[i] = self.frame(float(angle), i)
         return images, angles
 
     def _place(self, body: int, frame_pos, frame_q, pos, quat) -> None:

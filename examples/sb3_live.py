@@ -1,0 +1,106 @@
+"""An outside agent learns where to look: Stable-Baselines3 PPO in `daor/LiveRotation-v0`.
+
+The reward is the paper's eq. 11 (+1 when the label is right after the move, -1 otherwise).
+The label comes from a trained daor run's trunk: its calibrated per-view beliefs of all the
+views so far, fused by Naive Bayes (a classifier that needs no actions, so any agent's
+moves can be scored). PPO with SB3's CNN policy sees only the current image and learns which
+turn to take; afterwards it is scored against random turns on the same held-out episodes.
+
+    python examples/sb3_live.py RUN --timesteps 20000 --episodes 200 --json sb3.json
+
+RUN must be trained on a store from `daor data sim` (its objects are rendered live).
+Needs `pip install stable-baselines3`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from daor.env.live import LiveRotationEnv
+from daor.env.rotation import RotationEnv
+from daor.evaluation.live import sim_config_of
+from daor.evaluation.trained_run import TrainedRun
+
+
+def fused_classifier(run: TrainedRun):
+    """images so far → P(object): Naive Bayes over the run's calibrated per-view beliefs."""
+
+    @torch.no_grad()
+    def classify(images: list[np.ndarray]) -> np.ndarray:
+        log_b, _, _ = run.net.perceive_frames(torch.from_numpy(np.stack(images)))
+        return torch.softmax(log_b.sum(0), -1).numpy()
+
+    return classify
+
+
+def make_env(run: TrainedRun, moves: int, seed: int) -> LiveRotationEnv:
+    """The live simulator of the run's store, on the run's arm and recorded joint range."""
+    angles = torch.cat([RotationEnv(run.config.data, split, run.config.arm).frame_angle
+                        for split in ("train", "test")])
+    return LiveRotationEnv(
+        sim=sim_config_of(run.config.data), seed=seed, arm=run.config.arm, max_moves=moves,
+        actions=run.config.actions, joint_range=(float(angles.min()), float(angles.max())),
+        classifier=fused_classifier(run),
+    )
+
+
+def accuracy(env: LiveRotationEnv, act, episodes: int, seed: int) -> list[float]:
+    """Fraction of episodes whose fused label is right after 0..moves turns."""
+    right = np.zeros((episodes, env.max_moves + 1))
+    for e in range(episodes):
+        obs, info = env.reset(seed=seed + e)
+        images = [obs]
+        right[e, 0] = env.classifier(images).argmax() == info["label"]
+        for t in range(env.max_moves):
+            obs, reward, _, _, _ = env.step(act(obs))
+            images.append(obs)
+            right[e, t + 1] = reward > 0
+    return right.mean(0).tolist()
+
+
+def main() -> None:
+    from stable_baselines3 import PPO
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("run", type=Path, help="a trained daor run on a simulator store")
+    parser.add_argument("--timesteps", type=int, default=20_000, help="PPO environment steps")
+    parser.add_argument("--episodes", type=int, default=200, help="evaluation episodes")
+    parser.add_argument("--moves", type=int, default=5, help="turns per episode")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", type=Path, help="write the results here")
+    args = parser.parse_args()
+
+    torch.set_num_threads(max(1, torch.get_num_threads()))
+    run = TrainedRun.load(args.run)
+    env = make_env(run, args.moves, args.seed)
+    n_steps = max(8, min(256, args.timesteps // 4))
+    agent = PPO("CnnPolicy", env, n_steps=n_steps, batch_size=min(64, n_steps), n_epochs=4,
+                learning_rate=3e-4, gamma=0.9, seed=args.seed, verbose=0, device="cpu")
+    began = time.perf_counter()
+    agent.learn(total_timesteps=args.timesteps)
+    seconds = time.perf_counter() - began
+
+    test = 10**6 + args.seed  # held-out episodes, the same for both policies
+    rng = np.random.default_rng(args.seed)
+    ppo = accuracy(env, lambda o: int(agent.predict(o, deterministic=True)[0]), args.episodes,
+                   test)
+    rnd = accuracy(env, lambda o: int(rng.integers(len(env.actions))), args.episodes, test)
+    env.close()
+    result = {"timesteps": args.timesteps, "train_seconds": seconds, "episodes": args.episodes,
+              "ppo": ppo, "random": rnd, "run": str(args.run)}
+    print("turns     " + " ".join(f"{t:>6}" for t in range(args.moves + 1)))
+    for name, acc in (("PPO", ppo), ("random", rnd)):
+        print(f"{name:<9} " + " ".join(f"{100 * a:5.1f}%" for a in acc))
+    print(f"PPO trained {args.timesteps} steps in {seconds:.0f} s")
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()

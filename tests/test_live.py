@@ -1,0 +1,154 @@
+"""The closed-loop environment `daor/LiveRotation-v0`: the Gymnasium API, determinism, and
+renders at exactly the angle the policy turned to."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import daor
+from daor.data.sim_scene import Renderer
+from daor.env.live import LiveRotationEnv, angle_seen
+from daor.errors import InputError
+
+pytest.importorskip("pybullet")
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_check_env_passes(continuous: bool) -> None:
+    env = gym.make(daor.LIVE_ENV_ID, preset="tiny", seed=0, continuous=continuous)
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+def test_same_seed_same_episode_and_different_seeds_differ() -> None:
+    env = gym.make(daor.LIVE_ENV_ID, preset="tiny", seed=0)
+    first, info = env.reset(seed=11)
+    again, info_again = env.reset(seed=11)
+    assert np.array_equal(first, again) and info["angle"] == info_again["angle"]
+    frames = [env.step(7)[0] for _ in range(3)]
+    env.reset(seed=11)
+    assert all(np.array_equal(f, env.step(7)[0]) for f in frames)
+    other, _ = env.reset(seed=12)
+    assert not np.array_equal(first, other)
+    env.close()
+
+
+def test_a_continuous_turn_renders_exactly_that_angle() -> None:
+    env = LiveRotationEnv(preset="tiny", continuous=True, seed=0)
+    start, info = env.reset(seed=5, options={"angle": 0.1})
+    obs, _, _, _, info = env.step(np.array([0.3], dtype=np.float32))
+    assert info["angle"] == pytest.approx(0.1 + float(np.float32(0.3)))
+    renderer = Renderer(env.sim.camera())
+    try:
+        renderer.build(env.objects[info["label"]], env._episode["scene"])
+        direct = renderer.frame(info["angle"], 1)  # the second frame of the episode
+        assert np.array_equal(obs, direct)  # pixel for pixel
+        assert np.array_equal(start, renderer.frame(0.1, 0))
+    finally:
+        renderer.close()
+    assert not np.array_equal(obs, start)  # the object did turn
+    env.close()
+
+
+def test_turns_are_clipped_to_the_joint_range_and_revisits_masked() -> None:
+    env = LiveRotationEnv(preset="tiny", seed=0, no_revisit=True, joint_range=(-1.0, 1.0))
+    _, info = env.reset(seed=1, options={"angle": 0.9})
+    assert info["action_mask"].all()  # nothing seen but the start
+    _, _, _, _, info = env.step(9)  # +π/4 from 0.9 stops at the end of the range
+    assert info["angle"] == 1.0 and not info["revisit"]
+    # positive turns stay at 1.0 (seen); -π/32 reaches 0.902, within π/128 of the start 0.9
+    assert info["action_mask"].tolist() == [1, 1, 1, 0, 1, 0, 0, 0, 0, 0]
+    _, _, _, _, info = env.step(0)  # -π/4: 0.215, unseen
+    assert info["angle"] == pytest.approx(1.0 - math.pi / 4)
+    env.close()
+
+
+def test_angle_seen_uses_the_tolerance() -> None:
+    assert angle_seen(0.5, [0.0, 0.49], 0.02) and not angle_seen(0.5, [0.0, 0.47], 0.02)
+
+
+def test_episode_is_truncated_after_max_moves_and_reward_uses_the_classifier() -> None:
+    labels = []
+
+    def classifier(images: list[np.ndarray]) -> np.ndarray:
+        labels.append(len(images))
+        belief = np.zeros(6)
+        belief[0] = 1.0
+        return belief
+
+    env = LiveRotationEnv(preset="tiny", seed=0, max_moves=2, classifier=classifier)
+    env.reset(seed=2, options={"label": 0})
+    _, r1, _, t1, _ = env.step(5)
+    _, r2, _, t2, _ = env.step(5)
+    assert (r1, r2, t1, t2) == (1.0, 1.0, False, True)
+    assert labels == [2, 3]  # the classifier sees every observation so far
+    with pytest.raises(RuntimeError):
+        env.step(5)
+    env.close()
+
+
+def test_bad_options_name_the_problem() -> None:
+    with pytest.raises(InputError, match="unknown preset"):
+        LiveRotationEnv(preset="huge")
+    with pytest.raises(InputError, match="joint_range"):
+        LiveRotationEnv(preset="tiny", joint_range=(1.0, -1.0))
+    env = LiveRotationEnv(preset="tiny", seed=0)
+    with pytest.raises(InputError, match="label 99"):
+        env.reset(options={"label": 99})
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory: pytest.TempPathFactory):
+    """A tiny simulator store and a few-iteration quick run on it."""
+    from daor.cli import main
+    from daor.train import preset, train
+
+    tmp = tmp_path_factory.mktemp("live")
+    store = tmp / "tiny.h5"
+    assert main(["data", "sim", str(store), "--preset", "tiny", "--workers", "1", "--quiet"]) == 0
+    run = train(preset("quick", data=str(store), out=str(tmp / "run"), iterations=3,
+                       batch_size=8, head_iterations=2, checkpoint_every=3), tensorboard=False)
+    return run
+
+
+@pytest.mark.slow
+def test_evaluate_live_plays_the_same_episodes_for_every_policy(sim_run, capsys) -> None:
+    from daor.cli import main
+    from daor.evaluation.results import read_evaluation
+
+    assert main(["evaluate", str(sim_run), "--live", "--episodes", "6", "--steps", "3"]) == 0
+    results = [read_evaluation(sim_run, p, False, "live")
+               for p in ("daor", "random", "sequential", "infogain")]
+    assert all(len(r["accuracy"]) == 4 and r["episodes"] == 6 for r in results)
+    assert len({r["accuracy"][0] for r in results}) == 1  # the same first views
+    assert "policy infogain" in capsys.readouterr().out
+
+
+def test_evaluate_live_refuses_a_store_that_is_not_simulated(toy_path) -> None:
+    from daor.evaluation.live import sim_config_of
+
+    with pytest.raises(InputError, match="not a simulator store"):
+        sim_config_of(str(toy_path))
+
+
+@pytest.mark.slow
+def test_sb3_example_runs_to_the_end(sim_run, tmp_path) -> None:
+    pytest.importorskip("stable_baselines3")
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    out = tmp_path / "sb3.json"
+    example = Path(__file__).resolve().parents[1] / "examples" / "sb3_live.py"
+    subprocess.run([sys.executable, str(example), str(sim_run), "--timesteps", "64",
+                    "--episodes", "4", "--moves", "2", "--json", str(out)], check=True)
+    result = __import__("json").loads(out.read_text())
+    assert len(result["ppo"]) == len(result["random"]) == 3
+    assert result["ppo"][0] == result["random"][0]  # the same held-out episodes
+    assert all(0.0 <= a <= 1.0 for a in result["ppo"] + result["random"])
