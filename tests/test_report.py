@@ -161,3 +161,31 @@ def test_missing_or_empty_directory_is_an_input_error(tmp_path: Path, capsys) ->
         write_report(tmp_path)
     assert main(["report", str(tmp_path / "nope")]) == 2
     assert "no such experiment directory" in capsys.readouterr().err
+
+
+def test_live_evaluations_sit_beside_the_recorded_ones(experiment: Path, tmp_path: Path) -> None:
+    """Known answer: recorded, live and their paired difference, mean ± CI over two runs."""
+    import shutil
+
+    from daor.report.experiment import Experiment
+    from daor.report.live_table import live_table
+
+    root = tmp_path / "exp"
+    shutil.copytree(experiment, root)
+    assert live_table(Experiment.load(root)) is None  # no run has a live evaluation yet
+    for seed, live in ((0, [0.5, 0.6, 0.7, 0.8]), (1, [0.3, 0.4, 0.5, 0.6])):
+        run = root / "runs" / f"DN-left-s{seed}"
+        rec = json.loads((run / "eval" / f"{eval_name('daor', True, 'test')}.json").read_text())
+        rec["accuracy"] = [0.4, 0.5, 0.6, 0.7]
+        (run / "eval" / f"{eval_name('daor', True, 'test')}.json").write_text(json.dumps(rec))
+        (run / "eval" / f"{eval_name('daor', True, 'live')}.json").write_text(json.dumps(
+            {"policy": "daor", "no_revisit": True, "steps": 3, "split": "live",
+             "episodes": 10, "accuracy": live}))
+    table = live_table(Experiment.load(root))
+    lines = table.splitlines()
+    assert lines[0] == "### Left arm: recorded and live accuracy (%)"
+    assert "| DN-DAOR recorded | 2 | 40.0 ± 0.0 | 50.0 ± 0.0 | 60.0 ± 0.0 | 70.0 ± 0.0 |" in lines
+    # live: means 40, 50, 60, 70 with sd 14.14 → half-width 12.706 · 14.14 / √2 = 127.1
+    assert "| DN-DAOR live | 2 | 40.0 ± 127.1 | 50.0 ± 127.1 | 60.0 ± 127.1 | 70.0 ± 127.1 |" in lines
+    assert any(line.startswith("| DN-DAOR live − recorded | 2 | +0.0 ± 127.1") for line in lines)
+    assert "Recorded tracks and the live simulator" in write_report(root).read_text()

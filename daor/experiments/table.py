@@ -119,7 +119,8 @@ def paired_differences(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[s
     return out
 
 
-def _cell(mean: float, ci: float, signed: bool = False) -> str:
+def format_cell(mean: float, ci: float, signed: bool = False) -> str:
+    """'51.2 ± 3.4' (or '+2.1 ± 0.8' when `signed`); the mean alone without an interval."""
     value = f"{mean:+.1f}" if signed else f"{mean:.1f}"
     return value if not np.isfinite(ci) else f"{value} ± {ci:.1f}"
 
@@ -163,7 +164,7 @@ def markdown_table(rows: list[dict[str, Any]], title: str = "") -> str:
             cells = []
             for t in range(steps):
                 mean = table[n]["mean"][t]
-                cell = _cell(mean, table[n]["ci"][t])
+                cell = format_cell(mean, table[n]["ci"][t])
                 if n in ranked and best[t] is not None and np.isclose(mean, best[t]):
                     cell = f"**{cell}**"
                 cells.append(cell)
@@ -182,7 +183,7 @@ def markdown_table(rows: list[dict[str, Any]], title: str = "") -> str:
                 cells = []
                 for t in range(steps):
                     mean, ci = diffs[n]["mean"][t], diffs[n]["ci"][t]
-                    cell = _cell(mean, ci, signed=True)
+                    cell = format_cell(mean, ci, signed=True)
                     cells.append(f"**{cell}**" if excludes_zero(mean, ci) else cell)
                 parts.append(f"| {n} | " + " | ".join(cells) + " |")
         paper = PAPER_TABLE3.get(arm, {})

@@ -13,6 +13,7 @@ from daor.atomic import write_bytes_atomic, write_text_atomic
 from daor.experiments.table import write_tables
 from daor.report.experiment import Experiment
 from daor.report.figures import Figure, Figures, build_figures
+from daor.report.live_table import live_table
 
 PAGE_NAME = "report.html"
 FIGURE_DIR = "figures"
@@ -39,6 +40,13 @@ INTRO = (
     "rotations. The learned policy (DAOR) is compared with random actions (Rnd), sequential "
     "sweeps (Seq), information gain (InfoGain) and a label-aware Oracle. Below: the run's "
     "manifest, the analogue of the paper's Table 3, and the figures of its Section 5."
+)
+LIVE_INTRO = (
+    "Runs evaluated with <code>daor evaluate RUN --live</code> played new episodes in the "
+    "simulator their store came from, each view rendered at the exact angle the policy "
+    "turned to, over the recorded joint range. Beside them, the same runs on the recorded "
+    "test tracks, where a turn reads the nearest recorded frame; the last row of each "
+    "policy is the paired difference (mean ± 95% CI over the runs that have both)."
 )
 
 
@@ -134,6 +142,12 @@ def render_page(exp: Experiment, table_md: str, figures: Figures) -> str:
         f"<p>{INTRO}</p>",
         "<h2>Experiment</h2>", manifest_html(exp),
         "<h2>Accuracy after 0-5 actions (Table 3)</h2>", markdown_to_html(table_md),
+    ]
+    live_md = live_table(exp)
+    if live_md:
+        parts += ["<h2>Recorded tracks and the live simulator (closed loop)</h2>",
+                  f"<p>{LIVE_INTRO}</p>", markdown_to_html(live_md)]
+    parts += [
         "<h2>Figures</h2>", f"<ul>{contents}</ul>",
         *(figure_html(f) for f in figures.items),
     ]
