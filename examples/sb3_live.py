@@ -28,15 +28,25 @@ from daor.evaluation.live import sim_config_of
 from daor.evaluation.trained_run import TrainedRun
 
 
-def fused_classifier(run: TrainedRun):
-    """images so far → P(object): Naive Bayes over the run's calibrated per-view beliefs."""
+class FusedClassifier:
+    """images so far → P(object): Naive Bayes over the run's calibrated per-view beliefs.
+
+    The environment passes every observation of the episode so far at each step; the sum of
+    log beliefs is carried along, so each step runs the trunk on the new image only.
+    """
+
+    def __init__(self, run: TrainedRun) -> None:
+        self.net, self.seen, self.total = run.net, 0, None
 
     @torch.no_grad()
-    def classify(images: list[np.ndarray]) -> np.ndarray:
-        log_b, _, _ = run.net.perceive_frames(torch.from_numpy(np.stack(images)))
-        return torch.softmax(log_b.sum(0), -1).numpy()
-
-    return classify
+    def __call__(self, images: list[np.ndarray]) -> np.ndarray:
+        if len(images) <= self.seen:  # a new episode
+            self.seen, self.total = 0, None
+        log_b, _, _ = self.net.perceive_frames(torch.from_numpy(np.stack(images[self.seen:])))
+        part = log_b.sum(0)
+        self.total = part if self.total is None else self.total + part
+        self.seen = len(images)
+        return torch.softmax(self.total, -1).numpy()
 
 
 def make_env(run: TrainedRun, moves: int, seed: int) -> LiveRotationEnv:
@@ -46,7 +56,7 @@ def make_env(run: TrainedRun, moves: int, seed: int) -> LiveRotationEnv:
     return LiveRotationEnv(
         sim=sim_config_of(run.config.data), seed=seed, arm=run.config.arm, max_moves=moves,
         actions=run.config.actions, joint_range=(float(angles.min()), float(angles.max())),
-        classifier=fused_classifier(run),
+        classifier=FusedClassifier(run),
     )
 
 

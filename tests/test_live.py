@@ -40,7 +40,10 @@ def test_same_seed_same_episode_and_different_seeds_differ() -> None:
 
 def test_a_continuous_turn_renders_exactly_that_angle() -> None:
     env = LiveRotationEnv(preset="tiny", continuous=True, seed=0)
-    start, info = env.reset(seed=5, options={"angle": 0.1})
+    for label in (2, 0):  # earlier episodes leave kept bodies and shapes behind
+        env.reset(seed=9, options={"label": label})
+        env.step(np.array([0.2], dtype=np.float32))
+    start, info = env.reset(seed=5, options={"angle": 0.1, "label": 1})
     obs, _, _, _, info = env.step(np.array([0.3], dtype=np.float32))
     assert info["angle"] == pytest.approx(0.1 + float(np.float32(0.3)))
     renderer = Renderer(env.sim.camera())

@@ -62,6 +62,7 @@ TV_CENTRE = (0.0, 5.5, 0.4)
 TV_SIZE = (6.4, 4.6)  # width, height in world units
 
 GRIPPER_RGBA = (0.30, 0.30, 0.33, 1.0)
+REBUILD_RESET = 500  # scenes after which `Renderer.rebuild` starts from an empty world
 
 
 @dataclass(frozen=True)
@@ -309,6 +310,7 @@ class Renderer:
         self.p = p
         self.camera = camera
         self.client = p.connect(p.DIRECT)
+        self._kept: dict | None = None  # what `rebuild` keeps between scenes
 
     def close(self) -> None:
         if self.client >= 0:
@@ -327,23 +329,30 @@ class Renderer:
             physicsClientId=self.client, **kwargs,
         )
 
-    def _build_object(self, obj: ObjectSpec) -> list[tuple[int, tuple, tuple]]:
-        """Bodies of the object and its mark, each with its pose in the object frame."""
+    def _object_shapes(self, obj: ObjectSpec) -> list[tuple[int, tuple, tuple]]:
+        """Visual shapes of the object and its mark, each with its pose in the object frame."""
         p = self.p
         soup, normals = load_mesh(obj.mesh)
         shape = self._visual(
             PALETTE[obj.colour], shapeType=p.GEOM_MESH, vertices=soup.tolist(),
             indices=list(range(len(soup))), normals=normals.tolist(),
         )
-        parts = [(self._body(shape, (0, 0, 0)), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))]
+        parts = [(shape, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))]
         if obj.mark is not None:
             point, direction = mark_pose(obj.mesh, obj.mark.spot)
             disc = self._visual(MARK_COLOURS[obj.mark.colour], shapeType=p.GEOM_CYLINDER,
                                 radius=MARK_RADIUS, length=0.04)
             centre = tuple(point + 0.02 * direction)
             turn = _quat_between(np.array([0.0, 0.0, 1.0]), direction)
-            parts.append((self._body(disc, centre), centre, turn))
+            parts.append((disc, centre, turn))
         return parts
+
+    def _build_object(self, obj: ObjectSpec,
+                      shapes: list[tuple[int, tuple, tuple]] | None = None
+                      ) -> list[tuple[int, tuple, tuple]]:
+        """Bodies of the object and its mark (from `shapes` if given), with their poses."""
+        shapes = self._object_shapes(obj) if shapes is None else shapes
+        return [(self._body(shape, pos), pos, quat) for shape, pos, quat in shapes]
 
     def _build_gripper(self) -> list[tuple[int, tuple, tuple]]:
         """Two fingers pinching the object from above, a palm and the wrist, in the wrist frame."""
@@ -360,6 +369,10 @@ class Renderer:
         p = self.p
         wall = self._visual(scene.wall_rgb, shapeType=p.GEOM_BOX, halfExtents=[12, 0.1, 12])
         self._body(wall, (0.0, 8.0, 0.0))
+        return self._build_clutter(scene)
+
+    def _build_clutter(self, scene: TrackScene) -> list[tuple[int, Clutter]]:
+        p = self.p
         bodies = []
         for item in scene.clutter:
             if item.shape == "box":
@@ -415,11 +428,45 @@ class Renderer:
         """
         p = self.p
         p.resetSimulation(physicsClientId=self.client)
+        self._kept = None
         self._scene = scene
         self._held = self._build_object(obj)
         self._gripper = self._build_gripper()
         self._clutter = self._build_background(scene)
         self._tv = self._build_tv(scene)
+        self._prepare(scene)
+
+    def rebuild(self, obj: ObjectSpec, scene: TrackScene) -> None:
+        """As `build`, faster for many short episodes (the live environment): the gripper, the
+        wall and the screen are kept, and each object's shapes are made once and reused; only
+        the object's bodies and the clutter are made anew. The images are those of `build`
+        (tested pixel for pixel)."""
+        p, client = self.p, self.client
+        tv = scene.tv_seed is not None
+        # clutter shapes are never freed short of a reset: start afresh now and then
+        if self._kept is None or self._kept["tv"] != tv or self._kept["scenes"] >= REBUILD_RESET:
+            p.resetSimulation(physicsClientId=client)
+            self._gripper = self._build_gripper()
+            wall = self._visual(scene.wall_rgb, shapeType=p.GEOM_BOX, halfExtents=[12, 0.1, 12])
+            self._kept = {"tv": tv, "wall": self._body(wall, (0.0, 8.0, 0.0)), "shapes": {},
+                          "bodies": [], "scenes": 0}
+            self._tv = self._build_tv(scene)
+        kept = self._kept
+        for body in kept["bodies"]:
+            p.removeBody(body, physicsClientId=client)
+        p.changeVisualShape(kept["wall"], -1, rgbaColor=[*scene.wall_rgb, 1.0],
+                            physicsClientId=client)
+        if obj.name not in kept["shapes"]:
+            kept["shapes"][obj.name] = self._object_shapes(obj)
+        self._scene = scene
+        self._held = self._build_object(obj, kept["shapes"][obj.name])
+        self._clutter = self._build_clutter(scene)
+        kept["bodies"] = [b for b, _, _ in self._held] + [b for b, _ in self._clutter]
+        kept["scenes"] += 1
+        self._prepare(scene)
+
+    def _prepare(self, scene: TrackScene) -> None:
+        """What `frame` needs of a scene beyond its bodies."""
         self._tv_rgb = scene.tv_colours() if self._tv else None
         self._view_proj = self._view(scene)
         self._wobble = scene.wobble()

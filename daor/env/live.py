@@ -168,7 +168,7 @@ class LiveRotationEnv(gym.Env):
         if not low <= angle <= high:
             raise InputError(f"angle {angle} is outside the joint range {self.joint_range}")
         self._episode = {"label": label, "arm": arm, "session": session, "scene": scene}
-        self.renderer.build(self.objects[label], scene)
+        self.renderer.rebuild(self.objects[label], scene)
         self._seen, self._images = [angle], []
         return self._render(), self._info()
 
