@@ -9,7 +9,8 @@
 It needs only the run directory (config.json, summary.json, model.safetensors), not the
 training data. The state is carried across calls; `reset()` starts again. In no-revisit
 runs, with angles given, actions that would return to an angle already seen (within half
-the smallest rotation) are avoided, as in training.
+the smallest rotation) are avoided, as in training; with `joint_range` given, a turn past
+the end of the range counts as reaching the end.
 """
 
 from __future__ import annotations
@@ -49,14 +50,19 @@ class ActiveRecognizer:
         actions: list[float],
         no_revisit: bool,
         device: str = "cpu",
+        joint_range: tuple[float, float] | None = None,
     ) -> None:
         self.net = net.to(device).eval()
         self.class_names, self.actions = class_names, torch.tensor(actions)
         self.no_revisit, self.device = no_revisit, torch.device(device)
+        self.joint_range = joint_range
         self.reset()
 
     @classmethod
-    def load(cls, run_dir: str | Path, device: str = "cpu") -> ActiveRecognizer:
+    def load(cls, run_dir: str | Path, device: str = "cpu",
+             joint_range: tuple[float, float] | None = None) -> ActiveRecognizer:
+        """The run's network, classes and actions; `joint_range` (radians) lets the
+        no-revisit rule see that a turn past the end of the range stays at the end."""
         run_dir = Path(run_dir)
         config = read_config(run_dir)
         if not (run_dir / SUMMARY_NAME).exists():
@@ -72,7 +78,8 @@ class ActiveRecognizer:
             config.dropout,
         )
         net.load_state_dict(load_weights(run_dir))
-        return cls(net, summary["classes"], summary["actions"], config.no_revisit, device)
+        return cls(net, summary["classes"], summary["actions"], config.no_revisit, device,
+                   joint_range)
 
     def reset(self) -> None:
         """Forget the current object."""
@@ -85,6 +92,8 @@ class ActiveRecognizer:
         if self.no_revisit and angle is not None and self.seen_angles:
             tol = float(self.actions.abs().min()) / 2
             targets = angle + self.actions
+            if self.joint_range is not None:
+                targets = targets.clamp(*self.joint_range)
             seen = torch.tensor(self.seen_angles)
             allowed = (targets[:, None] - seen[None, :]).abs().min(1).values > tol
             if not allowed.any():

@@ -48,7 +48,7 @@ def test_a_continuous_turn_renders_exactly_that_angle() -> None:
     assert info["angle"] == pytest.approx(0.1 + float(np.float32(0.3)))
     renderer = Renderer(env.sim.camera())
     try:
-        renderer.build(env.objects[info["label"]], env._episode["scene"])
+        renderer.build(env.objects[info["label"]], env.scene)
         direct = renderer.frame(info["angle"], 1)  # the second frame of the episode
         assert np.array_equal(obs, direct)  # pixel for pixel
         assert np.array_equal(start, renderer.frame(0.1, 0))
@@ -155,3 +155,34 @@ def test_sb3_example_runs_to_the_end(sim_run, tmp_path) -> None:
     assert len(result["ppo"]) == len(result["random"]) == 3
     assert result["ppo"][0] == result["random"][0]  # the same held-out episodes
     assert all(0.0 <= a <= 1.0 for a in result["ppo"] + result["random"])
+
+
+@pytest.mark.slow
+def test_recognizer_example_drives_the_live_env(sim_run) -> None:
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "recognizer_live.py"
+    out = subprocess.run([sys.executable, str(example), str(sim_run), "--episodes", "3",
+                          "--moves", "2"], check=True, capture_output=True, text=True).stdout
+    assert "episode 0:" in out and out.splitlines()[-1].startswith("accuracy")
+
+
+def test_recognizer_no_revisit_rule_matches_the_live_mask() -> None:
+    """With the joint range given, ActiveRecognizer avoids exactly the turns the env masks."""
+    import torch
+
+    from daor.model import DAORNetwork
+    from daor.recognizer import ActiveRecognizer
+
+    env = LiveRotationEnv(preset="tiny", seed=0, no_revisit=True, joint_range=(-1.0, 1.0))
+    env.reset(seed=1, options={"angle": 0.9})
+    _, _, _, _, info = env.step(9)
+    torch.manual_seed(0)
+    net = DAORNetwork(6, len(env.actions), "dirichlet", 64)
+    rec = ActiveRecognizer(net, env.class_names, list(env.actions), True,
+                           joint_range=env.joint_range)
+    rec.seen_angles = env.seen_angles
+    assert rec._allowed(env.angle).int().tolist() == info["action_mask"].tolist()
+    env.close()

@@ -186,6 +186,7 @@ def test_live_evaluations_sit_beside_the_recorded_ones(experiment: Path, tmp_pat
     assert lines[0] == "### Left arm: recorded and live accuracy (%)"
     assert "| DN-DAOR recorded | 2 | 40.0 ± 0.0 | 50.0 ± 0.0 | 60.0 ± 0.0 | 70.0 ± 0.0 |" in lines
     # live: means 40, 50, 60, 70 with sd 14.14 → half-width 12.706 · 14.14 / √2 = 127.1
-    assert "| DN-DAOR live | 2 | 40.0 ± 127.1 | 50.0 ± 127.1 | 60.0 ± 127.1 | 70.0 ± 127.1 |" in lines
+    wide = " | ".join(f"{m:.1f} ± 127.1" for m in (40, 50, 60, 70))
+    assert f"| DN-DAOR live | 2 | {wide} |" in lines
     assert any(line.startswith("| DN-DAOR live − recorded | 2 | +0.0 ± 127.1") for line in lines)
     assert "Recorded tracks and the live simulator" in write_report(root).read_text()

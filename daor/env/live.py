@@ -116,6 +116,16 @@ class LiveRotationEnv(gym.Env):
         return self._renderer
 
     @property
+    def seen_angles(self) -> list[float]:
+        """The joint angles of this episode's views so far, in order (radians)."""
+        return list(self._seen)
+
+    @property
+    def scene(self):
+        """The current episode's `TrackScene` (what `Renderer.build` renders)."""
+        return self._episode.get("scene")
+
+    @property
     def angle(self) -> float:
         """The current joint angle (radians)."""
         return self._seen[-1]

@@ -93,7 +93,7 @@ def play_episode(run: TrainedRun, env: LiveRotationEnv, policy: Policy, seed: in
         log_belief, logits, features = net.perceive(torch.from_numpy(obs)[None])
         out = net.step_from_belief(log_belief, logits, features, out.state, action)
         right.append(bool(out.label_log_posterior.argmax(-1) == label))
-    return right, list(env._seen)
+    return right, env.seen_angles
 
 
 def evaluate_live(run: TrainedRun, policies: list[str], episodes: int, steps: int = 5,
