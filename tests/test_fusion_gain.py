@@ -5,7 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from daor.data.fusion_gain import fusion_curve, random_view_sets, vote_log_beliefs
+from daor.data.fusion_gain import (
+    fusion_curve,
+    random_view_sets,
+    random_walk_view_sets,
+    vote_log_beliefs,
+)
 
 
 def test_random_views_are_other_frames_of_the_same_track() -> None:
@@ -67,3 +72,17 @@ def test_class_distances_match_brute_force() -> None:
         np.testing.assert_allclose(d[:, c], brute[:, labels == c].min(1), atol=1e-9)
     assert np.isinf(d[:, 2]).all()
     assert (d.argmin(1) == nearest_neighbour_labels(train, labels, test)).all()
+
+
+def test_random_walks_follow_the_transition_table() -> None:
+    """Known answer: a 4-frame track where turn 0 goes back and turn 1 forward (clipped)."""
+    from daor.env.transitions import transition_table
+
+    table = transition_table(np.zeros(4, dtype=np.int64), np.arange(4.0), [-1.0, 1.0])
+    walks = random_walk_view_sets(table, 3, seed=0)
+    assert walks.shape == (4, 4) and (walks[:, 0] == np.arange(4)).all()
+    steps = np.diff(walks, axis=1)
+    at_end = (walks[:, :-1] == 0) | (walks[:, :-1] == 3)
+    assert (np.abs(steps[~at_end]) == 1).all()  # one frame back or forward inside the track
+    assert set(np.unique(steps[at_end])) <= {-1, 0, 1}  # an end stop may stay put
+    assert np.array_equal(walks, random_walk_view_sets(table, 3, seed=0))  # seeded

@@ -90,7 +90,12 @@ def run_sheet(args: argparse.Namespace) -> int:
 
 def run_views(args: argparse.Namespace) -> int:
     from daor.data.informativeness import format_informativeness, view_informativeness
+    from daor.env.actions import PAPER_ACTIONS
+    from daor.env.transitions import transition_table
 
-    result = view_informativeness(args.store, arm=args.arm, bins=args.bins)
+    def turns(frame_track, frame_angle):
+        return transition_table(frame_track, frame_angle, PAPER_ACTIONS)
+
+    result = view_informativeness(args.store, arm=args.arm, bins=args.bins, turns=turns)
     print(json.dumps(result, indent=2) if args.json else format_informativeness(result))
     return 0

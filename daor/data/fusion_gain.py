@@ -40,6 +40,22 @@ def random_view_sets(frame_track: np.ndarray, k: int, seed: int = 0) -> np.ndarr
     return np.concatenate([np.arange(n)[:, None], others], axis=1)
 
 
+def random_walk_view_sets(next_frame: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
+    """(N, k + 1) frame indices: each frame first, then `k` uniformly random turns from it.
+
+    `next_frame` (N, H) is the frame each of H turns leads to (`daor.env.transition_table`
+    over the same N frames). Revisits are allowed, as for DR-Rnd: what random turns of the
+    action set see, where `random_view_sets` draws views anywhere on the track.
+    """
+    table = np.asarray(next_frame, dtype=np.int64)
+    n, h = table.shape
+    rng = np.random.default_rng(seed)
+    path = [np.arange(n)]
+    for turn in rng.integers(h, size=(k, n)):
+        path.append(table[path[-1], turn])
+    return np.stack(path, axis=1)
+
+
 def fusion_curve(log_beliefs: np.ndarray, labels: np.ndarray, views: np.ndarray) -> list[float]:
     """Accuracy after fusing the first 1, 2, ..., k + 1 views of each row of `views`.
 

@@ -20,7 +20,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from daor.data.fusion_gain import fusion_curve, random_view_sets, vote_log_beliefs
+from daor.data.fusion_gain import (
+    fusion_curve,
+    random_view_sets,
+    random_walk_view_sets,
+    vote_log_beliefs,
+)
 from daor.data.nearest_neighbour import class_distances
 from daor.data.store import ARMS, TrackStore, open_store
 from daor.errors import InputError
@@ -55,12 +60,14 @@ def _accuracy(correct: np.ndarray) -> float | None:
 
 
 def view_informativeness(store: str | os.PathLike[str] | TrackStore, arm: str | None = None,
-                         bins: int = 12) -> dict[str, Any]:
+                         bins: int = 12, turns: Any = None) -> dict[str, Any]:
     """Nearest-neighbour test accuracy (train frames -> test frames) per angle bin; JSON-ready.
 
     Bins split [0, 180] degrees of angle relative to each track's first frame (angles beyond
     go to the last bin). `arm` keeps only that arm's tracks. Returns overall accuracy, chance,
-    the accuracy per bin, and per class.
+    the accuracy per bin, and per class. `turns`, a function (frame_track, frame_angle) of
+    the test frames → their transition table (N, H), adds the fusion gain along random turns
+    of that action set.
     """
     if bins < 1:
         raise InputError(f"bins must be at least 1, got {bins}")
@@ -69,13 +76,13 @@ def view_informativeness(store: str | os.PathLike[str] | TrackStore, arm: str | 
     opened = not isinstance(store, TrackStore)
     store = open_store(store)
     try:
-        return _measure(store, arm, bins)
+        return _measure(store, arm, bins, turns)
     finally:
         if opened:
             store.close()
 
 
-def _measure(store: TrackStore, arm: str | None, bins: int) -> dict[str, Any]:
+def _measure(store: TrackStore, arm: str | None, bins: int, turns: Any) -> dict[str, Any]:
     a = store.arrays
     keep_track = np.ones(a.num_tracks, dtype=bool) if arm is None else a.track_arm == arm
     split = a.track_split[a.frame_track]
@@ -94,7 +101,14 @@ def _measure(store: TrackStore, arm: str | None, bins: int) -> dict[str, Any]:
     correct = predicted == labels[test]
     shortest = int(np.bincount(a.frame_track[test])[np.unique(a.frame_track[test])].min())
     views = random_view_sets(a.frame_track[test], min(FUSION_VIEWS, shortest) - 1, seed=0)
-    fused = fusion_curve(vote_log_beliefs(distances), labels[test], views)
+    votes = vote_log_beliefs(distances)
+    fused = fusion_curve(votes, labels[test], views)
+    walk = None
+    if turns is not None:
+        table = turns(a.frame_track[test], a.frame_angle[test])
+        walked = fusion_curve(votes, labels[test], random_walk_view_sets(table, FUSION_VIEWS - 1))
+        walk = {"views": list(range(1, len(walked) + 1)), "accuracy": walked,
+                "gain": walked[-1] - walked[0]}
     width = math.pi / bins
     rel = relative_angles(a.frame_track, a.frame_angle)[test]
     which = np.minimum((rel / width).astype(np.int64), bins - 1)
@@ -127,6 +141,7 @@ def _measure(store: TrackStore, arm: str | None, bins: int) -> dict[str, Any]:
         "per_class": per_class,
         "fusion": {"views": list(range(1, len(fused) + 1)), "accuracy": fused,
                    "gain": fused[-1] - fused[0]},
+        "fusion_random_turns": walk,
     }
 
 
@@ -157,4 +172,14 @@ def format_informativeness(result: dict[str, Any]) -> str:
         "accuracy " + " ".join(f"{x:>6.3f}" for x in fusion["accuracy"]),
         f"gain {100 * fusion['gain']:+.1f} points from 1 to {fusion['views'][-1]} views",
     ]
+    walk = result.get("fusion_random_turns")
+    if walk:
+        lines += [
+            "",
+            "along random turns (the paper's 10 actions, revisits allowed): the first view, "
+            f"then {walk['views'][-1] - 1} turns",
+            "   views " + " ".join(f"{v:>6d}" for v in walk["views"]),
+            "accuracy " + " ".join(f"{x:>6.3f}" for x in walk["accuracy"]),
+            f"gain {100 * walk['gain']:+.1f} points from 1 to {walk['views'][-1]} views",
+        ]
     return "\n".join(lines)
