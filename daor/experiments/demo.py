@@ -2,7 +2,7 @@
 
 One arm; DN (Dirichlet, no revisits) with 3 seeds by default, so that DAOR's paired
 difference to random actions has a confidence interval; the other baselines; the quick
-preset. On 2 CPU cores it takes 11.4 minutes (measured 2026-12-14), with progress shown
+preset. On 2 CPU cores it takes 11.0 minutes (measured 2026-12-15), with progress shown
 throughout.
 """
 
