@@ -14,11 +14,9 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-import torch
 
 from daor.env.live import LiveRotationEnv
-from daor.env.rotation import RotationEnv
-from daor.evaluation.live import sim_config_of
+from daor.evaluation.live import recorded_joint_range, sim_config_of
 from daor.recognizer import ActiveRecognizer
 from daor.train.algorithm import read_config
 
@@ -32,9 +30,7 @@ def main() -> None:
     args = parser.parse_args()
 
     config = read_config(args.run)
-    angles = torch.cat([RotationEnv(config.data, split, config.arm).frame_angle
-                        for split in ("train", "test")])
-    joint_range = (float(angles.min()), float(angles.max()))  # as recorded
+    joint_range = recorded_joint_range(config.data, config.arm)
     recognizer = ActiveRecognizer.load(args.run, joint_range=joint_range)
     env = LiveRotationEnv(sim=sim_config_of(config.data), arm=config.arm,
                           max_moves=args.moves, actions=config.actions,

@@ -23,8 +23,7 @@ import numpy as np
 import torch
 
 from daor.env.live import LiveRotationEnv
-from daor.env.rotation import RotationEnv
-from daor.evaluation.live import sim_config_of
+from daor.evaluation.live import recorded_joint_range, sim_config_of
 from daor.evaluation.trained_run import TrainedRun
 
 
@@ -51,11 +50,10 @@ class FusedClassifier:
 
 def make_env(run: TrainedRun, moves: int, seed: int) -> LiveRotationEnv:
     """The live simulator of the run's store, on the run's arm and recorded joint range."""
-    angles = torch.cat([RotationEnv(run.config.data, split, run.config.arm).frame_angle
-                        for split in ("train", "test")])
     return LiveRotationEnv(
         sim=sim_config_of(run.config.data), seed=seed, arm=run.config.arm, max_moves=moves,
-        actions=run.config.actions, joint_range=(float(angles.min()), float(angles.max())),
+        actions=run.config.actions,
+        joint_range=recorded_joint_range(run.config.data, run.config.arm),
         classifier=FusedClassifier(run),
     )
 

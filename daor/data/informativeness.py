@@ -145,6 +145,16 @@ def _measure(store: TrackStore, arm: str | None, bins: int, turns: Any) -> dict[
     }
 
 
+def _curve_lines(title: str, curve: dict[str, Any]) -> list[str]:
+    """A fusion curve for the terminal: its title, views, accuracy and gain."""
+    return [
+        title,
+        "   views " + " ".join(f"{v:>6d}" for v in curve["views"]),
+        "accuracy " + " ".join(f"{x:>6.3f}" for x in curve["accuracy"]),
+        f"gain {100 * curve['gain']:+.1f} points from 1 to {curve['views'][-1]} views",
+    ]
+
+
 def format_informativeness(result: dict[str, Any]) -> str:
     """The per-bin table for the terminal."""
     arm = "both arms" if result["arm"] is None else f"{result['arm']} arm"
@@ -166,20 +176,12 @@ def format_informativeness(result: dict[str, Any]) -> str:
         f"overall {result['accuracy']:.3f}; best bin {result['best_bin_accuracy']:.3f}, "
         f"worst bin {result['worst_bin_accuracy']:.3f}",
         "",
-        "fusion gain: accuracy after the votes of 1.."
-        f"{fusion['views'][-1]} random views of each test track",
-        "   views " + " ".join(f"{v:>6d}" for v in fusion["views"]),
-        "accuracy " + " ".join(f"{x:>6.3f}" for x in fusion["accuracy"]),
-        f"gain {100 * fusion['gain']:+.1f} points from 1 to {fusion['views'][-1]} views",
+        *_curve_lines("fusion gain: accuracy after the votes of 1.."
+                      f"{fusion['views'][-1]} random views of each test track", fusion),
     ]
     walk = result.get("fusion_random_turns")
     if walk:
-        lines += [
-            "",
+        lines += ["", *_curve_lines(
             "along random turns (the paper's 10 actions, revisits allowed): the first view, "
-            f"then {walk['views'][-1] - 1} turns",
-            "   views " + " ".join(f"{v:>6d}" for v in walk["views"]),
-            "accuracy " + " ".join(f"{x:>6.3f}" for x in walk["accuracy"]),
-            f"gain {100 * walk['gain']:+.1f} points from 1 to {walk['views'][-1]} views",
-        ]
+            f"then {walk['views'][-1] - 1} turns", walk)]
     return "\n".join(lines)

@@ -366,10 +366,13 @@ class Renderer:
         return [(self._body(s, pos), pos, (0.0, 0.0, 0.0, 1.0)) for s, pos in layout]
 
     def _build_background(self, scene: TrackScene) -> list[tuple[int, Clutter]]:
-        p = self.p
-        wall = self._visual(scene.wall_rgb, shapeType=p.GEOM_BOX, halfExtents=[12, 0.1, 12])
-        self._body(wall, (0.0, 8.0, 0.0))
+        self._build_wall(scene)
         return self._build_clutter(scene)
+
+    def _build_wall(self, scene: TrackScene) -> int:
+        """The back wall, in the scene's tint."""
+        wall = self._visual(scene.wall_rgb, shapeType=self.p.GEOM_BOX, halfExtents=[12, 0.1, 12])
+        return self._body(wall, (0.0, 8.0, 0.0))
 
     def _build_clutter(self, scene: TrackScene) -> list[tuple[int, Clutter]]:
         p = self.p
@@ -447,8 +450,7 @@ class Renderer:
         if self._kept is None or self._kept["tv"] != tv or self._kept["scenes"] >= REBUILD_RESET:
             p.resetSimulation(physicsClientId=client)
             self._gripper = self._build_gripper()
-            wall = self._visual(scene.wall_rgb, shapeType=p.GEOM_BOX, halfExtents=[12, 0.1, 12])
-            self._kept = {"tv": tv, "wall": self._body(wall, (0.0, 8.0, 0.0)), "shapes": {},
+            self._kept = {"tv": tv, "wall": self._build_wall(scene), "shapes": {},
                           "bodies": [], "scenes": 0}
             self._tv = self._build_tv(scene)
         kept = self._kept

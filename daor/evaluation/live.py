@@ -48,6 +48,14 @@ def sim_config_of(store_path: str) -> SimConfig:
     return SimConfig(**values)
 
 
+def recorded_joint_range(store_path: str, arm: str) -> tuple[float, float]:
+    """(low, high) joint angle over the recorded frames of `arm` (every split), radians: the
+    range a live episode of a run is held to, so that only the rendering differs."""
+    a = open_store(store_path).arrays
+    angles = a.frame_angle[a.track_arm[a.frame_track] == arm]
+    return float(angles.min()), float(angles.max())
+
+
 def _make_policy(name: str, run: TrainedRun, low: float, high: float) -> Policy:
     """The named policy; infogain's observation model is the recorded training frames'."""
     if name == "daor":
@@ -102,14 +110,11 @@ def evaluate_live(run: TrainedRun, policies: list[str], episodes: int, steps: in
     if episodes < 1:
         raise InputError(f"episodes must be at least 1, got {episodes}")
     sim = sim_config_of(run.config.data)
-    recorded = RotationEnv(run.config.data, "test", run.config.arm, run.config.actions)
-    train = RotationEnv(run.config.data, "train", run.config.arm, run.config.actions)
-    low = float(min(recorded.frame_angle.min(), train.frame_angle.min()))
-    high = float(max(recorded.frame_angle.max(), train.frame_angle.max()))
+    low, high = recorded_joint_range(run.config.data, run.config.arm)
     env = LiveRotationEnv(sim=sim, arm=run.config.arm, max_moves=max(steps, 1),
                           no_revisit=no_revisit, actions=run.config.actions,
                           joint_range=(low, high))
-    if env.class_names != recorded.class_names:
+    if env.class_names != open_store(run.config.data).class_names:
         raise InputError(f"{run.config.data}: its classes are not those its simulator "
                          "configuration makes")
     run.net.eval()
