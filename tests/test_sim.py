@@ -117,7 +117,7 @@ def test_each_mark_shows_over_its_own_part_of_the_sweep() -> None:
     plain, marked = objects[0], objects[1:3]
     assert all(o.mesh == plain.mesh and o.mark is not None for o in marked)
     assert plain.mark is None
-    scene = replace(plan_tracks(TINY, 0)[0].scene, frames=24, tv_seed=None)
+    scene = replace(plan_tracks(TINY, 0)[0].scene, frames=24, tv_seed=None, occlusion=0.0)
     renderer = Renderer(TINY.camera())
     try:
         a, _ = renderer.render_track(plain, scene)
@@ -141,6 +141,28 @@ def test_the_screen_behind_changes_from_frame_to_frame() -> None:
     assert colours.shape == (scene.frames, 24, 3) and 0 <= colours.min() <= colours.max() <= 1
     assert np.abs(np.diff(colours, axis=0)).mean() > 0.01  # the "video" moves
     assert np.array_equal(colours, replace(scene).tv_colours())  # and is fixed by its seed
+
+
+def test_occluders_pass_in_front_of_some_frames_only() -> None:
+    """The occluder covers part of the object in the frames drawn for it, and in no others;
+    with `occlusion=0` the images are those of a scene without it, pixel for pixel."""
+    scene = replace(plan_tracks(TINY, 0)[0].scene, frames=12, tv_seed=None, clutter=(),
+                    occlusion=0.0)
+    occluded = replace(scene, occlusion=0.5)
+    present = occluded.occluders()[:, 0].astype(bool)
+    assert 0 < present.sum() < scene.frames
+    assert np.array_equal(occluded.occluders(), replace(occluded).occluders())
+    assert not replace(scene, occlusion=0.0).occluders()[:, 0].any()
+    obj = make_objects(TINY)[0]
+    renderer = Renderer(TINY.camera())
+    try:
+        bare, _ = renderer.render_track(obj, scene)
+        covered, _ = renderer.render_track(obj, occluded)
+    finally:
+        renderer.close()
+    changed = (bare != covered).any(axis=3).sum(axis=(1, 2))
+    assert (changed[~present] == 0).all()
+    assert (changed[present] > 20).all()
 
 
 def test_decimate_keeps_meshes_small_and_unit() -> None:

@@ -11,6 +11,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+from daor.errors import InputError
 from daor.evaluation.accuracy import evaluate
 from daor.evaluation.trained_run import TrainedRun
 from daor.model import DAORNetwork
@@ -218,7 +219,7 @@ def test_trunk_rl_off_gives_the_trunk_the_classification_gradient_alone(toy_path
     grads = {}
     for trunk_rl in (True, False):
         config = preset("quick", encoding="nb", moves=1, batch_size=8, augment=False,
-                        grad_clip=0.0, trunk_rl=trunk_rl)
+                        grad_clip=0.0, trunk_rl=trunk_rl, cl_frames="visited")
         rng = RandomState.from_seed(3, seed_global=False)
         sgd = torch.optim.SGD(net.parameters(), lr=0.0)  # gradients only: weights stay
         train_iteration(net, env, sgd, config, 0.5, rng)
@@ -238,6 +239,42 @@ def test_trunk_rl_off_gives_the_trunk_the_classification_gradient_alone(toy_path
     head = slice(n_visual, n_visual + len(net.action_parameters()))
     for a, b in zip(grads[False][head], grads[True][head], strict=True):
         torch.testing.assert_close(a, b)
+
+
+def test_random_cl_frames_train_the_trunk_on_fresh_frames_only(toy_path: Path) -> None:
+    """cl_frames=random: the trunk's gradient is C_CL on the frames drawn after the episodes'
+    starts, none of it from the visited frames; the head's gradient is that of `visited`."""
+    from daor.env.rotation import RotationEnv
+    from daor.train.algorithm import train_iteration
+    from daor.train.random_state import RandomState
+
+    env = RotationEnv(toy_path, "train", "left")
+    torch.manual_seed(0)
+    net = DAORNetwork(env.num_classes, env.num_actions, "nb", 64, dropout=0.0)
+    grads = {}
+    for cl_frames in ("visited", "random"):
+        config = preset("quick", encoding="nb", moves=1, batch_size=8, augment=False,
+                        grad_clip=0.0, cl_frames=cl_frames)
+        sgd = torch.optim.SGD(net.parameters(), lr=0.0)
+        train_iteration(net, env, sgd, config, 0.5, RandomState.from_seed(3, seed_global=False))
+        grads[cl_frames] = [p.grad.clone() for p in net.parameters()]
+    episodes = RandomState.from_seed(3, seed_global=False).episodes
+    env.reset(8, generator=episodes)
+    visited = env.observe()
+    pick = torch.randint(env.num_frames, (8,), generator=episodes)
+    assert not torch.equal(env.observations[pick], visited)
+    net.train()
+    net.zero_grad(set_to_none=True)
+    _, logits, _ = net.perceive(env.observations[pick])
+    torch.nn.functional.cross_entropy(logits, env.frame_label[pick]).backward()
+    n_visual = len(net.visual_parameters())
+    for got, want in zip(grads["random"][:n_visual], net.visual_parameters(), strict=True):
+        torch.testing.assert_close(got, want.grad, rtol=1e-5, atol=1e-7)
+    head = slice(n_visual, n_visual + len(net.action_parameters()))
+    for a, b in zip(grads["random"][head], grads["visited"][head], strict=True):
+        torch.testing.assert_close(a, b)
+    with pytest.raises(InputError, match="trunk_rl"):
+        preset("quick", trunk_rl=True, cl_frames="random").validate()
 
 
 def test_validation_tracks_are_whole_held_out_training_tracks(toy_path: Path) -> None:

@@ -85,6 +85,7 @@ class SimConfig:
     tv: bool = True  # a screen playing "video" behind the object
     tv_shot_frames: float = 6.0  # mean frames between the video's cuts
     wobble_deg: float = 5.0  # the object shifts in the grasp by up to this much each frame
+    occlusion: float = 0.8  # chance that a frame has something in front of the object
     shadows: bool = False
 
     def camera(self) -> Camera:
@@ -129,6 +130,7 @@ def validate_config(cfg: SimConfig) -> None:
         (0 <= cfg.train_day1 <= 2 * cfg.day1_per_arm, "train_day1 exceeds the day-1 tracks"),
         (0 <= cfg.train_day2 <= cfg.day2_tracks, "train_day2 exceeds the day-2 tracks"),
         (0 <= cfg.clutter_min <= cfg.clutter_max, "need 0 <= clutter_min <= clutter_max"),
+        (0 <= cfg.occlusion <= 1, "occlusion must be in [0, 1]"),
     ]
     for ok, message in checks:
         if not ok:
@@ -243,6 +245,7 @@ def _scene(cfg: SimConfig, rng: np.random.Generator, arm: str,
         tv_shot_frames=cfg.tv_shot_frames,
         wobble_deg=cfg.wobble_deg,
         wobble_seed=int(rng.integers(2**31)),
+        occlusion=cfg.occlusion,
     )
 
 

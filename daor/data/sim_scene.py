@@ -62,6 +62,10 @@ TV_CENTRE = (0.0, 5.5, 0.4)
 TV_SIZE = (6.4, 4.6)  # width, height in world units
 
 GRIPPER_RGBA = (0.30, 0.30, 0.33, 1.0)
+OCCLUDER_RADIUS = 0.45  # world units; nearer the camera it covers more of the object
+OCCLUDER_DEPTH = (-2.3, -1.3)  # y range of the occluder, between the camera and the object
+OCCLUDER_SPREAD = 0.55  # its centre's x and z offset from the line of sight, at most
+OCCLUDER_HIDDEN = (0.0, 0.0, -100.0)  # where it waits while a frame has none
 REBUILD_RESET = 500  # scenes after which `Renderer.rebuild` starts from an empty world
 
 
@@ -113,6 +117,7 @@ class TrackScene:
     tv_shot_frames: float = 6.0  # mean frames between cuts of the video
     wobble_deg: float = 0.0  # the object shifts in the grasp by up to this much each frame
     wobble_seed: int = 0
+    occlusion: float = 0.0  # chance that a frame has something in front of the object
 
     def angles(self) -> np.ndarray:
         """The joint angle of every frame (float32, strictly increasing)."""
@@ -124,6 +129,22 @@ class TrackScene:
         rng = np.random.default_rng(self.wobble_seed)
         angles = rng.uniform(-self.wobble_deg, self.wobble_deg, (self.frames, 3))
         return [grasp_quaternion(*(float(x) for x in a)) for a in angles]
+
+    def occluders(self) -> np.ndarray:
+        """(frames, 5): per frame, whether something passes in front of the object (0 or 1),
+        its centre (x, y, z) and its grey level.
+
+        Drawn afresh for every frame, so a frame's occlusion says nothing of its neighbours':
+        it stands for the per-frame nuisances of a real recording (a hand, motion blur, a
+        reflection) that make one view unreliable where the next is not. Its generator is
+        seeded from `wobble_seed`, so adding it moved no other random choice.
+        """
+        rng = np.random.default_rng([self.wobble_seed, 1])
+        present = rng.random(self.frames) < self.occlusion
+        x, z = rng.uniform(-OCCLUDER_SPREAD, OCCLUDER_SPREAD, (2, self.frames))
+        y = rng.uniform(*OCCLUDER_DEPTH, self.frames)
+        shade = rng.uniform(0.25, 0.75, self.frames)
+        return np.stack([present, x, y, z, shade], axis=1).astype(np.float64)
 
     def tv_colours(self) -> np.ndarray:
         """(frames, tiles, 3) colours of the screen's tiles: a "video" of random shots.
@@ -403,6 +424,26 @@ class Renderer:
             for j in range(rows) for i in range(cols)
         ]
 
+    def _build_occluder(self) -> int:
+        """The foreground occluder, a sphere that `frame` moves into view or out of it."""
+        shape = self._visual((0.5, 0.5, 0.5), shapeType=self.p.GEOM_SPHERE,
+                             radius=OCCLUDER_RADIUS)
+        return self._body(shape, OCCLUDER_HIDDEN)
+
+    def _place_occluder(self, index: int) -> None:
+        present, x, y, z, shade = self._occluders[index]
+        p, client = self.p, self.client
+        if not present:
+            p.resetBasePositionAndOrientation(self._occluder, OCCLUDER_HIDDEN, (0, 0, 0, 1),
+                                              physicsClientId=client)
+            return
+        ox, _, oz = self._scene.camera_offset
+        centre = (ox + x, y, self.camera.target_z + oz + z)
+        p.resetBasePositionAndOrientation(self._occluder, centre, (0, 0, 0, 1),
+                                          physicsClientId=client)
+        p.changeVisualShape(self._occluder, -1, rgbaColor=[shade, shade, shade, 1.0],
+                            physicsClientId=client)
+
     def _wrist(self, scene: TrackScene, angle: float) -> tuple[float, ...]:
         """The wrist orientation (quaternion) at joint `angle` (radians)."""
         p, side = self.p, arm_side(scene.arm)
@@ -437,6 +478,7 @@ class Renderer:
         self._gripper = self._build_gripper()
         self._clutter = self._build_background(scene)
         self._tv = self._build_tv(scene)
+        self._occluder = self._build_occluder()
         self._prepare(scene)
 
     def rebuild(self, obj: ObjectSpec, scene: TrackScene) -> None:
@@ -453,6 +495,7 @@ class Renderer:
             self._kept = {"tv": tv, "wall": self._build_wall(scene), "shapes": {},
                           "bodies": [], "scenes": 0}
             self._tv = self._build_tv(scene)
+            self._occluder = self._build_occluder()
         kept = self._kept
         for body in kept["bodies"]:
             p.removeBody(body, physicsClientId=client)
@@ -472,12 +515,14 @@ class Renderer:
         self._tv_rgb = scene.tv_colours() if self._tv else None
         self._view_proj = self._view(scene)
         self._wobble = scene.wobble()
+        self._occluders = scene.occluders()
 
     def frame(self, angle: float, index: int) -> np.ndarray:
         """(S, S, 3) uint8 image at joint `angle` (radians) of the built scene.
 
         `index` (0 ≤ index < scene.frames) picks what changes with time rather than with the
-        angle: the object's wobble in the grasp, the video on the screen, the clutter's drift.
+        angle: the object's wobble in the grasp, the video on the screen, the clutter's drift,
+        whether something passes in front of the object.
         """
         p, cam, client, scene = self.p, self.camera, self.client, self._scene
         wrist = self._wrist(scene, float(angle))
@@ -493,6 +538,7 @@ class Renderer:
         for k, body in enumerate(self._tv):
             p.changeVisualShape(body, -1, rgbaColor=[*self._tv_rgb[index, k], 1.0],
                                 physicsClientId=client)
+        self._place_occluder(index)
         size = cam.image_size
         view, proj = self._view_proj
         _, _, rgba, _, _ = p.getCameraImage(

@@ -91,6 +91,29 @@ def lr_at(config: TrainConfig, iteration: int) -> float:
     return config.lr * config.lr_decay**passed
 
 
+def _seen(images: torch.Tensor, env: RotationEnv, config: TrainConfig,
+          rng: RandomState) -> torch.Tensor:
+    """The images as the trunk sees them in training: augmented where the config says so."""
+    return augment_images(images, rng.augment) if config.augment and env.is_image_store else images
+
+
+def random_frames_cl(net: DAORNetwork, env: RotationEnv, config: TrainConfig,
+                     rng: RandomState) -> torch.Tensor:
+    """C_CL on `batch_size` training frames drawn uniformly at random (`cl_frames` random).
+
+    The episodes' frames at one move are 32 different tracks, but the next 4 moves show the
+    same 32 tracks a few degrees on: as a classification batch, 5 near copies. Fresh frames
+    at every move give the trunk 5 times as many different images. The visited frames then
+    need no gradient, so they pass the trunk once, in eval mode, and FeedForward reuses the
+    LookAhead's outputs (computed before this move's update): the same compute as before.
+    """
+    pick = torch.randint(env.num_frames, (config.batch_size,), generator=rng.episodes)
+    pick = pick.to(env.device)
+    net.train()
+    _, logits, _ = net.perceive(_seen(env.observations[pick], env, config, rng))
+    return F.cross_entropy(logits, env.frame_label[pick])
+
+
 def train_iteration(
     net: DAORNetwork,
     env: RotationEnv,
@@ -107,26 +130,38 @@ def train_iteration(
     state = net.initial_state(b, device)
     prev_action: torch.Tensor | None = None  # the first view is seen before any action
     sums = dict.fromkeys(METRICS, 0.0)
+    random_cl = config.cl_frames == "random" and env.is_image_store
+    percept = None  # with random_cl: the trunk's outputs for obs, from the last LookAhead
     for t in range(config.moves):
-        net.train()
-        seen = augment_images(obs, rng.augment) if config.augment and env.is_image_store else obs
-        log_belief, logits, features = net.perceive(seen)  # FeedForward
-        if not config.trunk_rl:  # C_RL then trains the head only (docs/paper-mapping.md)
-            log_belief, features = log_belief.detach(), features.detach()
+        if random_cl:  # the trunk needs no gradient here: one eval pass per visited frame
+            if percept is None:
+                net.eval()
+                with torch.no_grad():
+                    percept = net.perceive(obs)
+            log_belief, logits, features = percept  # FeedForward
+        else:
+            net.train()
+            log_belief, logits, features = net.perceive(_seen(obs, env, config, rng))
+            if not config.trunk_rl:  # C_RL then trains the head only (docs/paper-mapping.md)
+                log_belief, features = log_belief.detach(), features.detach()
         out = net.step_from_belief(log_belief, logits, features, state, prev_action)
         action = epsilon_greedy(out.q.detach(), env.allowed(), epsilon, rng.policy)
         env.step(action)  # NextImage
         next_obs = env.observe()
         with torch.no_grad():  # LookAhead
             net.eval()
-            look = net.step(next_obs, out.state.detach(), action)
+            percept = net.perceive(next_obs)
+            look = net.step_from_belief(*percept, out.state.detach(), action)
             reward = correct_label_reward(look.label_log_posterior, labels)
             target = td_target(reward, look.q, env.allowed(), config.gamma, t == config.moves - 1)
         q_taken = out.q.gather(1, action[:, None]).squeeze(1)
         c_rl = F.mse_loss(q_taken, target)
-        c_cl = (
-            F.cross_entropy(out.logits, labels) if out.logits is not None else q_taken.new_zeros(())
-        )
+        if random_cl:
+            c_cl = random_frames_cl(net, env, config, rng)
+        elif out.logits is not None:
+            c_cl = F.cross_entropy(out.logits, labels)
+        else:
+            c_cl = q_taken.new_zeros(())
         nll = (
             net.fusion.negative_log_likelihood(out.log_belief, labels, prev_action)
             if config.encoding == "dirichlet"

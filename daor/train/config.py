@@ -23,6 +23,7 @@ PRESETS = ("quick", "paper")
 OPTIMIZERS = ("sgd", "adam")
 ALPHA_FITS = ("online", "validation", "none")
 HEAD_SPLITS = ("train", "validation", "both")
+CL_FRAMES = ("visited", "random")
 
 
 @dataclass
@@ -66,6 +67,13 @@ class TrainConfig:
         metadata={"help": "let C_RL's gradient reach the visual trunk, as in Algorithm 1 "
                           "(off: the trunk learns from C_CL alone, the head from C_RL)"},
     )
+    cl_frames: str = field(
+        default="random",
+        metadata={"help": "frames C_CL trains the trunk on: those the episodes visit, as in "
+                          "Algorithm 1 (visited), or as many drawn at random from the training "
+                          "frames at every move (random; needs trunk_rl off)",
+                  "choices": CL_FRAMES},
+    )
     grad_clip: float = field(default=10.0, metadata={"help": "max gradient norm (0: none)"})
     dropout: float = field(default=0.5, metadata={"help": "dropout of ReLU1 and ReLU2"})
     checkpoint_every: int = field(default=20, metadata={"help": "iterations between checkpoints"})
@@ -95,7 +103,7 @@ class TrainConfig:
     head_batch: int = field(default=512, metadata={"help": "episodes per head iteration"})
     head_lr: float = field(default=1e-3, metadata={"help": "Adam learning rate of the head phase"})
     head_split: str = field(
-        default="validation",
+        default="train",
         metadata={"help": "tracks the head phase plays on: train|validation|both",
                   "choices": HEAD_SPLITS},
     )
@@ -140,6 +148,15 @@ class TrainConfig:
             (self.head_batch >= 1, f"head_batch must be at least 1, got {self.head_batch}"),
             (self.head_lr > 0, "head_lr must be positive"),
             (
+                self.cl_frames in CL_FRAMES,
+                f"unknown cl_frames {self.cl_frames!r} ({'|'.join(CL_FRAMES)})",
+            ),
+            (
+                self.cl_frames == "visited" or not self.trunk_rl,
+                "cl_frames random needs trunk_rl off: C_RL would train the trunk on the "
+                "visited frames while C_CL trains it on others",
+            ),
+            (
                 self.head_split in HEAD_SPLITS,
                 f"unknown head_split {self.head_split!r} (train|validation|both)",
             ),
@@ -164,9 +181,11 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
     140 iterations of 32 episodes, Adam (lr 1e-3) so that so few steps still learn, halved
     after 71% and 89% of the run (the paper's milestones, at 10-37.5% of 4000 iterations,
     would leave a short run most of its steps at 1/16 of the rate); C_RL trains the head but
-    not the trunk (early Q targets are noise that the trunk cannot afford in 700 steps);
-    then the finish on the validation tracks (temperature, α, 150 head iterations on cached
-    outputs).
+    not the trunk (early Q targets are noise that the trunk cannot afford in 700 steps), and
+    C_CL trains it on frames drawn afresh at every move, not on the 5 neighbouring frames each
+    episode visits, without dropout (measured better, docs/paper-mapping.md);
+    then the finish (temperature and α on the validation tracks, 150 head iterations on the
+    training tracks' cached outputs).
     """
     if name == "paper":
         base = TrainConfig(
@@ -185,9 +204,10 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
             alpha_fit="online",
             head_iterations=0,
             trunk_rl=True,
+            cl_frames="visited",
         )
     elif name == "quick":
-        base = TrainConfig(preset="quick")
+        base = TrainConfig(preset="quick", dropout=0.0)
     else:
         raise InputError(f"unknown preset {name!r} (quick|paper)")
     if "iterations" in overrides and "lr_milestones" not in overrides:
