@@ -43,7 +43,7 @@ class TrainConfig:
     preset: str = field(default="quick", metadata={"help": "quick|paper", "choices": PRESETS})
     seed: int = field(default=0, metadata={"help": "fixes every random choice"})
     device: str = field(default="cpu", metadata={"help": "cpu|cuda"})
-    iterations: int = field(default=140, metadata={"help": "training iterations"})
+    iterations: int = field(default=110, metadata={"help": "training iterations"})
     batch_size: int = field(default=32, metadata={"help": "episodes per iteration"})
     moves: int = field(default=5, metadata={"help": "moves per interaction sequence"})
     gamma: float = field(default=0.9, metadata={"help": "discount factor"})
@@ -52,7 +52,7 @@ class TrainConfig:
     momentum: float = field(default=0.9, metadata={"help": "SGD momentum"})
     weight_decay: float = field(default=0.0, metadata={"help": "L2 weight decay"})
     lr_milestones: tuple[int, ...] = field(
-        default=(100, 125), metadata={"help": "iterations after which lr is multiplied"}
+        default=(79, 98), metadata={"help": "iterations after which lr is multiplied"}
     )
     lr_decay: float = field(default=0.5, metadata={"help": "lr factor at each milestone"})
     alpha_lr: float = field(default=0.02, metadata={"help": "learning rate of the Dirichlet α"})
@@ -103,7 +103,7 @@ class TrainConfig:
     head_batch: int = field(default=512, metadata={"help": "episodes per head iteration"})
     head_lr: float = field(default=1e-3, metadata={"help": "Adam learning rate of the head phase"})
     head_split: str = field(
-        default="train",
+        default="both",
         metadata={"help": "tracks the head phase plays on: train|validation|both",
                   "choices": HEAD_SPLITS},
     )
@@ -178,14 +178,14 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
 
     `paper`: the protocol of Section 5.1 (SGD, lr 0.1, 4000 iterations of 128 episodes).
     `quick`: the same algorithm sized for 2 CPU cores in under three minutes (the demo, CI):
-    140 iterations of 32 episodes, Adam (lr 1e-3) so that so few steps still learn, halved
+    110 iterations of 32 episodes, Adam (lr 1e-3) so that so few steps still learn, halved
     after 71% and 89% of the run (the paper's milestones, at 10-37.5% of 4000 iterations,
     would leave a short run most of its steps at 1/16 of the rate); C_RL trains the head but
-    not the trunk (early Q targets are noise that the trunk cannot afford in 700 steps), and
+    not the trunk (early Q targets are noise that the trunk cannot afford in 550 steps), and
     C_CL trains it on frames drawn afresh at every move, not on the 5 neighbouring frames each
     episode visits, without dropout (measured better, docs/paper-mapping.md);
     then the finish (temperature and α on the validation tracks, 150 head iterations on the
-    training tracks' cached outputs).
+    cached outputs of all training tracks, the validation tracks among them).
     """
     if name == "paper":
         base = TrainConfig(
