@@ -242,7 +242,7 @@ def test_trunk_rl_off_gives_the_trunk_the_classification_gradient_alone(toy_path
 
 
 def test_random_cl_frames_train_the_trunk_on_fresh_frames_only(toy_path: Path) -> None:
-    """cl_frames=random: the trunk's gradient is C_CL on the frames drawn after the episodes'
+    """cl_frames=drawn: the trunk's gradient is C_CL on the frames drawn after the episodes'
     starts, none of it from the visited frames; the head's gradient is that of `visited`."""
     from daor.env.rotation import RotationEnv
     from daor.train.algorithm import train_iteration
@@ -252,7 +252,7 @@ def test_random_cl_frames_train_the_trunk_on_fresh_frames_only(toy_path: Path) -
     torch.manual_seed(0)
     net = DAORNetwork(env.num_classes, env.num_actions, "nb", 64, dropout=0.0)
     grads = {}
-    for cl_frames in ("visited", "random"):
+    for cl_frames in ("visited", "drawn"):
         config = preset("quick", encoding="nb", moves=1, batch_size=8, augment=False,
                         grad_clip=0.0, cl_frames=cl_frames)
         sgd = torch.optim.SGD(net.parameters(), lr=0.0)
@@ -268,13 +268,13 @@ def test_random_cl_frames_train_the_trunk_on_fresh_frames_only(toy_path: Path) -
     _, logits, _ = net.perceive(env.observations[pick])
     torch.nn.functional.cross_entropy(logits, env.frame_label[pick]).backward()
     n_visual = len(net.visual_parameters())
-    for got, want in zip(grads["random"][:n_visual], net.visual_parameters(), strict=True):
+    for got, want in zip(grads["drawn"][:n_visual], net.visual_parameters(), strict=True):
         torch.testing.assert_close(got, want.grad, rtol=1e-5, atol=1e-7)
     head = slice(n_visual, n_visual + len(net.action_parameters()))
-    for a, b in zip(grads["random"][head], grads["visited"][head], strict=True):
+    for a, b in zip(grads["drawn"][head], grads["visited"][head], strict=True):
         torch.testing.assert_close(a, b)
     with pytest.raises(InputError, match="trunk_rl"):
-        preset("quick", trunk_rl=True, cl_frames="random").validate()
+        preset("quick", trunk_rl=True, cl_frames="drawn").validate()
 
 
 def test_validation_tracks_are_whole_held_out_training_tracks(toy_path: Path) -> None:

@@ -99,7 +99,7 @@ def _seen(images: torch.Tensor, env: RotationEnv, config: TrainConfig,
 
 def random_frames_cl(net: DAORNetwork, env: RotationEnv, config: TrainConfig,
                      rng: RandomState) -> torch.Tensor:
-    """C_CL on `batch_size` training frames drawn uniformly at random (`cl_frames` random).
+    """C_CL on `batch_size` training frames drawn uniformly at random (`cl_frames` drawn).
 
     The episodes' frames at one move are 32 different tracks, but the next 4 moves show the
     same 32 tracks a few degrees on: as a classification batch, 5 near copies. Fresh frames
@@ -130,7 +130,7 @@ def train_iteration(
     state = net.initial_state(b, device)
     prev_action: torch.Tensor | None = None  # the first view is seen before any action
     sums = dict.fromkeys(METRICS, 0.0)
-    random_cl = config.cl_frames == "random" and env.is_image_store
+    random_cl = config.cl_frames == "drawn" and env.is_image_store
     percept = None  # with random_cl: the trunk's outputs for obs, from the last LookAhead
     for t in range(config.moves):
         if random_cl:  # the trunk needs no gradient here: one eval pass per visited frame

@@ -23,7 +23,7 @@ PRESETS = ("quick", "paper")
 OPTIMIZERS = ("sgd", "adam")
 ALPHA_FITS = ("online", "validation", "none")
 HEAD_SPLITS = ("train", "validation", "both")
-CL_FRAMES = ("visited", "random")
+CL_FRAMES = ("visited", "drawn")
 
 
 @dataclass
@@ -68,10 +68,10 @@ class TrainConfig:
                           "(off: the trunk learns from C_CL alone, the head from C_RL)"},
     )
     cl_frames: str = field(
-        default="random",
+        default="drawn",
         metadata={"help": "frames C_CL trains the trunk on: those the episodes visit, as in "
                           "Algorithm 1 (visited), or as many drawn at random from the training "
-                          "frames at every move (random; needs trunk_rl off)",
+                          "frames at every move (drawn; needs trunk_rl off)",
                   "choices": CL_FRAMES},
     )
     grad_clip: float = field(default=10.0, metadata={"help": "max gradient norm (0: none)"})
@@ -153,7 +153,7 @@ class TrainConfig:
             ),
             (
                 self.cl_frames == "visited" or not self.trunk_rl,
-                "cl_frames random needs trunk_rl off: C_RL would train the trunk on the "
+                "cl_frames drawn needs trunk_rl off: C_RL would train the trunk on the "
                 "visited frames while C_CL trains it on others",
             ),
             (
