@@ -241,7 +241,7 @@ def test_trunk_rl_off_gives_the_trunk_the_classification_gradient_alone(toy_path
         torch.testing.assert_close(a, b)
 
 
-def test_random_cl_frames_train_the_trunk_on_fresh_frames_only(toy_path: Path) -> None:
+def test_drawn_cl_frames_train_the_trunk_on_fresh_frames_only(toy_path: Path) -> None:
     """cl_frames=drawn: the trunk's gradient is C_CL on the frames drawn after the episodes'
     starts, none of it from the visited frames; the head's gradient is that of `visited`."""
     from daor.env.rotation import RotationEnv

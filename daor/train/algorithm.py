@@ -97,7 +97,7 @@ def _seen(images: torch.Tensor, env: RotationEnv, config: TrainConfig,
     return augment_images(images, rng.augment) if config.augment and env.is_image_store else images
 
 
-def random_frames_cl(net: DAORNetwork, env: RotationEnv, config: TrainConfig,
+def drawn_frames_cl(net: DAORNetwork, env: RotationEnv, config: TrainConfig,
                      rng: RandomState) -> torch.Tensor:
     """C_CL on `batch_size` training frames drawn uniformly at random (`cl_frames` drawn).
 
@@ -130,10 +130,10 @@ def train_iteration(
     state = net.initial_state(b, device)
     prev_action: torch.Tensor | None = None  # the first view is seen before any action
     sums = dict.fromkeys(METRICS, 0.0)
-    random_cl = config.cl_frames == "drawn" and env.is_image_store
-    percept = None  # with random_cl: the trunk's outputs for obs, from the last LookAhead
+    drawn_cl = config.cl_frames == "drawn" and env.is_image_store
+    percept = None  # with drawn_cl: the trunk's outputs for obs, from the last LookAhead
     for t in range(config.moves):
-        if random_cl:  # the trunk needs no gradient here: one eval pass per visited frame
+        if drawn_cl:  # the trunk needs no gradient here: one eval pass per visited frame
             if percept is None:
                 net.eval()
                 with torch.no_grad():
@@ -156,8 +156,8 @@ def train_iteration(
             target = td_target(reward, look.q, env.allowed(), config.gamma, t == config.moves - 1)
         q_taken = out.q.gather(1, action[:, None]).squeeze(1)
         c_rl = F.mse_loss(q_taken, target)
-        if random_cl:
-            c_cl = random_frames_cl(net, env, config, rng)
+        if drawn_cl:
+            c_cl = drawn_frames_cl(net, env, config, rng)
         elif out.logits is not None:
             c_cl = F.cross_entropy(out.logits, labels)
         else:

@@ -75,7 +75,9 @@ class TrainConfig:
                   "choices": CL_FRAMES},
     )
     grad_clip: float = field(default=10.0, metadata={"help": "max gradient norm (0: none)"})
-    dropout: float = field(default=0.5, metadata={"help": "dropout of ReLU1 and ReLU2"})
+    dropout: float = field(
+        default=0.0, metadata={"help": "dropout of ReLU1 and ReLU2 (the paper: 0.5)"}
+    )
     checkpoint_every: int = field(default=20, metadata={"help": "iterations between checkpoints"})
     threads: int = field(default=0, metadata={"help": "CPU threads (0: torch's default)"})
     validation_tracks: int = field(
@@ -205,9 +207,10 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
             head_iterations=0,
             trunk_rl=True,
             cl_frames="visited",
+            dropout=0.5,
         )
     elif name == "quick":
-        base = TrainConfig(preset="quick", dropout=0.0)
+        base = TrainConfig(preset="quick")
     else:
         raise InputError(f"unknown preset {name!r} (quick|paper)")
     if "iterations" in overrides and "lr_milestones" not in overrides:
