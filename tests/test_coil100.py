@@ -16,6 +16,7 @@ from daor.data.coil100 import (
     scan_coil100,
     single_view_nn_accuracy,
 )
+from daor.data.image_occluder import DISC_SPREAD, draw_discs, paint_discs
 from daor.data.images import load_image, load_images
 from daor.data.nearest_neighbour import nearest_neighbour_labels
 from daor.data.store import TrackStore, write_store
@@ -242,3 +243,42 @@ def test_second_training_track_for_validation(tmp_path: Path) -> None:
     assert len(held) == 3 and set(arrays.track_split[held]) == {"train"}
     with pytest.raises(InputError, match="second-train-offset"):
         import_coil100(tmp_path / "c", second_train_offset_deg=400, warn=_quiet)
+
+
+def test_painted_disc_covers_the_pixels_whose_centres_it_holds() -> None:
+    images = np.zeros((2, 4, 4, 3), dtype=np.uint8)
+    # frame 0: a disc at the centre, radius 0.25: pixel centres 0.125..0.875, so the four
+    # middle pixels (distance 0.177) are inside and the rest (>= 0.395) outside
+    discs = np.array([[1, 0.5, 0.5, 0.25, 0.5], [0, 0.5, 0.5, 0.25, 0.5]])
+    out = paint_discs(images, discs)
+    painted = out[0, :, :, 0] == 128
+    assert painted.tolist() == [[False] * 4, [False, True, True, False],
+                                [False, True, True, False], [False] * 4]
+    assert (out[0, painted] == 128).all() and (out[0, ~painted] == 0).all()
+    assert not out[1].any() and not images.any()  # no disc, and the input is untouched
+
+
+def test_discs_are_drawn_per_frame_by_the_seed() -> None:
+    discs = draw_discs(4000, 0.8, 0.3, seed=5)
+    assert abs(discs[:, 0].mean() - 0.8) < 0.03
+    assert np.abs(discs[:, 1:3] - 0.5).max() <= DISC_SPREAD and (discs[:, 3] == 0.3).all()
+    assert np.array_equal(discs, draw_discs(4000, 0.8, 0.3, seed=5))
+    assert not np.array_equal(discs, draw_discs(4000, 0.8, 0.3, seed=6))
+    assert not draw_discs(50, 0.0, 0.3, seed=5)[:, 0].any()
+    for chance, radius in ((1.5, 0.3), (-0.1, 0.3), (0.5, 0.0), (0.5, 1.2)):
+        with pytest.raises(InputError, match="occlu"):
+            draw_discs(10, chance, radius, seed=0)
+
+
+def test_occlusion_changes_the_drawn_frames_only(tmp_path: Path) -> None:
+    folder = _write_coil(tmp_path / "c", objects=3)
+    plain = import_coil100(folder, train_every_deg=90, image_size=16, warn=_quiet)
+    occluded = import_coil100(folder, train_every_deg=90, image_size=16, warn=_quiet,
+                              occlusion=0.5, occluder_radius=0.3, seed=1)
+    drawn = draw_discs(plain.num_frames, 0.5, 0.3, seed=1)[:, 0].astype(bool)
+    changed = (plain.images != occluded.images).any(axis=(1, 2, 3))
+    assert changed.sum() > 0 and np.array_equal(changed, drawn)
+    assert occluded.source["occlusion"] == 0.5 and occluded.source["occluder_seed"] == 1
+    assert plain.source["occlusion"] == 0.0
+    with pytest.raises(InputError, match="occlusion"):
+        import_coil100(folder, occlusion=2.0)

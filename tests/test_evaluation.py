@@ -6,6 +6,8 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
+import torch
 
 from daor.cli import main
 from daor.data.store import TrackArrays, write_store
@@ -71,3 +73,37 @@ def test_cli_evaluate_json_and_files(toy_path: Path, tmp_path: Path, capsys) -> 
     assert saved["accuracy"] == out["accuracy"]
     assert (run / "eval" / "random-test.csv").read_text().startswith("actions,accuracy\n0,")
     assert set(POLICIES) == {"daor", "random", "sequential", "infogain", "oracle"}
+
+
+def test_ceilings_of_one_move_known_answer() -> None:
+    from daor.evaluation.ceilings import ceilings_of_one_move
+
+    right = torch.tensor([[0, 0, 1], [1, 0, 1], [0, 1, 0], [1, 0, 0]])
+    allowed = torch.ones(4, 3, dtype=torch.bool)
+    allowed[0, 2] = False  # the right frame of start 0 cannot be reached
+    got = ceilings_of_one_move(right, allowed, torch.tensor([0, 0, 1, 1]),
+                               torch.tensor([0, 2, 1, 0]), torch.tensor([1, 0, 1, 1]))
+    # random: (0 + 2/3 + 1/3 + 1/3) / 4; fixed: action 0 (2 of 4); per class: action 0 or 2
+    # for class 0 (1 of its 2), 0 or 1 for class 1 (1 of 2); the oracle's actions: 2 of 4
+    assert got == pytest.approx({"random": 1 / 3, "chosen": 0.75, "best_fixed": 0.5,
+                                 "best_per_class": 0.5, "oracle": 0.5})
+
+
+def test_model_ceilings_agree_with_the_evaluation(toy_path: Path, tmp_path: Path) -> None:
+    """The head's and the oracle's one-move accuracy are the evaluator's after one action;
+    the ceilings are ordered: random and fixed ≤ per class."""
+    from daor.env.rotation import RotationEnv
+    from daor.evaluation.ceilings import model_ceilings
+    from daor.evaluation.trained_run import per_frame_outputs
+
+    run_dir = train(preset("quick", data=str(toy_path), out=str(tmp_path / "r"), iterations=2,
+                           batch_size=4, no_revisit=True, head_iterations=2), tensorboard=False)
+    run = TrainedRun.load(run_dir)
+    results, _ = evaluate(run, ["daor", "oracle"], no_revisit=True, steps=1)
+    env = RotationEnv(toy_path, "test", "left", run.config.actions, no_revisit=True)
+    got = model_ceilings(run.net, env, *per_frame_outputs(run.net, env))
+    assert got["single"] == pytest.approx(results[0].accuracy[0])
+    assert got["chosen"] == pytest.approx(results[0].accuracy[1])
+    assert got["oracle"] == pytest.approx(results[1].accuracy[1])
+    assert got["random"] <= got["best_per_class"]
+    assert got["best_fixed"] <= got["best_per_class"]

@@ -207,6 +207,51 @@ def test_cached_head_step_equals_the_full_step(toy_path: Path) -> None:
     assert g_full[-1].abs().sum() > 0  # α did get a gradient
 
 
+def test_double_dqn_target_values_the_online_choice_with_the_target_network() -> None:
+    from daor.train.q_learning import td_target
+
+    reward = torch.tensor([1.0, -1.0])
+    next_q = torch.tensor([[1.0, 5.0, 3.0], [2.0, 4.0, 8.0]])  # the target network's values
+    online = torch.tensor([[9.0, 0.0, 2.0], [0.0, 7.0, 1.0]])
+    allowed = torch.tensor([[False, True, True], [True, True, True]])
+    # plain: max over the allowed target values; double: the target's value of the online
+    # network's best allowed action (row 0: index 2, as index 0 is not allowed; row 1: 1)
+    plain = td_target(reward, next_q, allowed, 0.5, last=False)
+    double = td_target(reward, next_q, allowed, 0.5, last=False, select_q=online)
+    assert plain.tolist() == [1.0 + 0.5 * 5.0, -1.0 + 0.5 * 8.0]
+    assert double.tolist() == [1.0 + 0.5 * 3.0, -1.0 + 0.5 * 4.0]
+    assert td_target(reward, next_q, allowed, 0.5, True, online).tolist() == [1.0, -1.0]
+
+
+def test_head_target_network_bootstraps_from_its_own_copy(toy_path: Path) -> None:
+    """A target head equal to the head gives the plain step; a zero one leaves rewards alone."""
+    import copy
+
+    from daor.env.rotation import RotationEnv
+    from daor.train.cached_q import head_iteration
+    from daor.train.random_state import RandomState
+
+    env = RotationEnv(toy_path, "train", "left", no_revisit=True)
+    torch.manual_seed(0)
+    net = DAORNetwork(env.num_classes, env.num_actions, "dirichlet", 64, dropout=0.0)
+    log_b, _, feat = net.perceive_frames(env.observations)
+    zero = copy.deepcopy(net.head)
+    for p in zero.parameters():
+        torch.nn.init.zeros_(p)
+
+    def losses(target: torch.nn.Module | None, double: bool = False) -> dict[str, float]:
+        sgd = torch.optim.SGD(net.parameters(), lr=0.0)
+        return head_iteration(net, env, log_b, feat, sgd, 16, 2, 0.9, 0.5,
+                              RandomState.from_seed(5, seed_global=False), False, target, double)
+
+    plain = losses(None)
+    assert losses(copy.deepcopy(net.head)) == plain  # a fresh copy changes nothing
+    assert losses(copy.deepcopy(net.head), double=True) == plain
+    zeroed = losses(zero)  # targets R + 0.9 * 0: only the bootstrap changed
+    assert zeroed["head/reward"] == plain["head/reward"]
+    assert zeroed["head/rl"] != plain["head/rl"]
+
+
 def test_trunk_rl_off_gives_the_trunk_the_classification_gradient_alone(toy_path: Path) -> None:
     """quick keeps C_RL off the trunk: its gradient is C_CL's alone; the head's is unchanged."""
     from daor.env.rotation import RotationEnv

@@ -55,6 +55,12 @@ def register(commands: argparse._SubParsersAction) -> None:
                            "which training can hold out for validation (default: none)")
     coil.add_argument("--arm", choices=ARMS, default=ARMS[0],
                       help="arm recorded for every track (default left)")
+    coil.add_argument("--occlusion", type=float, default=0.0, metavar="P",
+                      help="chance that a frame gets a grey disc over the object, drawn afresh "
+                           "per frame (default 0: the images as recorded)")
+    coil.add_argument("--occluder-radius", type=float, default=0.3, metavar="R",
+                      help="the disc's radius as a fraction of the image side (default 0.3)")
+    coil.add_argument("--seed", type=int, default=0, help="places the discs (default 0)")
     coil.set_defaults(func=run_coil100, flag_names={"train_every_deg": "--train-every",
                                                    "train_offset_deg": "--train-offset"})
 
@@ -95,7 +101,9 @@ def run_coil100(args: argparse.Namespace) -> int:
     arrays = import_coil100(args.dir, train_every_deg=args.train_every,
                             train_offset_deg=args.train_offset, image_size=args.image_size,
                             arm=args.arm, workers=args.workers, warn=_warn,
-                            second_train_offset_deg=args.second_train_offset)
+                            second_train_offset_deg=args.second_train_offset,
+                            occlusion=args.occlusion, occluder_radius=args.occluder_radius,
+                            seed=args.seed)
     seconds = time.perf_counter() - start
     nn = single_view_nn_accuracy(arrays, size=min(32, args.image_size))
     arrays.source["single_view_nn_accuracy"] = round(nn, 4)

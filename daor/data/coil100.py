@@ -6,7 +6,9 @@ the other views its test track. Both tracks are sorted by angle, with the turnta
 radians (0..355 degrees -> 0..6.196 rad, no wrap-around) as the joint angle, arm 'left' and
 session 'turntable'. Objects with no training or no test view are skipped with a warning.
 The default spacing of 60 degrees leaves a 1-nearest-neighbour on 32x32 pixels at 89.1 % on
-single test views (10-degree spacing: 99.97 %; table in docs/datasets.md), so moving helps.
+single test views (10-degree spacing: 99.97 %; table in docs/datasets.md). One view is then
+nearly enough for a CNN; `occlusion` paints a grey disc on a fraction of the frames
+(`daor.data.image_occluder`), the protocol under which views must be chosen.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from daor.data.image_occluder import check_discs, draw_discs, paint_discs
 from daor.data.images import load_images
 from daor.data.nearest_neighbour import nearest_neighbour_labels
 from daor.data.store import TrackArrays
@@ -28,6 +31,7 @@ from daor.errors import InputError
 from daor.vocabulary import ARMS
 
 DEFAULT_TRAIN_EVERY = 60
+DEFAULT_OCCLUDER_RADIUS = 0.3
 SESSION = "turntable"
 _VIEW = re.compile(r"^obj(\d+)__(\d+)\.png$", re.IGNORECASE)
 
@@ -147,9 +151,16 @@ def import_coil100(
     workers: int | None = None,
     warn: Warn | None = None,
     second_train_offset_deg: int | None = None,
+    occlusion: float = 0.0,
+    occluder_radius: float = DEFAULT_OCCLUDER_RADIUS,
+    seed: int = 0,
 ) -> TrackArrays:
     """Read a COIL-100 folder into store arrays: per object one train and one test track
     (two training tracks with `second_train_offset_deg`, see `_plan_tracks`).
+
+    `occlusion` > 0 paints a grey disc of `occluder_radius` (fraction of the image side) on
+    that fraction of all frames, train and test, placed by `seed` (`daor.data.image_occluder`):
+    the protocol under which choosing views matters on COIL-100 (docs/datasets.md).
 
     `warn` receives one line per ignored-files summary and per skipped object (default:
     `warnings.warn`). Raises InputError for a wrong or empty folder or an unreadable image.
@@ -160,6 +171,7 @@ def import_coil100(
         raise InputError(
             f"--second-train-offset must be 0..359 degrees, got {second_train_offset_deg}"
         )
+    check_discs(occlusion, occluder_radius)
     found = scan_coil100(folder)
     if found.ignored:
         shown = ", ".join(found.ignored[:3]) + (", ..." if len(found.ignored) > 3 else "")
@@ -175,6 +187,8 @@ def import_coil100(
             labels.append(label)
             splits.append(split)
     images = load_images(paths, image_size, workers=workers)
+    if occlusion > 0:
+        images = paint_discs(images, draw_discs(len(images), occlusion, occluder_radius, seed))
     kept = {obj for obj, _, _ in plan}
     counts = [len(found.views[obj]) for obj, _, _ in plan]
     return TrackArrays(
@@ -193,6 +207,9 @@ def import_coil100(
             "train_offset_deg": int(train_offset_deg),
             "second_train_offset_deg": second_train_offset_deg,
             "image_size": int(image_size),
+            "occlusion": float(occlusion),
+            "occluder_radius": float(occluder_radius),
+            "occluder_seed": int(seed),
             "arm": arm,
             "session": SESSION,
             "views": len(paths),

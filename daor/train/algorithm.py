@@ -240,6 +240,7 @@ def finish(
             net, head_env, config.head_iterations, config.head_batch, config.moves,
             config.gamma, config.head_lr, HEAD_EPSILON, head_rng,
             config.alpha_lr if config.alpha_fit == "online" else 0.0, cache,
+            config.head_target, config.head_target_sync,
         )
     out["seconds_finish"] = time.perf_counter() - began
     return out

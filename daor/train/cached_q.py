@@ -11,12 +11,16 @@ cached move gives the same targets and gradients as the uncached step.
 
 from __future__ import annotations
 
+import copy
+
 import torch
 import torch.nn.functional as F
 
 from daor.env.reward import correct_label_reward
 from daor.env.rotation import RotationEnv
+from daor.model.action_head import ActionHead
 from daor.model.network import DAORNetwork
+from daor.train.config import HEAD_TARGETS
 from daor.train.q_learning import epsilon_greedy, td_target
 from daor.train.random_state import RandomState
 
@@ -36,11 +40,14 @@ def head_iteration(
     epsilon: float,
     rng: RandomState,
     train_alpha: bool = False,
+    target_head: ActionHead | None = None,
+    double: bool = False,
 ) -> dict[str, float]:
     """One batch of `moves`-move episodes on `env`, one C_RL step per move; mean metrics.
 
     With `train_alpha`, each step also takes the Dirichlet NLL of the observed beliefs (eq. 9),
-    as Algorithm 1 does; `optimizer` must then hold α too.
+    as Algorithm 1 does; `optimizer` must then hold α too. `target_head` values the next
+    state instead of the head; with `double` the head still picks the action it values.
     """
     env.reset(batch_size, generator=rng.episodes)
     labels = env.labels()
@@ -57,7 +64,11 @@ def head_iteration(
                 log_beliefs[env.frame], None, features[env.frame], out.state, action
             )
             reward = correct_label_reward(look.label_log_posterior, labels)
-            target = td_target(reward, look.q, env.allowed(), gamma, t == moves - 1)
+            next_q, select_q = look.q, None
+            if target_head is not None:
+                next_q = target_head(net.fusion.action_input(look.state), features[env.frame])
+                select_q = look.q if double else None
+            target = td_target(reward, next_q, env.allowed(), gamma, t == moves - 1, select_q)
         q_taken = out.q.gather(1, action[:, None]).squeeze(1)
         c_rl = F.mse_loss(q_taken, target)
         loss = c_rl
@@ -90,12 +101,19 @@ def train_head(
     rng: RandomState,
     alpha_lr: float = 0.0,
     cache: tuple[torch.Tensor, torch.Tensor] | None = None,
+    target: str = "none",
+    target_sync: int = 10,
 ) -> dict[str, float]:
     """Q-learning of the head on `env` with its frames' outputs cached; first/last metrics.
 
     `cache` is (log beliefs, features) of `env`'s frames if already computed. `alpha_lr` > 0
-    goes on fitting the Dirichlet α online (eq. 9) at that rate.
+    goes on fitting the Dirichlet α online (eq. 9) at that rate. `target` is what values the
+    next state: the head itself (none, Algorithm 1's rule), a target network (target: a copy
+    of the head taken every `target_sync` iterations, Mnih et al. 2015) or Double DQN (double:
+    the head picks the next action and the target network values it).
     """
+    if target not in HEAD_TARGETS:
+        raise ValueError(f"unknown head target {target!r}, expected one of {HEAD_TARGETS}")
     if cache is None:
         log_b, _, feat = net.perceive_frames(env.observations)
     else:
@@ -106,10 +124,13 @@ def train_head(
         groups.append({"params": net.belief_parameters(), "lr": alpha_lr})
     optimizer = torch.optim.Adam(groups)
     first = last = {}
+    target_head = None
     for i in range(iterations):
+        if target != "none" and i % target_sync == 0:
+            target_head = copy.deepcopy(net.head).requires_grad_(False)
         eps = head_epsilon(epsilon[0], epsilon[1], i, iterations)
         last = head_iteration(net, env, log_b, feat, optimizer, batch_size, moves, gamma, eps,
-                              rng, train_alpha)
+                              rng, train_alpha, target_head, target == "double")
         first = first or last
     return {
         "iterations": iterations,

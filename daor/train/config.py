@@ -24,6 +24,7 @@ OPTIMIZERS = ("sgd", "adam")
 ALPHA_FITS = ("online", "validation", "none")
 HEAD_SPLITS = ("train", "validation", "both")
 CL_FRAMES = ("visited", "drawn")
+HEAD_TARGETS = ("none", "target", "double")
 
 
 @dataclass
@@ -109,6 +110,15 @@ class TrainConfig:
         metadata={"help": "tracks the head phase plays on: train|validation|both",
                   "choices": HEAD_SPLITS},
     )
+    head_target: str = field(
+        default="none",
+        metadata={"help": "what values the next state in the head phase's target: the head "
+                          "itself, as in Algorithm 1 (none), a target network (target) or "
+                          "Double DQN (double)", "choices": HEAD_TARGETS},
+    )
+    head_target_sync: int = field(
+        default=10, metadata={"help": "head iterations between copies of the target network"}
+    )
 
     def validate(self) -> None:
         """Raise InputError for impossible values."""
@@ -158,6 +168,11 @@ class TrainConfig:
                 "cl_frames drawn needs trunk_rl off: C_RL would train the trunk on the "
                 "visited frames while C_CL trains it on others",
             ),
+            (
+                self.head_target in HEAD_TARGETS,
+                f"unknown head_target {self.head_target!r} ({'|'.join(HEAD_TARGETS)})",
+            ),
+            (self.head_target_sync >= 1, "head_target_sync must be at least 1"),
             (
                 self.head_split in HEAD_SPLITS,
                 f"unknown head_split {self.head_split!r} (train|validation|both)",

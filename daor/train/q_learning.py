@@ -20,10 +20,18 @@ def epsilon_greedy(
 
 
 def td_target(
-    reward: torch.Tensor, next_q: torch.Tensor, allowed: torch.Tensor, gamma: float, last: bool
+    reward: torch.Tensor, next_q: torch.Tensor, allowed: torch.Tensor, gamma: float, last: bool,
+    select_q: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """R(s_{t+1}) + γ max_a Q(s_{t+1}, a) over the allowed actions; R alone after the last move
-    (Algorithm 1, lines 10-12)."""
+    (Algorithm 1, lines 10-12).
+
+    With `select_q` (Double DQN, van Hasselt et al. 2016), the action is the best allowed one
+    of `select_q` (the online network) and `next_q` (the target network) gives its value.
+    """
     if last:
         return reward
-    return reward + gamma * next_q.masked_fill(~allowed, -math.inf).max(-1).values
+    if select_q is None:
+        return reward + gamma * next_q.masked_fill(~allowed, -math.inf).max(-1).values
+    best = select_q.masked_fill(~allowed, -math.inf).argmax(-1, keepdim=True)
+    return reward + gamma * next_q.gather(-1, best).squeeze(-1)

@@ -1,0 +1,74 @@
+"""How much can choosing the first action gain? Ceilings of one move, from random to the oracle.
+
+From every test frame, each allowed action leads to a frame that the model then reads right
+or wrong. Averaged over start frames this gives, for one move:
+
+- random: the mean over the allowed actions (what a random policy gets in expectation);
+- chosen: the action a policy picked (the learned head's greedy action);
+- best fixed action: one action for every start, the best in hindsight (knows nothing);
+- best action per class: one action per true class, the best in hindsight. It knows the label
+  but not the frame: an upper bound for a policy that can tell the object's class, and not
+  where on the track the next frame is clean;
+- oracle: the evaluator's one-step oracle (`OracleLookahead`): from each start, the action
+  whose next state gives the true label the highest posterior (knows the label and the next
+  frame).
+
+A policy that cannot see the next frame cannot beat "per class" by much where the frames'
+nuisances are drawn per frame (the simulator's occluder), so the gap from random to the
+oracle is not the headroom of a learned policy (docs/simulator.md).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from daor.env.rotation import RotationEnv
+from daor.evaluation.accuracy import look_ahead
+from daor.model.network import DAORNetwork
+from daor.policies.base import best_allowed
+from daor.vocabulary import ORACLE, RANDOM
+
+
+def ceilings_of_one_move(
+    right: torch.Tensor, allowed: torch.Tensor, labels: torch.Tensor, chosen: torch.Tensor,
+    oracle: torch.Tensor,
+) -> dict[str, float]:
+    """Accuracy after one move (fractions) from `right` (N, H): whether action a from start i
+    is read right; `allowed` (N, H); `labels` (N,); `chosen` and `oracle` (N,) the actions of
+    a policy and of the oracle.
+
+    A fixed or per-class action that is not allowed from a start counts as a random allowed
+    one there.
+    """
+    right, allowed = right.float(), allowed.bool()
+    expected = (right * allowed).sum(1) / allowed.sum(1)
+    value = torch.where(allowed, right, expected[:, None])  # (N, H) what each action gets
+    per_class = sum(value[labels == k].sum(0).max() for k in labels.unique())
+    return {
+        RANDOM: float(expected.mean()),
+        "chosen": float(right.gather(1, chosen[:, None]).mean()),
+        ORACLE: float(right.gather(1, oracle[:, None]).mean()),
+        "best_fixed": float(value.mean(0).max()),
+        "best_per_class": float(per_class / len(labels)),
+    }
+
+
+@torch.no_grad()
+def model_ceilings(
+    net: DAORNetwork, env: RotationEnv, log_beliefs: torch.Tensor, features: torch.Tensor,
+) -> dict[str, float]:
+    """`ceilings_of_one_move` of `net` from every frame of `env`, with the head's greedy
+    action as the chosen one, and the single-view accuracy ("single")."""
+    n = env.num_frames
+    env.reset(start=torch.arange(n, device=env.device))
+    labels = env.labels()
+    first = net.step_from_belief(log_beliefs[env.frame], None, features[env.frame],
+                                 net.initial_state(n, env.device), None)
+    allowed = env.allowed()
+    posteriors = look_ahead(net, log_beliefs, features, env.candidates(), first.state)
+    right = posteriors.argmax(-1) == labels[:, None]
+    chosen = best_allowed(first.q, allowed)
+    true_posterior = posteriors.gather(2, labels[:, None, None].expand(-1, right.shape[1], 1))
+    oracle = best_allowed(true_posterior.squeeze(2), allowed)
+    single = float((first.label_log_posterior.argmax(-1) == labels).float().mean())
+    return {"single": single, **ceilings_of_one_move(right, allowed, labels, chosen, oracle)}
