@@ -89,6 +89,20 @@ def test_ceilings_of_one_move_known_answer() -> None:
                                  "best_per_class": 0.5, "oracle": 0.5})
 
 
+def test_cross_fitted_best_chooses_on_the_other_half() -> None:
+    from daor.evaluation.ceilings import cross_fitted_best
+
+    # one group of 4 rows: even rows (0, 2) prefer action 0, odd rows (1, 3) action 1, so
+    # each half is scored with the other's choice: 0 everywhere, where in hindsight it is 1
+    value = torch.tensor([[1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
+    assert cross_fitted_best(value, torch.zeros(4, dtype=torch.long)) == 0.0
+    # two groups of one row each: no other half to learn from, so the mean over actions
+    assert cross_fitted_best(value[:2], torch.tensor([0, 1])) == 0.5
+    # agreeing halves keep their choice
+    agree = torch.tensor([[1.0, 0.0], [1.0, 0.0], [0.0, 0.0], [1.0, 0.0]])
+    assert cross_fitted_best(agree, torch.zeros(4, dtype=torch.long)) == 0.75
+
+
 def test_model_ceilings_agree_with_the_evaluation(toy_path: Path, tmp_path: Path) -> None:
     """The head's and the oracle's one-move accuracy are the evaluator's after one action;
     the ceilings are ordered: random and fixed ≤ per class."""
@@ -107,3 +121,4 @@ def test_model_ceilings_agree_with_the_evaluation(toy_path: Path, tmp_path: Path
     assert got["oracle"] == pytest.approx(results[1].accuracy[1])
     assert got["random"] <= got["best_per_class"]
     assert got["best_fixed"] <= got["best_per_class"]
+    assert 0.0 <= got["best_per_place"] <= 1.0

@@ -9,6 +9,10 @@ or wrong. Averaged over start frames this gives, for one move:
 - best action per class: one action per true class, the best in hindsight. It knows the label
   but not the frame: an upper bound for a policy that can tell the object's class, and not
   where on the track the next frame is clean;
+- best action per place, cross-fitted: one action per track and twelfth of the joint range,
+  chosen on every other start frame and scored on the rest (and the other way round). It
+  knows the object, its grasp and where on the turn it is, everything but the frame's own
+  draw; fitting on other frames keeps the frames' luck out of it.
 - oracle: the evaluator's one-step oracle (`OracleLookahead`): from each start, the action
   whose next state gives the true label the highest posterior (knows the label and the next
   frame).
@@ -28,14 +32,35 @@ from daor.model.network import DAORNetwork
 from daor.policies.base import best_allowed
 from daor.vocabulary import ORACLE, RANDOM
 
+PLACE_BINS = 12
+"""Parts of the joint range that "per place" tells apart."""
+
+
+def cross_fitted_best(value: torch.Tensor, groups: torch.Tensor) -> float:
+    """Mean of `value` (N, H) when each group takes the action best on its other half of the
+    rows (even rows choose for odd rows and odd for even); a half with no other half to learn
+    from takes the mean over actions."""
+    even = torch.arange(len(groups), device=groups.device) % 2 == 0
+    total = value.new_zeros(())
+    for k in groups.unique():
+        rows = groups == k
+        for fit, use in ((rows & even, rows & ~even), (rows & ~even, rows & even)):
+            if not use.any():
+                continue
+            if fit.any():
+                total = total + value[use][:, value[fit].mean(0).argmax()].sum()
+            else:
+                total = total + value[use].mean(1).sum()
+    return float(total / len(groups))
+
 
 def ceilings_of_one_move(
     right: torch.Tensor, allowed: torch.Tensor, labels: torch.Tensor, chosen: torch.Tensor,
-    oracle: torch.Tensor,
+    oracle: torch.Tensor, places: torch.Tensor | None = None,
 ) -> dict[str, float]:
     """Accuracy after one move (fractions) from `right` (N, H): whether action a from start i
     is read right; `allowed` (N, H); `labels` (N,); `chosen` and `oracle` (N,) the actions of
-    a policy and of the oracle.
+    a policy and of the oracle; `places` (N,) the group of "per place" (left out if None).
 
     A fixed or per-class action that is not allowed from a start counts as a random allowed
     one there.
@@ -50,6 +75,7 @@ def ceilings_of_one_move(
         ORACLE: float(right.gather(1, oracle[:, None]).mean()),
         "best_fixed": float(value.mean(0).max()),
         "best_per_class": float(per_class / len(labels)),
+        **({} if places is None else {"best_per_place": cross_fitted_best(value, places)}),
     }
 
 
@@ -58,7 +84,8 @@ def model_ceilings(
     net: DAORNetwork, env: RotationEnv, log_beliefs: torch.Tensor, features: torch.Tensor,
 ) -> dict[str, float]:
     """`ceilings_of_one_move` of `net` from every frame of `env`, with the head's greedy
-    action as the chosen one, and the single-view accuracy ("single")."""
+    action as the chosen one, places by track and twelfth of the joint range, and the
+    single-view accuracy ("single")."""
     n = env.num_frames
     env.reset(start=torch.arange(n, device=env.device))
     labels = env.labels()
@@ -70,5 +97,10 @@ def model_ceilings(
     chosen = best_allowed(first.q, allowed)
     true_posterior = posteriors.gather(2, labels[:, None, None].expand(-1, right.shape[1], 1))
     oracle = best_allowed(true_posterior.squeeze(2), allowed)
+    angle = env.frame_angle
+    span = float(angle.max() - angle.min()) or 1.0
+    part = ((angle - angle.min()) / span * PLACE_BINS).long().clamp(max=PLACE_BINS - 1)
+    places = env.frame_track * PLACE_BINS + part
     single = float((first.label_log_posterior.argmax(-1) == labels).float().mean())
-    return {"single": single, **ceilings_of_one_move(right, allowed, labels, chosen, oracle)}
+    return {"single": single,
+            **ceilings_of_one_move(right, allowed, labels, chosen, oracle, places)}
