@@ -22,9 +22,9 @@ DISC_SHADE = (0.25, 0.75)
 def check_discs(chance: float, radius: float) -> None:
     """InputError unless `chance` is a probability and `radius` a fraction of the side."""
     if not 0.0 <= chance <= 1.0:
-        raise InputError(f"occlusion must be a chance in [0, 1], got {chance}")
+        raise InputError(f"`occlusion` must be a chance in [0, 1], got {chance}")
     if not 0.0 < radius <= 1.0:
-        raise InputError(f"occluder radius must be in (0, 1] of the image side, got {radius}")
+        raise InputError(f"`occluder_radius` must be in (0, 1] of the image side, got {radius}")
 
 
 def draw_discs(frames: int, chance: float, radius: float, seed: int) -> np.ndarray:
