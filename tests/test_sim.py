@@ -165,6 +165,19 @@ def test_occluders_pass_in_front_of_some_frames_only() -> None:
     assert (changed[present] > 20).all()
 
 
+def test_lasting_occluders_hold_over_runs_of_frames() -> None:
+    """With `occlusion_frames` L an occluder, or its absence, lasts L frames on average: runs
+    of identical rows, each starting at a per-frame draw; L = 1 is the per-frame draw."""
+    scene = replace(plan_tracks(TINY, 0)[0].scene, frames=4000, occlusion=0.8)
+    per_frame = scene.occluders()
+    lasting = replace(scene, occlusion_frames=6.0).occluders()
+    assert np.array_equal(replace(scene, occlusion_frames=1.0).occluders(), per_frame)
+    starts = np.flatnonzero(np.r_[True, (lasting[1:] != lasting[:-1]).any(axis=1)])
+    assert 5.0 < len(lasting) / len(starts) < 7.0  # mean run length about 6
+    assert np.array_equal(lasting[starts], per_frame[starts])  # a run is that frame's draw
+    assert abs(lasting[:, 0].mean() - 0.8) < 0.05
+
+
 def test_decimate_keeps_meshes_small_and_unit() -> None:
     soup, normals = load_mesh("duck")
     assert len(soup) // 3 <= 1200 and soup.shape == normals.shape

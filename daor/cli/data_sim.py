@@ -29,6 +29,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     sim.add_argument("--day2-tracks", type=int, help="day-2 tracks per object (default 4)")
     sim.add_argument("--occlusion", type=float,
                      help="chance that a frame has something in front of the object")
+    sim.add_argument("--occlusion-frames", type=float,
+                     help="mean frames an occluder, or its absence, lasts (default 1: drawn "
+                          "afresh for every frame)")
     sim.add_argument("--workers", type=int, help="processes (default: one per CPU core)")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=run_sim)
@@ -62,6 +65,7 @@ def _sim_config(args: argparse.Namespace):
         args.preset, num_objects=args.objects, num_families=families,
         family_size=args.family_size, frames=args.frames, frames_std=args.frames_std,
         image_size=args.image_size, day2_tracks=args.day2_tracks, occlusion=args.occlusion,
+        occlusion_frames=args.occlusion_frames,
     )
 
 

@@ -86,6 +86,7 @@ class SimConfig:
     tv_shot_frames: float = 6.0  # mean frames between the video's cuts
     wobble_deg: float = 5.0  # the object shifts in the grasp by up to this much each frame
     occlusion: float = 0.8  # chance that a frame has something in front of the object
+    occlusion_frames: float = 1.0  # mean frames an occluder (or its absence) lasts (1: per frame)
     shadows: bool = False
 
     def camera(self) -> Camera:
@@ -131,6 +132,7 @@ def validate_config(cfg: SimConfig) -> None:
         (0 <= cfg.train_day2 <= cfg.day2_tracks, "train_day2 exceeds the day-2 tracks"),
         (0 <= cfg.clutter_min <= cfg.clutter_max, "need 0 <= clutter_min <= clutter_max"),
         (0 <= cfg.occlusion <= 1, "occlusion must be in [0, 1]"),
+        (cfg.occlusion_frames >= 1, "occlusion_frames must be at least 1"),
     ]
     for ok, message in checks:
         if not ok:
@@ -246,6 +248,7 @@ def _scene(cfg: SimConfig, rng: np.random.Generator, arm: str,
         wobble_deg=cfg.wobble_deg,
         wobble_seed=int(rng.integers(2**31)),
         occlusion=cfg.occlusion,
+        occlusion_frames=cfg.occlusion_frames,
     )
 
 

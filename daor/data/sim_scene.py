@@ -118,6 +118,7 @@ class TrackScene:
     wobble_deg: float = 0.0  # the object shifts in the grasp by up to this much each frame
     wobble_seed: int = 0
     occlusion: float = 0.0  # chance that a frame has something in front of the object
+    occlusion_frames: float = 1.0  # mean frames an occluder (or its absence) lasts
 
     def angles(self) -> np.ndarray:
         """The joint angle of every frame (float32, strictly increasing)."""
@@ -144,7 +145,13 @@ class TrackScene:
         x, z = rng.uniform(-OCCLUDER_SPREAD, OCCLUDER_SPREAD, (2, self.frames))
         y = rng.uniform(*OCCLUDER_DEPTH, self.frames)
         shade = rng.uniform(0.25, 0.75, self.frames)
-        return np.stack([present, x, y, z, shade], axis=1).astype(np.float64)
+        drawn = np.stack([present, x, y, z, shade], axis=1).astype(np.float64)
+        if self.occlusion_frames <= 1.0:
+            return drawn
+        # a fresh draw starts with chance 1 / occlusion_frames; until then the last one holds
+        fresh = rng.random(self.frames) < 1.0 / self.occlusion_frames
+        fresh[0] = True
+        return drawn[np.maximum.accumulate(np.where(fresh, np.arange(self.frames), 0))]
 
     def tv_colours(self) -> np.ndarray:
         """(frames, tiles, 3) colours of the screen's tiles: a "video" of random shots.
