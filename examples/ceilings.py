@@ -3,8 +3,9 @@
     python examples/ceilings.py EXP/runs/DN-left-s0 EXP/runs/DN-left-s1 ...
 
 For each run (on its test split): single-view accuracy, then accuracy after one move for
-random actions, the run's learned head, the best fixed action, the best action per true class
-and the oracle (`daor.evaluation.ceilings`). Means over the runs in the last line.
+random actions, the run's learned head, the oracle, the best fixed action, the best action per
+true class and the best action per place, cross-fitted (`daor.evaluation.ceilings`). Means
+over the runs in the last line.
 """
 
 from __future__ import annotations

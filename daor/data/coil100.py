@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from daor.data.image_occluder import check_discs, draw_discs, paint_discs
+from daor.data.image_occluder import DISC_RADIUS, check_discs, draw_discs, paint_discs
 from daor.data.images import load_images
 from daor.data.nearest_neighbour import nearest_neighbour_labels
 from daor.data.store import TrackArrays
@@ -31,7 +31,6 @@ from daor.errors import InputError
 from daor.vocabulary import ARMS
 
 DEFAULT_TRAIN_EVERY = 60
-DEFAULT_OCCLUDER_RADIUS = 0.3
 SESSION = "turntable"
 _VIEW = re.compile(r"^obj(\d+)__(\d+)\.png$", re.IGNORECASE)
 
@@ -152,7 +151,7 @@ def import_coil100(
     warn: Warn | None = None,
     second_train_offset_deg: int | None = None,
     occlusion: float = 0.0,
-    occluder_radius: float = DEFAULT_OCCLUDER_RADIUS,
+    occluder_radius: float = DISC_RADIUS,
     seed: int = 0,
 ) -> TrackArrays:
     """Read a COIL-100 folder into store arrays: per object one train and one test track

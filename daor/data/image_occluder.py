@@ -13,6 +13,8 @@ import numpy as np
 
 from daor.errors import InputError
 
+DISC_RADIUS = 0.3
+"""The disc's default radius, a fraction of the image side."""
 DISC_SPREAD = 0.25
 """The disc's centre lies within this fraction of the image side of the image centre."""
 DISC_SHADE = (0.25, 0.75)

@@ -29,7 +29,9 @@ import torch
 from daor.env.rotation import RotationEnv
 from daor.evaluation.accuracy import look_ahead
 from daor.model.network import DAORNetwork
-from daor.policies.base import best_allowed
+from daor.policies.base import LookAhead, Situation
+from daor.policies.infogain import angle_bins
+from daor.policies.simple import GreedyPolicy, OracleLookahead
 from daor.vocabulary import ORACLE, RANDOM
 
 PLACE_BINS = 12
@@ -83,24 +85,22 @@ def ceilings_of_one_move(
 def model_ceilings(
     net: DAORNetwork, env: RotationEnv, log_beliefs: torch.Tensor, features: torch.Tensor,
 ) -> dict[str, float]:
-    """`ceilings_of_one_move` of `net` from every frame of `env`, with the head's greedy
-    action as the chosen one, places by track and twelfth of the joint range, and the
-    single-view accuracy ("single")."""
+    """`ceilings_of_one_move` of `net` from every frame of `env`, with the actions of the
+    evaluator's DAOR policy and oracle, places by track and twelfth of the joint range, and
+    the single-view accuracy ("single")."""
     n = env.num_frames
     env.reset(start=torch.arange(n, device=env.device))
     labels = env.labels()
     first = net.step_from_belief(log_beliefs[env.frame], None, features[env.frame],
                                  net.initial_state(n, env.device), None)
-    allowed = env.allowed()
-    posteriors = look_ahead(net, log_beliefs, features, env.candidates(), first.state)
+    candidates = env.candidates()
+    posteriors = look_ahead(net, log_beliefs, features, candidates, first.state)
+    situation = Situation(0, first.q, env.allowed(), first.label_log_posterior, env.frame,
+                          candidates, labels, torch.Generator(), LookAhead(lambda: posteriors))
     right = posteriors.argmax(-1) == labels[:, None]
-    chosen = best_allowed(first.q, allowed)
-    true_posterior = posteriors.gather(2, labels[:, None, None].expand(-1, right.shape[1], 1))
-    oracle = best_allowed(true_posterior.squeeze(2), allowed)
-    angle = env.frame_angle
-    span = float(angle.max() - angle.min()) or 1.0
-    part = ((angle - angle.min()) / span * PLACE_BINS).long().clamp(max=PLACE_BINS - 1)
-    places = env.frame_track * PLACE_BINS + part
+    low, high = float(env.frame_angle.min()), float(env.frame_angle.max())
+    places = env.frame_track * PLACE_BINS + angle_bins(env.frame_angle, low, high, PLACE_BINS)
     single = float((first.label_log_posterior.argmax(-1) == labels).float().mean())
-    return {"single": single,
-            **ceilings_of_one_move(right, allowed, labels, chosen, oracle, places)}
+    return {"single": single, **ceilings_of_one_move(
+        right, situation.allowed, labels, GreedyPolicy().act(situation),
+        OracleLookahead().act(situation), places)}
