@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -103,6 +104,42 @@ def test_cross_fitted_best_chooses_on_the_other_half() -> None:
     assert cross_fitted_best(agree, torch.zeros(4, dtype=torch.long)) == 0.75
 
 
+def test_alternate_tracks_split_every_class_by_track() -> None:
+    from daor.evaluation.ceilings import alternate_tracks
+
+    # tracks 3, 7, 9 show class 1 and tracks 5, 8 class 0: the 1st and 3rd track of a class
+    # go to one fold, the 2nd to the other; every frame goes with its track
+    frame_track = torch.tensor([3, 3, 5, 5, 7, 8, 8, 9])
+    labels = torch.tensor([1, 1, 0, 0, 1, 0, 0, 1])
+    fold = alternate_tracks(frame_track, labels)
+    assert fold.tolist() == [True, True, True, True, False, False, False, True]
+
+
+def test_cross_fitted_best_across_folds() -> None:
+    from daor.evaluation.ceilings import ceilings_of_one_move, cross_fitted_best
+
+    # fold A (rows 0, 1) prefers action 0, fold B (rows 2, 3) action 1: each is scored with
+    # the other's choice; split by group instead, each group's fold learns from the other
+    value = torch.tensor([[1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 1.0]])
+    fold = torch.tensor([True, True, False, False])
+    assert cross_fitted_best(value, torch.zeros(4, dtype=torch.long), fold) == 0.0
+    assert cross_fitted_best(value, torch.tensor([0, 1, 0, 1]), fold) == 0.0
+    both = torch.tensor([[1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
+    assert cross_fitted_best(both, torch.tensor([0, 1, 0, 1]), fold) == 1.0
+    got = ceilings_of_one_move(both.long(), torch.ones(4, 2, dtype=torch.bool),
+                               torch.tensor([0, 1, 0, 1]), torch.zeros(4, dtype=torch.long),
+                               torch.zeros(4, dtype=torch.long),
+                               across={"by_class": torch.tensor([0, 1, 0, 1])}, fold=fold)
+    assert got["across_tracks_by_class"] == 1.0 and got["best_fixed"] == 0.5
+    # one track per class: one fold is empty, nothing can be carried across tracks
+    one = ceilings_of_one_move(both.long(), torch.ones(4, 2, dtype=torch.bool),
+                               torch.tensor([0, 1, 0, 1]), torch.zeros(4, dtype=torch.long),
+                               torch.zeros(4, dtype=torch.long),
+                               across={"by_class": torch.tensor([0, 1, 0, 1])},
+                               fold=torch.ones(4, dtype=torch.bool))
+    assert math.isnan(one["across_tracks_by_class"])
+
+
 def test_model_ceilings_agree_with_the_evaluation(toy_path: Path, tmp_path: Path) -> None:
     """The head's and the oracle's one-move accuracy are the evaluator's after one action;
     the ceilings are ordered: random and fixed ≤ per class."""
@@ -122,3 +159,5 @@ def test_model_ceilings_agree_with_the_evaluation(toy_path: Path, tmp_path: Path
     assert got["random"] <= got["best_per_class"]
     assert got["best_fixed"] <= got["best_per_class"]
     assert 0.0 <= got["best_per_place"] <= 1.0
+    across = [k for k in got if k.startswith("across_tracks_")]
+    assert len(across) == 4 and all(0.0 <= got[k] <= 1.0 for k in across)

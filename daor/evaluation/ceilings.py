@@ -17,6 +17,18 @@ or wrong. Averaged over start frames this gives, for one move:
   whose next state gives the true label the highest posterior (knows the label and the next
   frame).
 
+"Per place" is fitted on frames of the very track it is scored on: where a nuisance lasts
+several frames (`occlusion_frames` > 1) the fit frames share it with the scored ones, and the
+rule learns the track's luck. The rules *across tracks* are what a policy could learn and
+carry to a new track: each maps what it may know before the move to one action, fitted on
+alternate tracks of every class and scored on the others (and the other way round):
+
+- across tracks by class: the true class (an upper bound of the family below);
+- across tracks by belief: the class the first belief names;
+- across tracks by angle: the joint angle, in twelfths of the range (a robot knows it);
+- across tracks by belief and angle: the named class and the third of the range (the
+  simulator's three mark spots face the camera at the start, the middle and the end).
+
 A policy that cannot see the next frame cannot beat "per class" by much where the frames'
 nuisances are drawn per frame (the simulator's occluder), so the gap from random to the
 oracle is not the headroom of a learned policy (docs/simulator.md).
@@ -35,14 +47,32 @@ from daor.policies.simple import GreedyPolicy, OracleLookahead
 from daor.vocabulary import ORACLE, RANDOM
 
 PLACE_BINS = 12
-"""Parts of the joint range that "per place" tells apart."""
+"""Parts of the joint range that "per place" and "by angle" tell apart."""
+
+SPOT_BINS = 3
+"""Parts of the joint range that "by belief and angle" tells apart."""
 
 
-def cross_fitted_best(value: torch.Tensor, groups: torch.Tensor) -> float:
-    """Mean of `value` (N, H) when each group takes the action best on its other half of the
-    rows (even rows choose for odd rows and odd for even); a half with no other half to learn
-    from takes the mean over actions."""
-    even = torch.arange(len(groups), device=groups.device) % 2 == 0
+def alternate_tracks(frame_track: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """(N,) bool: True on the frames of every other track of each class (in track order),
+    so that the two folds share every class and no track."""
+    tracks, first = torch.unique(frame_track, return_inverse=True)
+    track_label = torch.zeros_like(tracks).scatter_(0, first, labels.to(tracks.dtype))
+    order = torch.sort(track_label, stable=True).indices
+    counts = torch.bincount(track_label)
+    starts = counts.cumsum(0) - counts
+    rank = torch.empty_like(tracks)
+    rank[order] = torch.arange(len(tracks), device=tracks.device) - starts[track_label[order]]
+    return (rank % 2 == 0)[first]
+
+
+def cross_fitted_best(
+    value: torch.Tensor, groups: torch.Tensor, fold: torch.Tensor | None = None
+) -> float:
+    """Mean of `value` (N, H) when each group takes the action best on its rows of the other
+    fold (`fold` (N,) bool; default: even rows choose for odd rows and odd for even); a group
+    with no rows in the other fold to learn from takes the mean over actions."""
+    even = torch.arange(len(groups), device=groups.device) % 2 == 0 if fold is None else fold
     total = value.new_zeros(())
     for k in groups.unique():
         rows = groups == k
@@ -59,10 +89,14 @@ def cross_fitted_best(value: torch.Tensor, groups: torch.Tensor) -> float:
 def ceilings_of_one_move(
     right: torch.Tensor, allowed: torch.Tensor, labels: torch.Tensor, chosen: torch.Tensor,
     oracle: torch.Tensor, places: torch.Tensor | None = None,
+    across: dict[str, torch.Tensor] | None = None, fold: torch.Tensor | None = None,
 ) -> dict[str, float]:
     """Accuracy after one move (fractions) from `right` (N, H): whether action a from start i
     is read right; `allowed` (N, H); `labels` (N,); `chosen` and `oracle` (N,) the actions of
-    a policy and of the oracle; `places` (N,) the group of "per place" (left out if None).
+    a policy and of the oracle; `places` (N,) the group of "per place" (left out if None);
+    `across` names groups (N,) each fitted on one `fold` (N,) and scored on the other
+    ("across_tracks_<name>"; NaN unless both folds hold frames, as where every class has a
+    single test track).
 
     A fixed or per-class action that is not allowed from a start counts as a random allowed
     one there.
@@ -71,6 +105,7 @@ def ceilings_of_one_move(
     expected = (right * allowed).sum(1) / allowed.sum(1)
     value = torch.where(allowed, right, expected[:, None])  # (N, H) what each action gets
     per_class = sum(value[labels == k].sum(0).max() for k in labels.unique())
+    two_folds = fold is not None and bool(fold.any()) and not bool(fold.all())
     return {
         RANDOM: float(expected.mean()),
         "chosen": float(right.gather(1, chosen[:, None]).mean()),
@@ -78,6 +113,8 @@ def ceilings_of_one_move(
         "best_fixed": float(value.mean(0).max()),
         "best_per_class": float(per_class / len(labels)),
         **({} if places is None else {"best_per_place": cross_fitted_best(value, places)}),
+        **{f"across_tracks_{name}": cross_fitted_best(value, groups, fold) if two_folds
+           else float("nan") for name, groups in (across or {}).items()},
     }
 
 
@@ -86,8 +123,8 @@ def model_ceilings(
     net: DAORNetwork, env: RotationEnv, log_beliefs: torch.Tensor, features: torch.Tensor,
 ) -> dict[str, float]:
     """`ceilings_of_one_move` of `net` from every frame of `env`, with the actions of the
-    evaluator's DAOR policy and oracle, places by track and twelfth of the joint range, and
-    the single-view accuracy ("single")."""
+    evaluator's DAOR policy and oracle, places by track and twelfth of the joint range, the
+    rules across alternate tracks, and the single-view accuracy ("single")."""
     n = env.num_frames
     env.reset(start=torch.arange(n, device=env.device))
     labels = env.labels()
@@ -99,8 +136,18 @@ def model_ceilings(
                           candidates, labels, torch.Generator(), LookAhead(lambda: posteriors))
     right = posteriors.argmax(-1) == labels[:, None]
     low, high = float(env.frame_angle.min()), float(env.frame_angle.max())
-    places = env.frame_track * PLACE_BINS + angle_bins(env.frame_angle, low, high, PLACE_BINS)
-    single = float((first.label_log_posterior.argmax(-1) == labels).float().mean())
+    angle = angle_bins(env.frame_angle, low, high, PLACE_BINS)
+    places = env.frame_track * PLACE_BINS + angle
+    named = first.label_log_posterior.argmax(-1)
+    across = {
+        "by_class": labels,
+        "by_belief": named,
+        "by_angle": angle,
+        "by_belief_and_angle": named * SPOT_BINS + angle_bins(env.frame_angle, low, high,
+                                                             SPOT_BINS),
+    }
+    single = float((named == labels).float().mean())
     return {"single": single, **ceilings_of_one_move(
         right, situation.allowed, labels, GreedyPolicy().act(situation),
-        OracleLookahead().act(situation), places)}
+        OracleLookahead().act(situation), places, across,
+        alternate_tracks(env.frame_track, labels))}
