@@ -197,3 +197,17 @@ def test_fast_local_response_norm_equals_torchs() -> None:
         ours.backward(g)
         ref.backward(g)
         torch.testing.assert_close(x.grad, y.grad, rtol=1e-6, atol=1e-7)
+
+
+def test_head_reinitialise_is_seeded_and_leaves_the_global_generator() -> None:
+    from daor.model.action_head import ActionHead
+
+    a, b = ActionHead(20, 8, 10, hidden=16), ActionHead(20, 8, 10, hidden=16)
+    before = torch.get_rng_state()
+    a.reinitialise(5)
+    b.reinitialise(5)
+    assert torch.equal(torch.get_rng_state(), before)
+    for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+    b.reinitialise(6)
+    assert not torch.equal(a.lu.weight, b.lu.weight)

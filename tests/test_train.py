@@ -354,3 +354,35 @@ def test_finished_run_reports_calibration_and_head_phase(toy_path: Path, tmp_pat
     assert summary["head"]["episodes"] == 3 * 64
     net = TrainedRun.load(run).net
     assert float(net.temperature) == pytest.approx(cal["temperature"])
+
+
+def test_head_init_changes_only_the_head(toy_path: Path, tmp_path: Path) -> None:
+    """`head_init` picks the head the head phase starts from; the trunk and α are the same."""
+    nets = {
+        init: TrainedRun.load(train(tiny(toy_path, tmp_path / init, head_iterations=2,
+                                         head_batch=16, head_init=init),
+                                    tensorboard=False)).net
+        for init in ("fresh", "algorithm1")
+    }
+    fresh, kept = (dict(nets[k].named_parameters()) for k in ("fresh", "algorithm1"))
+    for name, p in fresh.items():
+        same = torch.equal(p, kept[name])
+        assert same != name.startswith("head."), name
+
+
+def test_head_members_are_trained_apart_and_averaged(toy_path: Path, tmp_path: Path) -> None:
+    """Each member of an ensemble head gets its own head phase from its own fresh weights;
+    the saved run loads back as the same ensemble, valuing actions by the members' mean."""
+    from daor.model.action_head import ActionEnsemble
+
+    run = train(tiny(toy_path, tmp_path / "r", head_iterations=2, head_batch=16,
+                     head_init="fresh", head_members=3), tensorboard=False)
+    summary = json.loads((run / "summary.json").read_text())
+    assert len(summary["head"]["members"]) == 3 and summary["head"]["episodes"] == 3 * 2 * 16
+    net = TrainedRun.load(run).net
+    assert isinstance(net.head, ActionEnsemble) and len(net.head.members) == 3
+    first, second = net.head.members[0], net.head.members[1]
+    assert not torch.equal(first.lu.weight, second.lu.weight)
+    state, features = torch.rand(4, first.relu3.in_features - 256), torch.rand(4, 256)
+    mean = torch.stack([m(state, features) for m in net.head.members]).mean(0)
+    assert torch.allclose(net.head(state, features), mean)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from daor.model.action_head import ActionHead
+from daor.model.action_head import ActionEnsemble, ActionHead
 from daor.model.dirichlet import DirichletFusion, floored_log
 from daor.model.naive_bayes import NaiveBayesFusion
 from daor.model.trunk import FEATURE_DIM, VisualTrunk, preprocess
@@ -45,12 +45,15 @@ class DAORNetwork(nn.Module):
         encoding: str = DIRICHLET_ENCODING,
         image_size: int | None = 64,
         dropout: float = 0.5,
+        head_members: int = 1,
     ) -> None:
         super().__init__()
         #: what rebuilds this network: saved with its weights (`daor.train.checkpoint`)
         self.constructor_args = {"num_classes": num_classes, "num_actions": num_actions,
                                  "encoding": encoding, "image_size": image_size,
                                  "dropout": dropout}
+        if head_members != 1:  # weights of one head keep the arguments they always had
+            self.constructor_args["head_members"] = head_members
         if encoding not in ENCODINGS:
             raise ValueError(f"unknown encoding {encoding!r}, expected one of {list(ENCODINGS)}")
         self.num_classes, self.num_actions, self.encoding = num_classes, num_actions, encoding
@@ -58,7 +61,10 @@ class DAORNetwork(nn.Module):
         fusion_cls = DirichletFusion if encoding == DIRICHLET_ENCODING else NaiveBayesFusion
         self.fusion = fusion_cls(num_classes, num_actions)
         feature_dim = FEATURE_DIM if self.trunk is not None else num_classes
-        self.head = ActionHead(self.fusion.state_dim, feature_dim, num_actions)
+        self.head: ActionHead | ActionEnsemble = (
+            ActionHead(self.fusion.state_dim, feature_dim, num_actions) if head_members == 1
+            else ActionEnsemble(self.fusion.state_dim, feature_dim, num_actions, head_members)
+        )
         # B_t = softmax(logits / T): T = 1 is the paper's belief; a temperature fitted on
         # validation tracks makes the beliefs calibrated (daor/model/calibration.py)
         self.register_buffer("temperature", torch.ones(()))

@@ -37,6 +37,7 @@ from daor.data.validation import validation_tracks
 from daor.env.reward import correct_label_reward
 from daor.env.rotation import RotationEnv
 from daor.errors import InputError, RunError
+from daor.model.action_head import head_members
 from daor.model.dirichlet import init_alpha
 from daor.model.network import DAORNetwork
 from daor.train.augment import augment_images
@@ -63,7 +64,8 @@ def build_network(config: TrainConfig, env: RotationEnv) -> DAORNetwork:
     if env.is_image_store and env.observations.shape[1] != env.observations.shape[2]:
         raise InputError("the network needs square images")
     return DAORNetwork(
-        env.num_classes, env.num_actions, config.encoding, image_size, config.dropout
+        env.num_classes, env.num_actions, config.encoding, image_size, config.dropout,
+        config.head_members,
     )
 
 
@@ -196,6 +198,35 @@ def train_iteration(
     return metrics
 
 
+def head_phase(
+    net: DAORNetwork, config: TrainConfig, env: RotationEnv, rng: RandomState,
+    cache: tuple[torch.Tensor, torch.Tensor] | None,
+) -> dict:
+    """Q-learning of each of the network's heads in turn on `env`'s cached outputs, each
+    from Algorithm 1's weights or fresh ones (`head_init`); the metrics of each and their
+    total episodes."""
+    ensemble, reports = net.head, []
+    if cache is None:
+        log_beliefs, _, features = net.perceive_frames(env.observations)
+        cache = (log_beliefs, features)
+    try:
+        for k, member in enumerate(head_members(ensemble)):
+            if config.head_init == "fresh":
+                member.reinitialise(config.seed + 4_000_037 + k)
+            net.head = member
+            reports.append(train_head(
+                net, env, config.head_iterations, config.head_batch, config.moves,
+                config.gamma, config.head_lr, HEAD_EPSILON, rng,
+                config.alpha_lr if config.alpha_fit == "online" else 0.0, cache,
+                config.head_target, config.head_target_sync,
+            ))
+    finally:
+        net.head = ensemble
+    if len(reports) == 1:
+        return reports[0]
+    return {"members": reports, "episodes": sum(r["episodes"] for r in reports)}
+
+
 def finish(
     net: DAORNetwork, config: TrainConfig, store, held_out, train_env: RotationEnv
 ) -> dict:
@@ -236,12 +267,7 @@ def finish(
             head_env = RotationEnv(
                 store, "train", config.arm, config.actions, config.no_revisit, device
             )
-        out["head"] = train_head(
-            net, head_env, config.head_iterations, config.head_batch, config.moves,
-            config.gamma, config.head_lr, HEAD_EPSILON, head_rng,
-            config.alpha_lr if config.alpha_fit == "online" else 0.0, cache,
-            config.head_target, config.head_target_sync,
-        )
+        out["head"] = head_phase(net, config, head_env, head_rng, cache)
     out["seconds_finish"] = time.perf_counter() - began
     return out
 

@@ -25,6 +25,7 @@ ALPHA_FITS = ("online", "validation", "none")
 HEAD_SPLITS = ("train", "validation", "both")
 CL_FRAMES = ("visited", "drawn")
 HEAD_TARGETS = ("none", "target", "double")
+HEAD_INITS = ("algorithm1", "fresh")
 
 
 @dataclass
@@ -110,6 +111,16 @@ class TrainConfig:
         metadata={"help": "tracks the head phase plays on: train|validation|both",
                   "choices": HEAD_SPLITS},
     )
+    head_init: str = field(
+        default="algorithm1",
+        metadata={"help": "what the head phase starts each head from: the weights Algorithm 1 "
+                          "trained (algorithm1) or fresh ones (fresh)", "choices": HEAD_INITS},
+    )
+    head_members: int = field(
+        default=1,
+        metadata={"help": "action heads, trained one after another by the head phase; Q is "
+                          "their mean (1: the paper's one head)"},
+    )
     head_target: str = field(
         default="none",
         metadata={"help": "what values the next state in the head phase's target: the head "
@@ -173,6 +184,11 @@ class TrainConfig:
                 f"unknown head_target {self.head_target!r} ({'|'.join(HEAD_TARGETS)})",
             ),
             (self.head_target_sync >= 1, "head_target_sync must be at least 1"),
+            (self.head_members >= 1, f"head_members must be at least 1, got {self.head_members}"),
+            (
+                self.head_init in HEAD_INITS,
+                f"unknown head_init {self.head_init!r} ({'|'.join(HEAD_INITS)})",
+            ),
             (
                 self.head_split in HEAD_SPLITS,
                 f"unknown head_split {self.head_split!r} (train|validation|both)",
