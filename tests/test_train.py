@@ -46,6 +46,7 @@ def test_paper_preset_is_the_papers_protocol() -> None:
     assert eps[0] == pytest.approx(0.9) and eps[-1] == pytest.approx(0.1)
     assert all(a >= b for a, b in itertools.pairwise(eps))  # step-wise, falling
     assert len({round(e, 6) for e in eps}) == 9
+    assert (c.head_iterations, c.head_members) == (0, 1)  # the paper's one head, no head phase
 
 
 def test_epsilon_greedy_respects_the_mask() -> None:
@@ -351,7 +352,7 @@ def test_finished_run_reports_calibration_and_head_phase(toy_path: Path, tmp_pat
     cal = summary["calibration"]
     assert 0.05 <= cal["temperature"] <= 20 and 0 <= cal["ece"] <= 1
     assert summary["alpha_fit"]["nll"] <= summary["alpha_fit"]["nll_before"]
-    assert summary["head"]["episodes"] == 3 * 64
+    assert summary["head"]["episodes"] == 5 * 3 * 64 and len(summary["head"]["members"]) == 5
     net = TrainedRun.load(run).net
     assert float(net.temperature) == pytest.approx(cal["temperature"])
 
@@ -360,7 +361,7 @@ def test_head_init_changes_only_the_head(toy_path: Path, tmp_path: Path) -> None
     """`head_init` picks the head the head phase starts from; the trunk and α are the same."""
     nets = {
         init: TrainedRun.load(train(tiny(toy_path, tmp_path / init, head_iterations=2,
-                                         head_batch=16, head_init=init),
+                                         head_batch=16, head_init=init, head_members=1),
                                     tensorboard=False)).net
         for init in ("fresh", "algorithm1")
     }

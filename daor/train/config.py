@@ -112,12 +112,12 @@ class TrainConfig:
                   "choices": HEAD_SPLITS},
     )
     head_init: str = field(
-        default="algorithm1",
+        default="fresh",
         metadata={"help": "what the head phase starts each head from: the weights Algorithm 1 "
                           "trained (algorithm1) or fresh ones (fresh)", "choices": HEAD_INITS},
     )
     head_members: int = field(
-        default=1,
+        default=5,
         metadata={"help": "action heads, trained one after another by the head phase; Q is "
                           "their mean (1: the paper's one head)"},
     )
@@ -217,8 +217,9 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
     not the trunk (early Q targets are noise that the trunk cannot afford in 550 steps), and
     C_CL trains it on frames drawn afresh at every move, not on the 5 neighbouring frames each
     episode visits, without dropout (measured better, docs/paper-mapping.md);
-    then the finish (temperature and α on the validation tracks, 150 head iterations on the
-    cached outputs of all training tracks, the validation tracks among them).
+    then the finish (temperature and α on the validation tracks, then 5 action heads, each from
+    fresh weights, 150 head iterations each on the cached outputs of all training tracks, the
+    validation tracks among them; Q is their mean).
     """
     if name == "paper":
         base = TrainConfig(
@@ -236,6 +237,8 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
             calibrate=False,
             alpha_fit="online",
             head_iterations=0,
+            head_members=1,
+            head_init="algorithm1",
             trunk_rl=True,
             cl_frames="visited",
             dropout=0.5,
