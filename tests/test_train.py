@@ -376,8 +376,9 @@ def test_head_members_are_trained_apart_and_averaged(toy_path: Path, tmp_path: P
     the saved run loads back as the same ensemble, valuing actions by the members' mean."""
     from daor.model.action_head import ActionEnsemble
 
-    run = train(tiny(toy_path, tmp_path / "r", head_iterations=2, head_batch=16,
-                     head_init="fresh", head_members=3), tensorboard=False)
+    config = tiny(toy_path, tmp_path / "r", head_iterations=2, head_batch=16,
+                  head_init="fresh", head_members=3)
+    run = train(config, tensorboard=False)
     summary = json.loads((run / "summary.json").read_text())
     assert len(summary["head"]["members"]) == 3 and summary["head"]["episodes"] == 3 * 2 * 16
     net = TrainedRun.load(run).net
@@ -387,3 +388,15 @@ def test_head_members_are_trained_apart_and_averaged(toy_path: Path, tmp_path: P
     state, features = torch.rand(4, first.relu3.in_features - 256), torch.rand(4, 256)
     mean = torch.stack([m(state, features) for m in net.head.members]).mean(0)
     assert torch.allclose(net.head(state, features), mean)
+    # Algorithm 1 trains the paper's one head whatever head_members is: the same trunk and α
+    one = TrainedRun.load(train(tiny(toy_path, tmp_path / "one", head_iterations=2,
+                                     head_batch=16, head_init="fresh", head_members=1),
+                                tensorboard=False)).net
+    kept = dict(one.named_parameters())
+    assert all(torch.equal(p, kept[n]) for n, p in net.named_parameters() if n in kept
+               and not n.startswith("head."))
+    # a finished run resumed loads its ensemble back and changes nothing
+    before = load_file(str(run / "model.safetensors"))
+    after = load_file(str(train(config, resume=True, tensorboard=False) / "model.safetensors"))
+    assert before.keys() == after.keys()
+    assert all(torch.equal(before[k], after[k]) for k in before)

@@ -6,6 +6,8 @@ the head phase, docs/paper-mapping.md; one head is the paper's network).
 
 from __future__ import annotations
 
+import copy
+
 import torch
 from torch import nn
 
@@ -43,6 +45,14 @@ class ActionEnsemble(nn.Module):
         self.members = nn.ModuleList(
             ActionHead(state_dim, feature_dim, num_actions) for _ in range(members)
         )
+
+    @classmethod
+    def of_copies(cls, head: ActionHead, members: int) -> ActionEnsemble:
+        """`members` copies of `head`, on its device."""
+        ensemble = cls.__new__(cls)
+        nn.Module.__init__(ensemble)
+        ensemble.members = nn.ModuleList(copy.deepcopy(head) for _ in range(members))
+        return ensemble
 
     def forward(self, state_input: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
         return torch.stack([m(state_input, features) for m in self.members]).mean(0)

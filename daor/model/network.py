@@ -132,6 +132,14 @@ class DAORNetwork(nn.Module):
             new_state, log_belief, logits, features, self.fusion.label_log_posterior(new_state), q
         )
 
+    def grow_head(self, members: int) -> None:
+        """Replace the one action head by `members` copies of it (the head phase's ensemble,
+        docs/paper-mapping.md); recorded in the arguments saved with the weights."""
+        if members == 1 or isinstance(self.head, ActionEnsemble):
+            return
+        self.head = ActionEnsemble.of_copies(self.head, members)
+        self.constructor_args["head_members"] = members
+
     def visual_parameters(self) -> list[nn.Parameter]:
         """Conv1-3, ReLU1-2, Softmax: trained on C_RL + C_CL."""
         return [] if self.trunk is None else list(self.trunk.parameters())

@@ -64,8 +64,7 @@ def build_network(config: TrainConfig, env: RotationEnv) -> DAORNetwork:
     if env.is_image_store and env.observations.shape[1] != env.observations.shape[2]:
         raise InputError("the network needs square images")
     return DAORNetwork(
-        env.num_classes, env.num_actions, config.encoding, image_size, config.dropout,
-        config.head_members,
+        env.num_classes, env.num_actions, config.encoding, image_size, config.dropout
     )
 
 
@@ -202,9 +201,10 @@ def head_phase(
     net: DAORNetwork, config: TrainConfig, env: RotationEnv, rng: RandomState,
     cache: tuple[torch.Tensor, torch.Tensor] | None,
 ) -> dict:
-    """Q-learning of each of the network's heads in turn on `env`'s cached outputs, each
-    from Algorithm 1's weights or fresh ones (`head_init`); the metrics of each and their
-    total episodes."""
+    """Q-learning of `head_members` heads in turn on `env`'s cached outputs, each from
+    Algorithm 1's head or from fresh weights (`head_init`); the metrics of each and their
+    total episodes. Algorithm 1 trains the paper's one head; the ensemble starts here."""
+    net.grow_head(config.head_members)
     ensemble, reports = net.head, []
     if cache is None:
         log_beliefs, _, features = net.perceive_frames(env.observations)
@@ -341,6 +341,8 @@ def train(
     finished_json = None  # set once the finish has run: a resume then does not run it again
     if resume and (run_dir / CHECKPOINT_NAME).exists():
         ckpt = load_checkpoint(run_dir, map_location=device)
+        if ckpt.get("finished") is not None and config.head_iterations > 0:
+            net.grow_head(config.head_members)  # the finish had grown it
         net.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         rng.load_state_dict(ckpt["rng"])

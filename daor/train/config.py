@@ -118,8 +118,8 @@ class TrainConfig:
     )
     head_members: int = field(
         default=5,
-        metadata={"help": "action heads, trained one after another by the head phase; Q is "
-                          "their mean (1: the paper's one head)"},
+        metadata={"help": "action heads the head phase trains, one after another, after "
+                          "Algorithm 1 trained one; Q is their mean (1: the paper's one head)"},
     )
     head_target: str = field(
         default="none",
