@@ -6,8 +6,6 @@ the head phase, docs/paper-mapping.md; one head is the paper's network).
 
 from __future__ import annotations
 
-import copy
-
 import torch
 from torch import nn
 
@@ -40,19 +38,9 @@ class ActionHead(nn.Module):
 class ActionEnsemble(nn.Module):
     """Several `ActionHead`s; Q(s, a) is the mean of their values."""
 
-    def __init__(self, state_dim: int, feature_dim: int, num_actions: int, members: int):
+    def __init__(self, heads: list[ActionHead]):
         super().__init__()
-        self.members = nn.ModuleList(
-            ActionHead(state_dim, feature_dim, num_actions) for _ in range(members)
-        )
-
-    @classmethod
-    def of_copies(cls, head: ActionHead, members: int) -> ActionEnsemble:
-        """`members` copies of `head`, on its device."""
-        ensemble = cls.__new__(cls)
-        nn.Module.__init__(ensemble)
-        ensemble.members = nn.ModuleList(copy.deepcopy(head) for _ in range(members))
-        return ensemble
+        self.members = nn.ModuleList(heads)
 
     def forward(self, state_input: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
         return torch.stack([m(state_input, features) for m in self.members]).mean(0)

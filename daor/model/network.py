@@ -8,6 +8,7 @@ belief and also its feature vector.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import torch
@@ -61,9 +62,10 @@ class DAORNetwork(nn.Module):
         fusion_cls = DirichletFusion if encoding == DIRICHLET_ENCODING else NaiveBayesFusion
         self.fusion = fusion_cls(num_classes, num_actions)
         feature_dim = FEATURE_DIM if self.trunk is not None else num_classes
+        heads = [ActionHead(self.fusion.state_dim, feature_dim, num_actions)
+                 for _ in range(head_members)]
         self.head: ActionHead | ActionEnsemble = (
-            ActionHead(self.fusion.state_dim, feature_dim, num_actions) if head_members == 1
-            else ActionEnsemble(self.fusion.state_dim, feature_dim, num_actions, head_members)
+            heads[0] if head_members == 1 else ActionEnsemble(heads)
         )
         # B_t = softmax(logits / T): T = 1 is the paper's belief; a temperature fitted on
         # validation tracks makes the beliefs calibrated (daor/model/calibration.py)
@@ -137,7 +139,7 @@ class DAORNetwork(nn.Module):
         docs/paper-mapping.md); recorded in the arguments saved with the weights."""
         if members == 1 or isinstance(self.head, ActionEnsemble):
             return
-        self.head = ActionEnsemble.of_copies(self.head, members)
+        self.head = ActionEnsemble([copy.deepcopy(self.head) for _ in range(members)])
         self.constructor_args["head_members"] = members
 
     def visual_parameters(self) -> list[nn.Parameter]:
