@@ -17,8 +17,9 @@ from daor.data.store import TrackArrays, TrackStore, write_store
 from daor.env.rotation import RotationEnv
 from daor.model.network import DAORNetwork
 from daor.model.trunk import preprocess
-from daor.train.algorithm import RandomState, build_network, build_optimizer, train_iteration
+from daor.train.algorithm import build_network, build_optimizer, train_iteration
 from daor.train.config import TrainConfig, preset
+from daor.train.random_state import RandomState
 
 IMAGE_DEFINITION = (
     "images = batch x moves x 2 per training iteration: each move passes one image "

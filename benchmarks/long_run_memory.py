@@ -64,8 +64,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from daor.data.store import write_store
     from daor.data.toy import make_toy
-    from daor.train.algorithm import train
     from daor.train.config import preset
+    from daor.train.recipes import train
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

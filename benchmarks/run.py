@@ -178,6 +178,40 @@ def bench_training(store: Path, device: str, sizes: Sizes, matmul: float) -> dic
     return out
 
 
+def bench_quick_model(tmp: Path, quick: bool, matmul: float) -> dict:
+    """One `quick` model end to end (`daor train --preset quick`, DN, left arm, seed 0) on the
+    simulated `small` store with seed 7 (the `tiny` store with --quick), the store made first.
+
+    `trunk_fraction_of_matmul`: the trunk phase's conv+linear FLOP/s (each epoch: forward and
+    backward of every training frame, 3F, and a forward of every validation frame, F) over the
+    large fp32 matmul's."""
+    from daor.data.sim import PRESETS, simulate
+    from daor.train import preset, train
+
+    name = "tiny" if quick else "small"
+    store = write_store(tmp / f"{name}7.h5", simulate(PRESETS[name], seed=7, workers=2))
+    config = preset("quick", data=str(store), out=str(tmp / "quick-run"), no_revisit=True)
+    began = time.perf_counter()
+    run = train(config, tensorboard=False)
+    seconds = time.perf_counter() - began
+    summary = json.loads((run / "summary.json").read_text())
+    trunk = summary["trunk"]
+    flops = cnn_forward_flops(len(summary["classes"]))
+    trunk_flops = trunk["epochs"] * (3 * trunk["train_frames"] + trunk["validation_frames"]) * flops
+    return {
+        "store": f"{name}, seed 7",
+        "quick_model_seconds": seconds,
+        "trunk_seconds": trunk["seconds_this_session"],
+        "value_phase_seconds": summary["value_phase_seconds"],
+        "head_phase_seconds": summary["head"]["seconds"],
+        "head_members": summary["head"]["members"],
+        "trunk_flops_per_s": trunk_flops / trunk["seconds_this_session"],
+        "trunk_fraction_of_matmul": trunk_flops / trunk["seconds_this_session"] / matmul,
+        "train_frames": trunk["train_frames"],
+        "validation_frames": trunk["validation_frames"],
+    }
+
+
 # ---------------------------------------------------------------- 2. environment
 
 
@@ -381,6 +415,9 @@ def headline(results: dict) -> dict:
         "bare_cnn_images_per_s": cpu["bare_cnn_images_per_s"],
         "train_vs_bare_cnn": cpu["dirichlet"]["train_vs_bare_cnn"],
         "cnn_fraction_of_matmul": cpu["cnn_fraction_of_matmul"],
+        **{k: results["quick_model"][k] for k in ("quick_model_seconds",
+                                                  "trunk_fraction_of_matmul",
+                                                  "head_phase_seconds")},
         "env_transitions_per_s": {k: results["env"][k] for k in ("plain", "no_revisit")},
         "decision_latency_ms": {k: results["latency"][k] for k in ("median", "p99")},
         "sim_frames_per_s": results["sim"].get("frames_per_s"),
@@ -436,6 +473,14 @@ def table(results: dict) -> str:
                                 f"{r['matmul_flops_per_s'] / 1e9:.1f}", ""))
         lines.append(row.format("  CNN fraction of matmul", f"{r['cnn_fraction_of_matmul']:.3f}",
                                 ""))
+    q = h["quick_model"]
+    lines.append(row.format(f"quick model s, end to end ({q['store']})",
+                            f"{q['quick_model_seconds']:.1f}", ""))
+    lines.append(row.format("  trunk phase s / value phase s / heads s",
+                            f"{q['trunk_seconds']:.1f} / {q['value_phase_seconds']:.1f} / "
+                            f"{q['head_phase_seconds']:.1f}", ""))
+    lines.append(row.format("  trunk phase fraction of matmul",
+                            f"{q['trunk_fraction_of_matmul']:.3f}", ""))
     e = h["env"]
     lines.append(row.format("env transitions/s, batch 128, plain", _fmt(e["plain"]), ">= 1e6"))
     lines.append(row.format("env transitions/s, batch 128, no-revisit", _fmt(e["no_revisit"]),
@@ -482,8 +527,12 @@ def timed(meta: dict, name: str, fn: Callable[[], object]) -> object:
     return value
 
 
-def run(quick: bool) -> dict:
-    """Every benchmark; returns the results dictionary."""
+SECTIONS = ("train", "quick_model", "env", "latency", "sim", "live", "store", "scaling")
+
+
+def run(quick: bool, only: tuple[str, ...] = SECTIONS) -> dict:
+    """The benchmarks named in `only` (default: every one); returns the results dictionary.
+    The large matmul is measured whenever `train` or `quick_model` runs."""
     sizes = QUICK if quick else FULL
     meta = {"date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
             "command": " ".join([Path(sys.executable).name, *sys.argv]), "quick": quick,
@@ -495,20 +544,29 @@ def run(quick: bool) -> dict:
         devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
         results["train"] = {"cpu": None, "cuda": None}
         meta["section_seconds"] = {}
-        for d in devices:
-            flops = timed(meta, f"matmul_{d}", lambda d=d: matmul_flops_per_s(sizes.matmul_n, 5, d))
-            results["train"][d] = timed(
-                meta, f"train_{d}", lambda d=d, f=flops: bench_training(store, d, sizes, f)
-            )
-        results["env"] = timed(meta, "env", lambda: bench_env(store, sizes))
-        results["latency"] = timed(meta, "latency", lambda: bench_latency(store, sizes))
-        results["sim"] = timed(meta, "sim", lambda: bench_sim(sizes))
-        results["live"] = timed(meta, "live", lambda: bench_live(sizes))
-        results["store"] = timed(meta, "store", lambda: bench_store(tmp, sizes))
-        results["scaling"] = timed(meta, "scaling", lambda: bench_scaling(tmp, store, sizes))
+        matmul: dict[str, float] = {}
+        for d in devices if {"train", "quick_model"} & set(only) else ():
+            matmul[d] = timed(meta, f"matmul_{d}",
+                              lambda d=d: matmul_flops_per_s(sizes.matmul_n, 5, d))
+            if "train" in only:
+                results["train"][d] = timed(
+                    meta, f"train_{d}", lambda d=d: bench_training(store, d, sizes, matmul[d]))
+        sections: dict[str, Callable[[], dict]] = {
+            "quick_model": lambda: bench_quick_model(tmp, quick, matmul["cpu"]),
+            "env": lambda: bench_env(store, sizes),
+            "latency": lambda: bench_latency(store, sizes),
+            "sim": lambda: bench_sim(sizes),
+            "live": lambda: bench_live(sizes),
+            "store": lambda: bench_store(tmp, sizes),
+            "scaling": lambda: bench_scaling(tmp, store, sizes),
+        }
+        for name, fn in sections.items():
+            if name in only:
+                results[name] = timed(meta, name, fn)
     meta["load_average_end"] = load_average()
-    results.update(headline(results))
-    results["goals"] = goals(results)
+    if set(only) == set(SECTIONS):
+        results.update(headline(results))
+        results["goals"] = goals(results)
     return results
 
 
@@ -516,11 +574,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description="daor benchmarks")
     parser.add_argument("--quick", action="store_true", help="small repeat counts (~2 minutes)")
     parser.add_argument("--json", type=Path, help="write the results here")
+    parser.add_argument("--only", nargs="+", choices=SECTIONS, default=list(SECTIONS),
+                        help="run only these sections (the table then lists what ran)")
     args = parser.parse_args()
     began = time.perf_counter()
-    results = run(args.quick)
+    results = run(args.quick, tuple(args.only))
     results["meta"]["seconds"] = time.perf_counter() - began
-    print(table(results))
+    print(table(results) if "goals" in results else json.dumps(
+        {k: v for k, v in results.items() if k != "meta"}, indent=2))
     print(f"\n({results['meta']['seconds']:.0f} s)")
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=2))

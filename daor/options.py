@@ -72,27 +72,36 @@ def type_name(cls: type, name: str) -> str:
 
 def add_flags(
     parser: argparse.ArgumentParser, cls: type, required: Iterable[str] = (),
-    skip: Iterable[str] = (),
+    skip: Iterable[str] = (), group_titles: dict[str, str] | None = None,
 ) -> None:
     """A `--flag` per field of `cls`, each defaulting to None (not given).
 
     Booleans get `--x/--no-x`, so that an option can switch a preset's value either way; a
-    field named as a negation (`no_revisit`) is only switched on. Tuples take a list.
+    field named as a negation (`no_revisit`) is only switched on. Tuples take a list. With
+    `group_titles`, the flags of fields whose metadata names a ``group`` are listed under that
+    group's title in the help.
     """
     required, skip = set(required), set(skip)
     types = field_types(cls)
+    groups: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
         if f.name in skip:
             continue
+        target: Any = parser
+        if group_titles and f.metadata.get("group") in group_titles:
+            name = f.metadata["group"]
+            if name not in groups:
+                groups[name] = parser.add_argument_group(group_titles[name])
+            target = groups[name]
         flag = "--" + f.name.replace("_", "-")
         kind, help_text = types[f.name], f.metadata.get("help", "")
         if kind is bool:
             action = "store_true" if f.name.startswith("no_") else argparse.BooleanOptionalAction
-            parser.add_argument(flag, action=action, default=None, help=help_text)
+            target.add_argument(flag, action=action, default=None, help=help_text)
         elif _element(kind) is not None:
-            parser.add_argument(flag, type=_element(kind), nargs="*", default=None, help=help_text)
+            target.add_argument(flag, type=_element(kind), nargs="*", default=None, help=help_text)
         else:
-            parser.add_argument(flag, type=kind, default=None, choices=f.metadata.get("choices"),
+            target.add_argument(flag, type=kind, default=None, choices=f.metadata.get("choices"),
                                 required=f.name in required, help=help_text)
 
 

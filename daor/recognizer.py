@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from daor.env.actions import unseen_turns
+from daor.env.allowed import best_allowed, default_revisit_tolerance
 from daor.errors import InputError
 from daor.model.network import DAORNetwork
 from daor.train.checkpoint import load_network
@@ -77,7 +78,7 @@ class ActiveRecognizer:
     def _allowed(self, angle: float | None) -> torch.Tensor:
         if not self.no_revisit or angle is None:
             return torch.ones(len(self.actions), dtype=torch.bool)
-        tol = float(self.actions.abs().min()) / 2
+        tol = default_revisit_tolerance(self.actions.tolist())
         return torch.from_numpy(unseen_turns(angle, self.actions.tolist(), self.seen_angles, tol,
                                              self.joint_range))
 
@@ -95,7 +96,7 @@ class ActiveRecognizer:
         out = self.net.step(obs, self.state, self.last_action)
         self.state = out.state
         allowed = self._allowed(angle).to(self.device)
-        action = int(out.q[0].masked_fill(~allowed, -torch.inf).argmax())
+        action = int(best_allowed(out.q[0], allowed))
         self.last_action = torch.tensor([action], device=self.device)
         belief = out.label_log_posterior[0].exp().cpu().numpy()
         label = int(belief.argmax())

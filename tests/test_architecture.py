@@ -21,6 +21,7 @@ LAYERS = (
     ("daor.model",),
     ("daor.policies",),
     ("daor.train",),
+    ("daor.bts",),
     ("daor.evaluation", "daor.recognizer"),
     ("daor.experiments",),
     ("daor.report",),

@@ -222,10 +222,10 @@ def test_bad_store(case: str, command: str, ws: Workspace,
     make(store)
     argv = {
         "info": ["data", "info", str(store)],
-        "train": ["train", "--data", str(store), "--out", str(ws.out), "--iterations", "1",
+        "train": ["train", "--data", str(store), "--out", str(ws.out), "--trunk-epochs", "1",
                   "--no-progress"],
         "reproduce": ["reproduce", "--data", str(store), "--out", str(ws.out), "--arms", "left",
-                      "--iterations", "1", "--no-progress"],
+                      "--set", "trunk_epochs=1", "--no-progress"],
     }.get(command)
     if command == "evaluate-data":  # a run whose store went bad after training
         run = _fake_run(ws, data=store)
@@ -308,14 +308,14 @@ def test_coil100_mixed_sizes_are_resized(ws: Workspace,
 
 
 def _train_argv(ws: Workspace, *more: str) -> list[str]:
-    return ["train", "--data", str(ws.toy), "--out", str(ws.out), "--iterations", "2",
-            "--batch-size", "2", "--no-progress", *more]
+    return ["train", "--data", str(ws.toy), "--out", str(ws.out), "--trunk-epochs", "1",
+            "--head-iterations", "1", "--head-batch", "4", "--no-progress", *more]
 
 
 def _write_config(ws: Workspace, data: Path | None = None) -> None:
     """The config.json `daor train` would write for `_train_argv(ws)`."""
-    config = preset("quick", data=str(data or ws.toy), out=str(ws.out), iterations=2,
-                    batch_size=2)
+    config = preset("quick", data=str(data or ws.toy), out=str(ws.out), trunk_epochs=1,
+                    head_iterations=1, head_batch=4)
     ws.out.mkdir(exist_ok=True)
     (ws.out / "config.json").write_text(config.to_json())
 
@@ -327,7 +327,7 @@ def _fake_run(ws: Workspace, data: Path | None = None, version: str | None = "1"
 
     _write_config(ws, data)
     env = RotationEnv(str(ws.toy), "train", "left")
-    net = build_network(preset("quick", iterations=2), env)
+    net = build_network(preset("quick"), env)
     meta = None if version is None else {"format": "daor-weights", "version": version}
     save_file({k: v.contiguous() for k, v in net.state_dict().items()},
               str(ws.out / WEIGHTS_NAME), metadata=meta)
@@ -384,15 +384,18 @@ def _left_only_store(ws: Workspace) -> Path:
 
 
 OPTION_CASES: dict[str, tuple[Callable[[Workspace], list[str]], tuple[str, ...]]] = {
-    "batch-0": (lambda w: _train_argv(w, "--batch-size", "0"), ("batch size",)),
-    "negative-iterations": (lambda w: _train_argv(w, "--iterations", "-3"), ("iterations",)),
-    "checkpoint-every-0": (lambda w: _train_argv(w, "--checkpoint-every", "0"),
+    "batch-0": (lambda w: _train_argv(w, "--trunk-batch", "0"), ("trunk_batch",)),
+    "negative-epochs": (lambda w: _train_argv(w, "--trunk-epochs", "-3"), ("trunk_epochs",)),
+    "other-recipes-option": (lambda w: _train_argv(w, "--iterations", "3"),
+                             ("iterations", "two-phase")),
+    "checkpoint-every-0": (lambda w: _train_argv(w, "--preset", "paper", "--head-iterations",
+                                                "0", "--checkpoint-every", "0"),
                            ("checkpoint_every",)),
     "gamma-above-1": (lambda w: _train_argv(w, "--gamma", "1.5"), ("gamma",)),
     "dropout-1": (lambda w: _train_argv(w, "--dropout", "1"), ("dropout",)),
     "unknown-encoding": (lambda w: _train_argv(w, "--encoding", "bayes"),
                          ("--encoding", "invalid choice")),
-    "not-an-int": (lambda w: _train_argv(w, "--batch-size", "four"), ("--batch-size",)),
+    "not-an-int": (lambda w: _train_argv(w, "--trunk-batch", "four"), ("--trunk-batch",)),
     "no-tracks-for-arm": (
         lambda w: ["train", "--data", str(_left_only_store(w)), "--out", str(w.out),
                    "--arm", "right", "--no-progress"],
@@ -419,8 +422,9 @@ OPTION_CASES: dict[str, tuple[Callable[[Workspace], list[str]], tuple[str, ...]]
         ("--arms", "invalid choice"),
     ),
     "reproduce-batch-0": (
-        lambda w: ["reproduce", "--data", str(w.toy), "--out", str(w.out), "--batch-size", "0"],
-        ("batch size",),
+        lambda w: ["reproduce", "--data", str(w.toy), "--out", str(w.out),
+                   "--set", "trunk_batch=0"],
+        ("trunk_batch",),
     ),
     "set-unknown-key": (
         lambda w: ["reproduce", "--data", str(w.toy), "--out", str(w.out), "--set", "colour=1"],

@@ -13,7 +13,8 @@ from gymnasium.utils.env_checker import check_env
 
 import daor  # noqa: F401  (registers the Gymnasium environment)
 from daor.data.store import TrackArrays, write_store
-from daor.env import PAPER_ACTIONS, RotationEnv, allowed_from_unseen, transition_table
+from daor.env import PAPER_ACTIONS, RotationEnv, transition_table
+from daor.env.allowed import or_all_where_none
 from daor.errors import InputError
 
 
@@ -100,7 +101,9 @@ def test_no_revisit_masks(tmp_path: Path) -> None:
     free = RotationEnv(path, "train", "left", actions=[-1.0, 1.0], no_revisit=False)
     free.reset(start=torch.tensor([0]))
     assert free.allowed().all()
-    assert allowed_from_unseen(torch.tensor([[False, False]])).tolist() == [[True, True]]
+    assert or_all_where_none(torch.tensor([[False, False]])).tolist() == [[True, True]]
+    assert or_all_where_none(np.array([[False, False], [True, False]])).tolist() == [
+        [True, True], [True, False]]
 
 
 def test_batched_equals_one_at_a_time(toy_store) -> None:

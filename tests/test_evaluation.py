@@ -49,7 +49,8 @@ def belief_store(path: Path) -> Path:
 def test_known_accuracy_for_every_policy(tmp_path: Path) -> None:
     store = belief_store(tmp_path / "beliefs.h5")
     run_dir = train(preset("quick", data=str(store), out=str(tmp_path / "run"), encoding="nb",
-                           iterations=1, batch_size=2, moves=2, actions=(1.0,)),
+                           trunk_epochs=1, head_iterations=1, head_batch=4, moves=2,
+                           actions=(1.0,)),
                     tensorboard=False)
     run = TrainedRun.load(run_dir)
     results, _ = evaluate(run, list(POLICIES), no_revisit=False, steps=2)
@@ -62,8 +63,8 @@ def test_known_accuracy_for_every_policy(tmp_path: Path) -> None:
 
 
 def test_cli_evaluate_json_and_files(toy_path: Path, tmp_path: Path, capsys) -> None:
-    run = train(preset("quick", data=str(toy_path), out=str(tmp_path / "r"), iterations=1,
-                       batch_size=2), tensorboard=False)
+    run = train(preset("quick", data=str(toy_path), out=str(tmp_path / "r"), trunk_epochs=1,
+                       head_iterations=1, head_batch=4), tensorboard=False)
     assert main(["evaluate", str(run), "--policy", "random", "--steps", "3", "--json",
                  "--episodes", "40"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -147,8 +148,8 @@ def test_model_ceilings_agree_with_the_evaluation(toy_path: Path, tmp_path: Path
     from daor.evaluation.ceilings import model_ceilings
     from daor.evaluation.trained_run import per_frame_outputs
 
-    run_dir = train(preset("quick", data=str(toy_path), out=str(tmp_path / "r"), iterations=2,
-                           batch_size=4, no_revisit=True, head_iterations=2), tensorboard=False)
+    run_dir = train(preset("quick", data=str(toy_path), out=str(tmp_path / "r"), trunk_epochs=2,
+                           no_revisit=True, head_iterations=2, head_batch=16), tensorboard=False)
     run = TrainedRun.load(run_dir)
     results, _ = evaluate(run, ["daor", "oracle"], no_revisit=True, steps=1)
     env = RotationEnv(toy_path, "test", "left", run.config.actions, no_revisit=True)

@@ -13,14 +13,9 @@ import pytest
 from PIL import Image
 
 from daor.cli import main
-from daor.data.germs import (
-    first_at_each_angle,
-    import_germs_beliefs,
-    import_germs_frames,
-    read_belief_pickle,
-    safe_join,
-    units_to_radians,
-)
+from daor.data.germs import first_at_each_angle, units_to_radians
+from daor.data.germs_beliefs import import_germs_beliefs, read_belief_pickle
+from daor.data.germs_frames import import_germs_frames, safe_join
 from daor.data.store import TrackStore, write_store
 from daor.errors import InputError
 

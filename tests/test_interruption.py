@@ -107,8 +107,8 @@ def work(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 # ---------------------------------------------------------------- daor train
 
-TRAIN = ["train", "--data", "toy.h5", "--iterations", "6", "--batch-size", "4",
-         "--checkpoint-every", "2", "--no-progress"]
+TRAIN = ["train", "--data", "toy.h5", "--trunk-epochs", "6", "--trunk-batch", "16",
+         "--head-iterations", "2", "--head-batch", "16", "--no-progress"]
 
 
 def test_train_killed_and_resumed_equals_uninterrupted(work: Path) -> None:
@@ -193,7 +193,8 @@ def test_store_cut_short_never_validates(work: Path, tmp_path: Path) -> None:
 # ---------------------------------------------------------------- daor reproduce
 
 REPRODUCE = ["reproduce", "--data", "toy.h5", "--arms", "left", "--seeds", "1",
-             "--iterations", "2", "--batch-size", "4", "--variants", "NB", "--no-progress"]
+             "--set", "trunk_epochs=2", "--set", "head_iterations=2", "--set", "head_batch=16",
+             "--variants", "NB", "--no-progress"]
 
 
 def test_reproduce_killed_and_rerun_equals_uninterrupted(work: Path) -> None:

@@ -11,7 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import daor
-from daor.data.sim_scene import Renderer
+from daor.data.renderer import Renderer
 from daor.env.actions import angle_seen
 from daor.env.live import LiveRotationEnv
 from daor.errors import InputError
@@ -116,8 +116,8 @@ def sim_run(tmp_path_factory: pytest.TempPathFactory):
     tmp = tmp_path_factory.mktemp("live")
     store = tmp / "tiny.h5"
     assert main(["data", "sim", str(store), "--preset", "tiny", "--workers", "1", "--quiet"]) == 0
-    run = train(preset("quick", data=str(store), out=str(tmp / "run"), iterations=3,
-                       batch_size=8, head_iterations=2, checkpoint_every=3), tensorboard=False)
+    run = train(preset("quick", data=str(store), out=str(tmp / "run"), trunk_epochs=3,
+                       head_iterations=2, head_batch=16), tensorboard=False)
     return run
 
 

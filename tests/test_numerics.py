@@ -209,16 +209,19 @@ def test_naive_bayes_same_peak_1000_times() -> None:
 )
 def test_alpha_positive_under_huge_learning_rate(tmp_path: Path, optimizer: str,
                                                  alpha_lr: float) -> None:
-    """A few training steps with a huge alpha_lr leave α finite and positive (α = exp(ρ))."""
+    """A few steps of Algorithm 1 with a huge alpha_lr leave α finite and positive (α = exp(ρ)).
+
+    The paper preset learns α online and refits nothing afterwards, so the α saved is the one
+    those steps left."""
     from daor.data.store import write_store
     from daor.data.toy import make_toy
-    from daor.train.algorithm import train
     from daor.train.checkpoint import load_weights
     from daor.train.config import preset
+    from daor.train.recipes import train
 
     store = write_store(tmp_path / "toy.h5",
                         make_toy(seed=0, num_objects=3, frames_per_track=8, image_size=24))
-    config = preset("quick", data=str(store), out=str(tmp_path / "run"), iterations=3,
+    config = preset("paper", data=str(store), out=str(tmp_path / "run"), iterations=3,
                     batch_size=4, alpha_lr=alpha_lr, optimizer=optimizer, lr=1e-3, moves=3)
     run = train(config, tensorboard=False)
     weights = load_weights(run)

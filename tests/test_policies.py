@@ -17,8 +17,8 @@ from daor.train import preset, train
 @pytest.fixture(scope="module")
 def toy_run(toy_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("run") / "dn"
-    return train(preset("quick", data=str(toy_path), out=str(out), iterations=2, batch_size=4,
-                        no_revisit=True), tensorboard=False)
+    return train(preset("quick", data=str(toy_path), out=str(out), trunk_epochs=2,
+                        head_iterations=2, head_batch=16, no_revisit=True), tensorboard=False)
 
 
 def situation(allowed: torch.Tensor, seed: int = 0) -> Situation:
@@ -80,5 +80,7 @@ def test_every_policy_respects_the_rule_and_is_deterministic(toy_run: Path, toy_
         if no_revisit:  # with 24-frame tracks an unseen frame is always within reach
             f = a.record.frames.sort(1).values
             assert ((f[:, 1:] != f[:, :-1]).all(1)).float().mean() > 0.9, a.policy
+    # another seed draws other random turns (compared by name, whatever the order of POLICIES)
     other, _ = evaluate(run, ["random"], no_revisit, steps=5, seed=4)
-    assert not torch.equal(other[0].record.actions, first[1].record.actions)
+    same_seed = {r.policy: r for r in first}["random"]
+    assert not torch.equal(other[0].record.actions, same_seed.record.actions)

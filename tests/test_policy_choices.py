@@ -22,9 +22,11 @@ from daor.train import preset, train
 def situation(q: list[list[float]], prior: list[list[float]], candidates: list[list[int]],
               labels: list[int], look_ahead: LookAhead | None = None) -> Situation:
     q_t = torch.tensor(q)
-    return Situation(0, q_t, torch.ones_like(q_t, dtype=torch.bool), torch.tensor(prior).log(),
-                     torch.zeros(len(q), dtype=torch.long), torch.tensor(candidates),
-                     torch.tensor(labels), torch.Generator().manual_seed(0), look_ahead)
+    return Situation(t=0, q=q_t, allowed=torch.ones_like(q_t, dtype=torch.bool),
+                     label_log_posterior=torch.tensor(prior).log(),
+                     current=torch.zeros(len(q), dtype=torch.long),
+                     candidates=torch.tensor(candidates), labels=torch.tensor(labels),
+                     generator=torch.Generator().manual_seed(0), look_ahead=look_ahead)
 
 
 def test_expected_entropy_by_hand() -> None:
@@ -91,7 +93,7 @@ def two_way_store(path: Path) -> Path:
 def test_info_gain_and_the_oracle_choose_differently_on_a_known_store(tmp_path: Path) -> None:
     store = two_way_store(tmp_path / "two-way.h5")
     run_dir = train(preset("quick", data=str(store), out=str(tmp_path / "run"), encoding="nb",
-                           iterations=1, batch_size=2, moves=1, actions=(-1.0, 1.0),
+                           trunk_epochs=1, moves=1, actions=(-1.0, 1.0),
                            validation_tracks=0, calibrate=False, head_iterations=0),
                     tensorboard=False)
     results, env = evaluate(TrainedRun.load(run_dir), ["infogain", "oracle", "sequential"],

@@ -20,7 +20,8 @@ import torch
 from PIL import Image
 
 from daor.cli import main
-from daor.data.germs import import_germs_frames, read_belief_pickle, safe_join
+from daor.data.germs_beliefs import read_belief_pickle
+from daor.data.germs_frames import import_germs_frames, safe_join
 from daor.data.store import write_store
 from daor.data.toy import make_toy
 from daor.errors import InputError, RunError
@@ -97,10 +98,11 @@ def _run_folder(tmp_path: Path) -> tuple[Path, Path, list[str]]:
                         make_toy(seed=0, num_objects=2, frames_per_track=6, image_size=24))
     run = tmp_path / "run"
     run.mkdir()
-    config = preset("quick", data=str(store), out=str(run), iterations=2, batch_size=2)
+    config = preset("quick", data=str(store), out=str(run), trunk_epochs=1, head_iterations=1,
+                    head_batch=4)
     (run / "config.json").write_text(config.to_json())
-    argv = ["train", "--data", str(store), "--out", str(run), "--iterations", "2",
-            "--batch-size", "2", "--no-progress", "--resume"]
+    argv = ["train", "--data", str(store), "--out", str(run), "--trunk-epochs", "1",
+            "--head-iterations", "1", "--head-batch", "4", "--no-progress", "--resume"]
     return store, run, argv
 
 

@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 
 from daor.cli import main
-from daor.data.sim import PRESETS, SimConfig, config_from, make_objects, plan_tracks, simulate
-from daor.data.sim_scene import PALETTE, Renderer, decimate, load_mesh
+from daor.data.meshes import decimate, load_mesh
+from daor.data.renderer import Renderer
+from daor.data.sim import PRESETS, config_from, make_objects, plan_tracks, simulate
+from daor.data.sim_scene import PALETTE
 from daor.data.store import TrackStore, validate_arrays
 from daor.errors import InputError
 
@@ -196,7 +198,8 @@ def test_config_checks() -> None:
     with pytest.raises(InputError, match="frames"):
         config_from("tiny", frames=1)
     assert config_from("small", frames=None) == PRESETS["small"]
-    assert isinstance(PRESETS["paper"], SimConfig) and PRESETS["paper"].tracks_per_object == 10
+    paper = PRESETS["paper"]  # GERMS-sized (Table 1): 136 objects, 10 tracks of ~150 frames
+    assert (paper.num_objects, paper.tracks_per_object, paper.frames) == (136, 10, 150)
 
 
 def test_cli_sim_writes_a_store(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

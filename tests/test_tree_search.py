@@ -11,6 +11,9 @@ import numpy as np
 import pytest
 import torch
 
+from daor.bts.plan import PlanConfig, fuse_with, plan
+from daor.bts.policy import load_policy
+from daor.bts.search import LOG_FLOOR, TIE_BREAK, beam_width, search
 from daor.cli import main
 from daor.data.store import TrackArrays, write_store
 from daor.env.rotation import RotationEnv
@@ -18,9 +21,7 @@ from daor.evaluation.accuracy import evaluate
 from daor.evaluation.trained_run import TrainedRun
 from daor.model.dirichlet import BELIEF_FLOOR
 from daor.model.network import DAORNetwork
-from daor.policies.tree_search import LOG_FLOOR, TIE_BREAK, beam_width, search
 from daor.train import preset, train
-from daor.train.plan import PlanConfig, fuse_with, load_policy, plan
 from daor.train.run_dir import BTS_WEIGHTS, bts_dir
 
 # One track of `a` (label 0), five frames at angles 0..4, two actions (-1, +1 rad).
@@ -126,8 +127,8 @@ def test_no_sequence_beats_the_search(toy_path: Path, no_revisit: bool) -> None:
 @pytest.fixture(scope="module")
 def planned_run(toy_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("bts") / "dn"
-    run = train(preset("quick", data=str(toy_path), out=str(out), iterations=2, batch_size=4,
-                       no_revisit=True), tensorboard=False)
+    run = train(preset("quick", data=str(toy_path), out=str(out), trunk_epochs=2,
+                       head_iterations=2, head_batch=16, no_revisit=True), tensorboard=False)
     plan(run, PlanConfig(depth=3, iterations=30, checkpoint_every=10))
     return run
 

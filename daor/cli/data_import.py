@@ -113,7 +113,7 @@ def run_coil100(args: argparse.Namespace) -> int:
 
 
 def run_germs_frames(args: argparse.Namespace) -> int:
-    from daor.data.germs import import_germs_frames
+    from daor.data.germs_frames import import_germs_frames
 
     _check_out(args.out)
     start = time.perf_counter()
@@ -125,7 +125,7 @@ def run_germs_frames(args: argparse.Namespace) -> int:
 
 
 def run_germs_beliefs(args: argparse.Namespace) -> int:
-    from daor.data.germs import import_germs_beliefs
+    from daor.data.germs_beliefs import import_germs_beliefs
 
     _check_out(args.out)
     start = time.perf_counter()

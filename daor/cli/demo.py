@@ -46,6 +46,7 @@ def demo_store(out: Path, seed: int) -> Path:
 
 def demo(
     out: str | Path = "daor-demo",
+    *,
     seed: int = 0,
     arm: str = ARMS[0],
     variants: tuple[str, ...] = ("DN",),

@@ -9,7 +9,7 @@ from daor.train.config import PRESETS
 from daor.vocabulary import ARMS, VARIANT_NAMES
 
 #: Training options that the grid sets itself, per run: not for --set.
-GRID_FIELDS = ("data", "out", "encoding", "no_revisit", "arm", "seed", "preset")
+GRID_FIELDS = ("data", "out", "encoding", "no_revisit", "arm", "seed")
 
 
 def _add_grid_options(p: argparse.ArgumentParser) -> None:
@@ -17,8 +17,10 @@ def _add_grid_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", choices=PRESETS, default="quick")
     p.add_argument("--executor", choices=("local", "ray"), default="local")
     p.add_argument("--ray-address", default=None, help="a Ray cluster (default: a local Ray)")
-    p.add_argument("--iterations", type=int, default=None, help="override the preset's")
-    p.add_argument("--batch-size", type=int, default=None, help="override the preset's")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="override the paper preset's Algorithm 1 iterations")
+    p.add_argument("--batch-size", type=int, default=None,
+                   help="override the paper preset's episodes per iteration")
     p.add_argument(
         "--set",
         action="append",
@@ -68,11 +70,9 @@ def parse_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 def progress_factory(disable: bool):
     from daor.cli.train import progress_bar
-    from daor.train.config import preset
 
     def make(spec):
-        iterations = preset(spec.preset, **dict(spec.overrides)).iterations
-        return progress_bar(iterations, f"train {spec.name}", disable)
+        return progress_bar(0, f"train {spec.name}", disable)
 
     return make
 
@@ -83,13 +83,13 @@ def run_reproduce(args: argparse.Namespace) -> int:
     _, md = reproduce(
         args.data,
         args.out,
-        args.seeds,
-        args.arms,
-        args.preset,
-        args.executor,
-        args.ray_address,
-        parse_overrides(args),
-        tuple(args.variants),
+        seeds=args.seeds,
+        arms=args.arms,
+        preset_name=args.preset,
+        executor=args.executor,
+        ray_address=args.ray_address,
+        overrides=parse_overrides(args),
+        variants=tuple(args.variants),
         progress_factory=progress_factory(args.no_progress),
         threads=args.threads,
     )
@@ -101,7 +101,8 @@ def run_reproduce(args: argparse.Namespace) -> int:
 def run_demo(args: argparse.Namespace) -> int:
     from daor.cli.demo import demo
 
-    demo(args.out, args.seed, args.arm, tuple(args.variants), args.seeds, args.preset,
-         args.executor, args.ray_address, parse_overrides(args),
-         progress_factory(args.no_progress), args.threads)
+    demo(args.out, seed=args.seed, arm=args.arm, variants=tuple(args.variants),
+         seeds=args.seeds, preset_name=args.preset, executor=args.executor,
+         ray_address=args.ray_address, overrides=parse_overrides(args),
+         progress_factory=progress_factory(args.no_progress), threads=args.threads)
     return 0

@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+from daor.bts.plan import PlanConfig
 from daor.options import add_flags, given_values
-from daor.train.plan import PlanConfig
-from daor.vocabulary import ORACLE
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -28,22 +27,16 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def run_plan(args: argparse.Namespace) -> int:
     from daor.cli.train import progress_bar
-    from daor.evaluation.accuracy import evaluate
-    from daor.evaluation.results import write_evaluation
-    from daor.evaluation.trained_run import TrainedRun
-    from daor.train.plan import plan, reference_accuracy
+    from daor.experiments.planning import plan_run
 
     config = PlanConfig(**given_values(args, PlanConfig))
     config.validate()
-    run = TrainedRun.load(args.run)  # fails early, with one line, on a run that is not one
-    bar, update = progress_bar(config.iterations, "plan bts", args.no_progress)
+    bar, update = progress_bar(config.iterations, "plan bts", args.no_progress,
+                               show={"loss": "loss", "acc": "accuracy"})
     try:
-        out = plan(args.run, config, resume=args.resume, progress=update)
+        out, summary = plan_run(args.run, config, resume=args.resume, progress=update)
     finally:
         bar.close()
-    oracle, env = evaluate(run, [ORACLE], run.config.no_revisit, config.depth, "train")
-    write_evaluation(run.path, oracle[0].to_json(env, env.num_actions))
-    summary = reference_accuracy(out, oracle[0].accuracy)
     print(f"searched {summary['starts']} training starts, {summary['nodes']} nodes in "
           f"{summary['search_seconds']:.1f} s ({summary['nodes_per_second']:.0f} nodes/s)")
     print(f"searched tracks ({config.tracks}), accuracy (%) after 0.. actions; the one-step "

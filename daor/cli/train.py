@@ -7,9 +7,12 @@ import sys
 from pathlib import Path
 
 from daor.options import add_flags, given_values
-from daor.train.config import TrainConfig, preset
+from daor.train.config import GROUP_TITLES, PRESETS, TrainConfig, preset
 
 _REQUIRED = ("data", "out")
+#: What the training bar shows, label → metric key, where the step's metrics have the key.
+TRAIN_BAR = {"loss": "losses/total", "cl": "losses/cl", "acc": "train/accuracy",
+             "eps": "schedule/epsilon"}
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -17,9 +20,12 @@ def register(commands: argparse._SubParsersAction) -> None:
         "train",
         help="train one model (Algorithm 1)",
         description="Train the DAOR network on the training tracks of one arm. Options left "
-        "out take the preset's value.",
+        "out take the preset's value. Options of the recipe the run does not follow are "
+        "refused.",
     )
-    add_flags(p, TrainConfig, required=_REQUIRED)
+    p.add_argument("--preset", choices=PRESETS, default="quick",
+                   help="quick (the two-phase recipe) or paper (Algorithm 1, Section 5.1)")
+    add_flags(p, TrainConfig, required=_REQUIRED, group_titles=GROUP_TITLES)
     p.add_argument("--resume", action="store_true", help="carry on an interrupted run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)
@@ -27,15 +33,16 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     """The preset named by --preset, with every option given on the command line applied."""
-    return preset(args.preset or "quick", **given_values(args, TrainConfig, skip=("preset",)))
+    return preset(args.preset, **given_values(args, TrainConfig))
 
 
 class _LazyBar:
     """A tqdm bar on stderr that appears at the first update, so that an error found before
-    any work (a bad store, an impossible option) stays the only line on stderr."""
+    any work (a bad store, an impossible option) stays the only line on stderr. It shows the
+    metrics `show` names (label → key) that an update's metrics hold."""
 
-    def __init__(self, total: int, desc: str, disable: bool) -> None:
-        self.total, self.desc, self.disable = total, desc, disable
+    def __init__(self, total: int, desc: str, disable: bool, show: dict[str, str]) -> None:
+        self.total, self.desc, self.disable, self.show = total, desc, disable, show
         self._bar = None
 
     def update(self, done: int, total: int, metrics: dict[str, float]) -> None:
@@ -48,13 +55,9 @@ class _LazyBar:
                 total=self.total, desc=self.desc, unit="it", file=sys.stderr, dynamic_ncols=True
             )
         bar = self._bar
-        bar.n = done
-        bar.set_postfix(
-            loss=f"{metrics['losses/total']:.3f}",
-            acc=f"{metrics['train/accuracy']:.2f}",
-            eps=f"{metrics['schedule/epsilon']:.1f}",
-            refresh=False,
-        )
+        bar.n, bar.total = done, total
+        shown = {label: f"{metrics[key]:.3g}" for label, key in self.show.items() if key in metrics}
+        bar.set_postfix(shown, refresh=False)
         bar.refresh()
 
     def close(self) -> None:
@@ -63,10 +66,12 @@ class _LazyBar:
             self._bar = None
 
 
-def progress_bar(total: int, desc: str, disable: bool = False):
-    """(bar, update): a tqdm bar on stderr that shows the latest losses and accuracy. It is
-    drawn at the first `update(done, total, metrics)`; `bar.close()` ends it."""
-    bar = _LazyBar(total, desc, disable)
+def progress_bar(total: int, desc: str, disable: bool = False,
+                 show: dict[str, str] | None = None):
+    """(bar, update): a tqdm bar on stderr that shows the latest of the metrics `show` names
+    (label → key; default: training's). It is drawn at the first `update(done, total,
+    metrics)`; `bar.close()` ends it."""
+    bar = _LazyBar(total, desc, disable, TRAIN_BAR if show is None else show)
     return bar, bar.update
 
 
@@ -91,13 +96,13 @@ def check_resume(config: TrainConfig) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from daor.train.algorithm import train
+    from daor.train.recipes import train
 
     config = config_from_args(args)
     config.validate()
     if args.resume:
         check_resume(config)
-    bar, update = progress_bar(config.iterations, f"train {config.encoding}", args.no_progress)
+    bar, update = progress_bar(0, f"train {config.encoding}", args.no_progress)
     try:
         run = train(config, resume=args.resume, progress=update)
     finally:

@@ -28,6 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from daor.data.meshes import mesh_names
+from daor.data.quaternions import grasp_quaternion
+from daor.data.renderer import Renderer
 from daor.data.sim_scene import (
     MARK_COLOURS,
     MARK_SPOTS,
@@ -36,10 +39,7 @@ from daor.data.sim_scene import (
     Clutter,
     Mark,
     ObjectSpec,
-    Renderer,
     TrackScene,
-    grasp_quaternion,
-    mesh_names,
 )
 from daor.data.store import TrackArrays
 from daor.errors import InputError

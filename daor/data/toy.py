@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from daor.data.store import TrackArrays
+from daor.vocabulary import ARMS
 
 
 def _texture(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
@@ -49,7 +50,7 @@ def make_toy(
     labels, arms, sessions, splits, frame_track, angles, images = [], [], [], [], [], [], []
     cols = np.arange(size)
     for obj in range(num_objects):
-        for arm in ("left", "right"):
+        for arm in ARMS:
             for split in ("train", "test"):
                 for k in range(tracks_per_arm_split):
                     track = len(labels)

@@ -15,13 +15,12 @@ __all__ = [
     "PAPER_ACTIONS",
     "RotationEnv",
     "action_label",
-    "allowed_from_unseen",
     "transition_table",
 ]
 
 
 def __getattr__(name: str) -> Any:
-    if name in ("RotationEnv", "allowed_from_unseen"):
+    if name == "RotationEnv":
         from daor.env import rotation
 
         return getattr(rotation, name)

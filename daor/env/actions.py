@@ -7,6 +7,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from daor.env.allowed import or_all_where_none
+
 #: The paper's 10 actions, in radians, in ascending order: action id i rotates by
 #: PAPER_ACTIONS[i]. Ids 0-4 turn one way (-π/4 … -π/64), ids 5-9 the other (+π/64 … +π/4).
 PAPER_ACTIONS: tuple[float, ...] = tuple(
@@ -49,13 +51,12 @@ def unseen_turns(
     """(H,) bool: the no-revisit rule for a joint at `angle` (the live environment, the
     robot API). A turn is allowed if the angle it reaches (clipped to `joint_range`) is
     farther than `tolerance` from every angle seen; where none is, every turn is, so that an
-    episode always has a move. The recorded environment's rule on frames is
-    `daor.env.rotation.allowed_from_unseen`."""
+    episode always has a move. The recorded environment's view of the rule is
+    `daor.env.rotation.RotationEnv.unseen`."""
     targets = float(angle) + np.asarray(turns, dtype=np.float64)
     if joint_range is not None:
         targets = np.clip(targets, *joint_range)
     if len(seen) == 0:
         return np.ones(targets.shape, dtype=bool)
     distance = np.abs(targets[:, None] - np.asarray(seen, dtype=np.float64)[None, :]).min(1)
-    allowed = distance > tolerance
-    return allowed | ~allowed.any()
+    return or_all_where_none(distance > tolerance)

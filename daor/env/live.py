@@ -17,9 +17,11 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
+from daor.data.renderer import Renderer
 from daor.data.sim import PRESETS, SimConfig, make_objects, random_scene
-from daor.data.sim_scene import ObjectSpec, Renderer
+from daor.data.sim_scene import ObjectSpec
 from daor.env.actions import PAPER_ACTIONS, angle_seen, unseen_turns
+from daor.env.allowed import default_revisit_tolerance
 from daor.env.reward import Classifier, classifier_reward
 from daor.errors import InputError
 from daor.vocabulary import ARMS
@@ -52,6 +54,7 @@ class LiveRotationEnv(gym.Env):
     def __init__(
         self,
         preset: str = "small",
+        *,
         seed: int | None = None,
         sim: SimConfig | None = None,
         arm: str | None = None,
@@ -88,7 +91,7 @@ class LiveRotationEnv(gym.Env):
         self.max_moves, self.no_revisit = max_moves, no_revisit
         self.revisit_tolerance = (
             float(revisit_tolerance) if revisit_tolerance is not None
-            else min(abs(a) for a in self.actions) / 2
+            else default_revisit_tolerance(self.actions)
         )
         self.classifier, self.render_mode = classifier, render_mode
         size = self.sim.image_size

@@ -14,6 +14,7 @@ import torch
 
 from daor.data.store import TrackStore, open_store
 from daor.env.actions import PAPER_ACTIONS
+from daor.env.allowed import or_all_where_none
 from daor.env.transitions import frames_of_tracks, transition_table
 from daor.errors import InputError
 from daor.vocabulary import ARMS, SPLITS
@@ -134,7 +135,7 @@ class RotationEnv:
             return torch.ones(
                 self.batch_size, self.num_actions, dtype=torch.bool, device=self.device
             )
-        return allowed_from_unseen(self.unseen())
+        return or_all_where_none(self.unseen())
 
     def observe(self) -> torch.Tensor:
         """The current observations: uint8 images (B, H, W, 3) or beliefs (B, C)."""
@@ -143,8 +144,3 @@ class RotationEnv:
     def labels(self) -> torch.Tensor:
         """(B,) the true object label of each episode."""
         return self.frame_label[self.frame]
-
-
-def allowed_from_unseen(unseen: torch.Tensor) -> torch.Tensor:
-    """No-revisit rule: the unseen actions, or every action where none is unseen."""
-    return unseen | ~unseen.any(dim=-1, keepdim=True)

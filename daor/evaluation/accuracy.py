@@ -8,20 +8,19 @@ the state. Accuracy[t] is the fraction of episodes whose label is right after t 
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import torch
 
 from daor.env.rotation import RotationEnv
+from daor.evaluation.policy_factory import make_policy
 from daor.evaluation.trained_run import TrainedRun, per_frame_outputs
 from daor.model.calibration import expected_calibration_error
 from daor.model.network import DAORNetwork
 from daor.policies.base import LookAhead, Policy, Situation
-from daor.policies.infogain import InfoGainPolicy, angle_bins, confusion_by_view
-from daor.policies.simple import GreedyPolicy, OracleLookahead, RandomPolicy, SequentialPolicy
-from daor.train.plan import load_policy
-from daor.vocabulary import BTS, DAOR, INFOGAIN, ORACLE, POLICY_CHOICES, RANDOM, SEQUENTIAL
+from daor.vocabulary import BTS, INFOGAIN, POLICY_CHOICES
 
 #: The policies a trained run can play as it is (bts needs `daor plan` first).
 POLICIES = tuple(p for p in POLICY_CHOICES if p != BTS)
@@ -50,6 +49,7 @@ class Evaluation:
     episodes: int
     record: EpisodeRecord = field(repr=False)
     ece: float = float("nan")  # expected calibration error of the split's single-frame beliefs
+    seconds: float = 0.0  # wall time of this policy's episodes (not written to its JSON)
 
     def to_json(
         self, env: RotationEnv, num_actions: int, samples: int = SAMPLE_EPISODES
@@ -96,51 +96,6 @@ class Evaluation:
         }
 
 
-def ready_policy(name: str, run: TrainedRun) -> Policy | None:
-    """The policies that need nothing but the run (daor, random, sequential, and bts once
-    planned), recorded or live; None for the others."""
-    if name == BTS:
-        return load_policy(run.path)
-    if name == DAOR:
-        return GreedyPolicy()
-    if name == RANDOM:
-        return RandomPolicy()
-    if name == SEQUENTIAL:
-        return SequentialPolicy(run.config.actions)
-    return None
-
-
-def make_policy(
-    name: str,
-    run: TrainedRun,
-    env: RotationEnv,
-    train_env: RotationEnv | None,
-    train_beliefs: torch.Tensor | None,
-    bins: int = 12,
-) -> Policy:
-    """Build a policy by name; infogain needs the training frames' beliefs, bts the run's
-    planned policy (`daor plan`)."""
-    net = run.net
-    ready = ready_policy(name, run)
-    if ready is not None:
-        return ready
-    if name == ORACLE:
-        return OracleLookahead()
-    if name == INFOGAIN:
-        assert train_env is not None and train_beliefs is not None
-        low = float(min(train_env.frame_angle.min(), env.frame_angle.min()))
-        high = float(max(train_env.frame_angle.max(), env.frame_angle.max()))
-        conf = confusion_by_view(
-            train_beliefs.argmax(-1).cpu(),
-            train_env.frame_label.cpu(),
-            angle_bins(train_env.frame_angle.cpu(), low, high, bins),
-            net.num_classes,
-            bins,
-        )
-        return InfoGainPolicy(conf.to(env.device), angle_bins(env.frame_angle, low, high, bins))
-    raise ValueError(f"unknown policy {name!r}")
-
-
 def look_ahead(
     net: DAORNetwork, log_beliefs: torch.Tensor, features: torch.Tensor,
     candidates: torch.Tensor, state: torch.Tensor,
@@ -184,8 +139,9 @@ def run_episodes(
     for t in range(steps):
         cand = env.candidates()
         situation = Situation(
-            t, out.q, env.allowed(), out.label_log_posterior, env.frame, cand, labels, generator,
-            LookAhead(lambda cand=cand, state=out.state: look_ahead(
+            t=t, q=out.q, allowed=env.allowed(), label_log_posterior=out.label_log_posterior,
+            current=env.frame, candidates=cand, labels=labels, generator=generator,
+            look_ahead=LookAhead(lambda cand=cand, state=out.state: look_ahead(
                 net, log_beliefs, features, cand, state)),
         )
         action = policy.act(situation)
@@ -256,6 +212,7 @@ def evaluate(
     starts = start_frames(env, episodes, seed)
     results = []
     for name in policies:
+        began = time.perf_counter()
         policy = make_policy(name, run, env, train_env, train_b)
         g = torch.Generator().manual_seed(seed)
         parts = [
@@ -272,7 +229,7 @@ def evaluate(
         results.append(
             Evaluation(
                 name, no_revisit, steps, split, correct.tolist(), int(starts.shape[0]), record,
-                ece,
+                ece, time.perf_counter() - began,
             )
         )
     return results, env

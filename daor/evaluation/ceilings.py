@@ -132,8 +132,10 @@ def model_ceilings(
                                  net.initial_state(n, env.device), None)
     candidates = env.candidates()
     posteriors = look_ahead(net, log_beliefs, features, candidates, first.state)
-    situation = Situation(0, first.q, env.allowed(), first.label_log_posterior, env.frame,
-                          candidates, labels, torch.Generator(), LookAhead(lambda: posteriors))
+    situation = Situation(t=0, q=first.q, allowed=env.allowed(),
+                          label_log_posterior=first.label_log_posterior, current=env.frame,
+                          candidates=candidates, labels=labels, generator=torch.Generator(),
+                          look_ahead=LookAhead(lambda: posteriors))
     right = posteriors.argmax(-1) == labels[:, None]
     low, high = float(env.frame_angle.min()), float(env.frame_angle.max())
     angle = angle_bins(env.frame_angle, low, high, PLACE_BINS)

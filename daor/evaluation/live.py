@@ -26,7 +26,7 @@ from daor.data.store import open_store
 from daor.env.live import LiveRotationEnv
 from daor.env.rotation import RotationEnv
 from daor.errors import InputError
-from daor.evaluation.accuracy import ready_policy
+from daor.evaluation.policy_factory import ready_policy
 from daor.evaluation.trained_run import TrainedRun, per_frame_outputs
 from daor.policies.base import Policy, Situation
 from daor.policies.infogain import InfoGainPolicy, angle_bins, confusion_by_view
@@ -91,8 +91,10 @@ def play_episode(run: TrainedRun, env: LiveRotationEnv, policy: Policy, seed: in
     for t in range(steps):
         cand = torch.tensor([[_grid_id(env.target(a), low) for a in env.actions]])
         allowed = torch.from_numpy(info["action_mask"].astype(bool))[None]
-        situation = Situation(t, out.q, allowed, out.label_log_posterior,
-                              torch.tensor([_grid_id(env.angle, low)]), cand, label, generator)
+        situation = Situation(t=t, q=out.q, allowed=allowed,
+                              label_log_posterior=out.label_log_posterior,
+                              current=torch.tensor([_grid_id(env.angle, low)]), candidates=cand,
+                              labels=label, generator=generator)
         action = policy.act(situation)
         obs, _, _, _, info = env.step(int(action))
         log_belief, logits, features = net.perceive(torch.from_numpy(obs)[None])

@@ -10,7 +10,7 @@ import torch
 from daor.data.store import TrackStore, open_store
 from daor.env.rotation import RotationEnv
 from daor.errors import InputError
-from daor.model.network import DAORNetwork
+from daor.model.network import FORWARD_BATCH, DAORNetwork
 from daor.train.checkpoint import load_network
 from daor.train.config import TrainConfig
 from daor.train.run_dir import read_config, read_summary
@@ -54,7 +54,7 @@ def check_store_fits(run_dir: Path, store: TrackStore) -> None:
 
 @torch.no_grad()
 def per_frame_outputs(
-    net: DAORNetwork, env: RotationEnv, batch: int = 512
+    net: DAORNetwork, env: RotationEnv, batch: int = FORWARD_BATCH
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(log beliefs (N, C), features (N, F)) of every frame of `env`, computed once.
 

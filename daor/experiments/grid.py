@@ -8,21 +8,24 @@ revisit rule: the paper's DN-RND is also forced to visit novel poses.
 
 from __future__ import annotations
 
+import json
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from daor.atomic import remove_stale_temporaries
+from daor.atomic import remove_stale_temporaries, write_text_atomic
+from daor.bts.plan import PlanConfig
 from daor.evaluation.accuracy import evaluate
 from daor.evaluation.results import read_evaluation, write_evaluation
 from daor.evaluation.trained_run import TrainedRun
 from daor.experiments.directory import run_path
-from daor.train.algorithm import train
+from daor.experiments.planning import plan_run
 from daor.train.config import preset
-from daor.train.plan import PlanConfig, plan
-from daor.train.run_dir import EVAL_DIR, SUMMARY_NAME, eval_path, planned
+from daor.train.recipes import train
+from daor.train.run_dir import EVAL_DIR, SUMMARY_NAME, TIMINGS_NAME, eval_path, planned
 from daor.vocabulary import BTS, DAOR, POLICY_KEYS, VARIANT_NAMES, VARIANTS, RunName
 
 #: The policies of Table 3 first, then the extra baselines.
@@ -75,6 +78,8 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
         torch.set_num_threads(spec.threads)
     encoding, no_revisit = VARIANTS[spec.variant].encoding, VARIANTS[spec.variant].no_revisit
     if not is_finished(spec):
+        timings: dict[str, Any] = {}
+        began = time.perf_counter()
         config = preset(
             spec.preset,
             data=spec.data,
@@ -87,8 +92,10 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
         )
         if not (spec.run_dir / SUMMARY_NAME).exists():
             train(config, resume=True, progress=progress)
+            timings["train"] = _lap(timings, began)
         if BTS in spec.policies and not planned(spec.run_dir):
-            plan(spec.run_dir, PlanConfig(seed=spec.seed), resume=True)
+            plan_run(spec.run_dir, PlanConfig(seed=spec.seed), resume=True)
+            timings["plan"] = _lap(timings, began)
         run = TrainedRun.load(spec.run_dir)
         if (spec.run_dir / EVAL_DIR).is_dir():
             remove_stale_temporaries(spec.run_dir / EVAL_DIR)
@@ -96,6 +103,7 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
         results, env = evaluate(
             run, list(spec.policies), no_revisit, spec.steps, "test", seed=spec.seed, cache=cache
         )
+        timings["evaluate"] = {r.policy: r.seconds for r in results}
         for split in VISUALISED_SPLITS:
             more, train_env = evaluate(
                 run, [DAOR], no_revisit, spec.steps, split, seed=spec.seed, cache=cache
@@ -103,10 +111,18 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
             write_evaluation(spec.run_dir, more[0].to_json(train_env, train_env.num_actions))
         for r in results:
             write_evaluation(spec.run_dir, r.to_json(env, env.num_actions))
+        timings["evaluate_total"] = _lap(timings, began)
+        write_text_atomic(spec.run_dir / TIMINGS_NAME, json.dumps(timings, indent=2))
     summary = {"name": spec.name, "variant": spec.variant, "arm": spec.arm, "seed": spec.seed}
     for policy in spec.policies:
         summary[policy] = read_evaluation(spec.run_dir, policy, no_revisit)["accuracy"]
     return summary
+
+
+def _lap(timings: dict[str, Any], began: float) -> float:
+    """Seconds since `began` not yet counted in `timings`' top-level laps."""
+    counted = sum(v for k, v in timings.items() if isinstance(v, float))
+    return time.perf_counter() - began - counted
 
 
 def grid(

@@ -32,6 +32,7 @@ def check_grid_inputs(data: str, seeds: int, arms: list[str]) -> None:
 def reproduce(
     data: str,
     out_dir: str,
+    *,
     seeds: int = 1,
     arms: list[str] | None = None,
     preset_name: str = "quick",

@@ -8,7 +8,6 @@ belief and also its feature vector.
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import torch
@@ -19,6 +18,10 @@ from daor.model.dirichlet import DirichletFusion, floored_log
 from daor.model.naive_bayes import NaiveBayesFusion
 from daor.model.trunk import FEATURE_DIM, VisualTrunk, preprocess
 from daor.vocabulary import DIRICHLET_ENCODING, ENCODINGS
+
+#: Images per forward pass where many go through the trunk without a gradient: on CPU, 128
+#: runs about 1.8 times as fast as 512, whose maps no longer fit the caches (docs/performance.md).
+FORWARD_BATCH = 128
 
 
 @dataclass
@@ -53,7 +56,7 @@ class DAORNetwork(nn.Module):
         self.constructor_args = {"num_classes": num_classes, "num_actions": num_actions,
                                  "encoding": encoding, "image_size": image_size,
                                  "dropout": dropout}
-        if head_members != 1:  # weights of one head keep the arguments they always had
+        if head_members != 1:  # the paper's one head needs no such argument
             self.constructor_args["head_members"] = head_members
         if encoding not in ENCODINGS:
             raise ValueError(f"unknown encoding {encoding!r}, expected one of {list(ENCODINGS)}")
@@ -62,11 +65,8 @@ class DAORNetwork(nn.Module):
         fusion_cls = DirichletFusion if encoding == DIRICHLET_ENCODING else NaiveBayesFusion
         self.fusion = fusion_cls(num_classes, num_actions)
         feature_dim = FEATURE_DIM if self.trunk is not None else num_classes
-        heads = [ActionHead(self.fusion.state_dim, feature_dim, num_actions)
-                 for _ in range(head_members)]
-        self.head: ActionHead | ActionEnsemble = (
-            heads[0] if head_members == 1 else ActionEnsemble(heads)
-        )
+        self.feature_dim = feature_dim
+        self.head: ActionHead | ActionEnsemble = self._new_head(head_members)
         # B_t = softmax(logits / T): T = 1 is the paper's belief; a temperature fitted on
         # validation tracks makes the beliefs calibrated (daor/model/calibration.py)
         self.register_buffer("temperature", torch.ones(()))
@@ -94,7 +94,7 @@ class DAORNetwork(nn.Module):
 
     @torch.no_grad()
     def perceive_frames(
-        self, observations: torch.Tensor, batch: int = 512
+        self, observations: torch.Tensor, batch: int = FORWARD_BATCH
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(log beliefs (N, C), unscaled scores (N, C), features (N, F)) of every observation,
         in eval mode: the visual part depends only on the frame, so these can be reused."""
@@ -134,13 +134,25 @@ class DAORNetwork(nn.Module):
             new_state, log_belief, logits, features, self.fusion.label_log_posterior(new_state), q
         )
 
-    def grow_head(self, members: int) -> None:
-        """Replace the one action head by `members` copies of it (the head phase's ensemble,
-        docs/paper-mapping.md); recorded in the arguments saved with the weights."""
-        if members == 1 or isinstance(self.head, ActionEnsemble):
-            return
-        self.head = ActionEnsemble([copy.deepcopy(self.head) for _ in range(members)])
-        self.constructor_args["head_members"] = members
+    def _new_head(self, members: int) -> ActionHead | ActionEnsemble:
+        """The paper's one head, or an ensemble of `members` heads, freshly drawn."""
+        if members == 1:
+            return ActionHead(self.fusion.state_dim, self.feature_dim, self.num_actions)
+        return ActionEnsemble(self.fusion.state_dim, self.feature_dim, self.num_actions, members)
+
+    def replace_head(self, members: int) -> None:
+        """A fresh head of `members` members in place of the current one (the value phase
+        trains it, `daor/train/value_phase.py`); recorded in the arguments saved with the
+        weights."""
+        self.head = self._new_head(members).to(self.temperature.device)
+        self.constructor_args.pop("head_members", None)
+        if members != 1:
+            self.constructor_args["head_members"] = members
+
+    @property
+    def head_members(self) -> int:
+        """How many heads value the actions (1: the paper's network)."""
+        return self.head.members if isinstance(self.head, ActionEnsemble) else 1
 
     def visual_parameters(self) -> list[nn.Parameter]:
         """Conv1-3, ReLU1-2, Softmax: trained on C_RL + C_CL."""

@@ -52,12 +52,47 @@ class _ChannelWindowMean(torch.autograd.Function):
         return _window_sum(grad / size, (size - 1) // 2, size // 2), None
 
 
+class _FusedLocalResponseNorm(torch.autograd.Function):
+    """y = x · d^−β with d = k + α · mean of x² over the channel window, and its gradient
+    by hand: g · d^−β − (2αβ / n) · x · Σ_window(g · x · d^−β / d). One power per pass where
+    autograd takes two, and no graph of intermediates: about 10% faster a training step on
+    CPU. The values are those of `nn.LocalResponseNorm`; the gradient equals autograd's up to
+    rounding (tested), not bit for bit."""
+
+    @staticmethod
+    def forward(ctx: Any, x: torch.Tensor, size: int, alpha: float, beta: float,
+                k: float) -> torch.Tensor:
+        d = _window_sum(x.mul(x), size // 2, (size - 1) // 2).div_(size).mul_(alpha).add_(k)
+        p = d.pow(-beta)
+        ctx.save_for_backward(x, d, p)
+        ctx.constants = (size, alpha * beta * 2.0 / size)
+        return x * p
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        x, d, p = ctx.saved_tensors
+        size, scale = ctx.constants
+        gp = grad * p
+        window = _window_sum(gp.mul(x).div_(d), (size - 1) // 2, size // 2)
+        return gp.sub_(window.mul_(x).mul_(scale)), None, None, None, None
+
+
 class LocalResponseNorm(nn.LocalResponseNorm):
-    """`nn.LocalResponseNorm` with the same numerics, about twice as fast on CPU."""
+    """`nn.LocalResponseNorm` with the same numerics, about twice as fast on CPU.
+
+    With `fused_backward` (a switch, not a weight), the gradient is computed by hand in one
+    pass (`_FusedLocalResponseNorm`): faster again, equal up to rounding. The two-phase
+    recipe's trunk phase turns it on; Algorithm 1 keeps the exact autograd gradient, so the
+    paper preset's weights stay what they are bit for bit.
+    """
+
+    fused_backward = False
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.dim() != 4:
             return super().forward(x)
+        if self.fused_backward and x.requires_grad:
+            return _FusedLocalResponseNorm.apply(x, self.size, self.alpha, self.beta, self.k)
         div = _ChannelWindowMean.apply(x.mul(x), self.size)
         return x / div.mul_(self.alpha).add_(self.k).pow(self.beta)
 
@@ -108,6 +143,12 @@ class VisualTrunk(nn.Module):
         self.relu2 = nn.Linear(FEATURE_DIM, FEATURE_DIM)
         self.softmax = nn.Linear(FEATURE_DIM, num_classes)  # the layer the paper calls LU1
         self.dropout = nn.Dropout(dropout)
+
+    def fuse_backward(self, on: bool = True) -> None:
+        """Switch the normalisation layers' hand-written gradient (`LocalResponseNorm`)."""
+        for module in self.modules():
+            if isinstance(module, LocalResponseNorm):
+                module.fused_backward = on
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.conv(x).flatten(1)

@@ -1,6 +1,7 @@
 """Policies: DAOR (greedy on learned values), random, sequential, information gain, oracle."""
 
-from daor.policies.base import LookAhead, Policy, Situation, best_allowed
+from daor.env.allowed import best_allowed
+from daor.policies.base import LookAhead, Policy, Situation
 from daor.policies.infogain import InfoGainPolicy
 from daor.policies.simple import GreedyPolicy, OracleLookahead, RandomPolicy, SequentialPolicy
 

@@ -29,7 +29,7 @@ class LookAhead:
         return self._value
 
 
-@dataclass
+@dataclass(kw_only=True)
 class Situation:
     """Everything a policy may use to pick the next action of each episode."""
 
@@ -60,6 +60,3 @@ class Policy(Protocol):
     def act(self, s: Situation) -> torch.Tensor: ...
 
 
-def best_allowed(scores: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
-    """Arg-max of `scores` over the allowed actions (ties: the lowest action id)."""
-    return scores.masked_fill(~allowed, -torch.inf).argmax(dim=-1)

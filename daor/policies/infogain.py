@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import torch
 
-from daor.policies.base import Situation, best_allowed
+from daor.env.allowed import best_allowed
+from daor.policies.base import Situation
 from daor.vocabulary import INFOGAIN
 
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from daor.policies.base import Situation, best_allowed
+from daor.env.allowed import best_allowed, random_allowed
+from daor.policies.base import Situation
 from daor.vocabulary import DAOR, ORACLE, RANDOM, SEQUENTIAL
 
 
@@ -24,8 +25,7 @@ class RandomPolicy:
     name = RANDOM
 
     def act(self, s: Situation) -> torch.Tensor:
-        pick = torch.multinomial(s.allowed.float().cpu(), 1, generator=s.generator).squeeze(1)
-        return pick.to(s.allowed.device)
+        return random_allowed(s.allowed, s.generator)
 
 
 class SequentialPolicy:

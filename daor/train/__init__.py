@@ -1,4 +1,5 @@
-"""Training: Algorithm 1, its configuration, checkpoints, metrics and run directories.
+"""Training: the two recipes (Algorithm 1; the trunk phase), the value phase, their
+configuration, checkpoints, metrics and run directories.
 
 `train` is imported on first use, so that reading a run's config (`daor.train.run_dir`)
 does not import torch.
@@ -13,7 +14,7 @@ __all__ = ["TrainConfig", "preset", "train"]
 
 def __getattr__(name: str) -> Any:
     if name == "train":
-        from daor.train.algorithm import train
+        from daor.train.recipes import train
 
         return train
     raise AttributeError(f"module 'daor.train' has no attribute {name!r}")

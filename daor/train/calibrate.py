@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import torch
 
+from daor.env.allowed import random_allowed
 from daor.env.rotation import RotationEnv
 from daor.model.calibration import expected_calibration_error, fit_temperature
 from daor.model.dirichlet import init_alpha
@@ -53,8 +54,7 @@ def random_episode_beliefs(
     env.reset(episodes, generator=generator)
     actions = [torch.full((episodes,), -1, dtype=torch.long, device=env.device)]
     for _ in range(moves):
-        pick = torch.multinomial(env.allowed().float().cpu(), 1, generator=generator).squeeze(1)
-        actions.append(pick.to(env.device))
+        actions.append(random_allowed(env.allowed(), generator))
         env.step(actions[-1])
     labels = env.labels()[:, None].expand(-1, moves + 1)
     return env.visited.clone(), torch.stack(actions, 1), labels

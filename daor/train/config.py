@@ -1,9 +1,20 @@
-"""Training configuration: every hyperparameter, and the `quick` and `paper` presets.
+"""Training configuration: every hyperparameter, grouped by the phase that reads it, and the
+`quick` and `paper` presets.
 
-The paper (Section 5.1, Algorithm 1) fixes: 5 moves per interaction sequence, batches of
-128, 4000 iterations, learning rate 0.1 halved after iterations 400, 800, 1200 and 1500,
-ε-greedy with ε falling step-wise from 0.9 to 0.1, and the ±1 correct-label reward. What it
-leaves unsaid is chosen here and listed, with reasons, in docs/paper-mapping.md.
+A run follows one of two recipes (`recipe`):
+
+- ``algorithm1``: the paper's Algorithm 1, the network trained jointly by Q-learning and
+  cross-entropy (`daor/train/algorithm.py`). Section 5.1 fixes 5 moves per interaction
+  sequence, batches of 128, 4000 iterations, learning rate 0.1 halved after iterations 400,
+  800, 1200 and 1500, and the ±1 correct-label reward; the `paper` preset is that protocol.
+- ``two-phase``: the visual trunk trained by C_CL alone with model selection on held-out
+  tracks (`daor/train/trunk_phase.py`), then the belief layer and the action values fitted
+  on the trunk's cached outputs (`daor/train/value_phase.py`). The `quick` preset.
+
+The value phase (temperature, α on held-out tracks, an ensemble of action heads) may follow
+either recipe; the paper preset switches it off. Each field's ``group`` says which phase reads
+it; setting a field of the recipe a run does not follow is refused. What the paper leaves
+unsaid is listed, with reasons, in docs/paper-mapping.md.
 """
 
 from __future__ import annotations
@@ -19,180 +30,119 @@ from daor.errors import InputError
 from daor.options import from_values
 from daor.vocabulary import ARMS, DIRICHLET_ENCODING, ENCODINGS
 
+ALGORITHM1, TWO_PHASE = "algorithm1", "two-phase"
+RECIPES = (TWO_PHASE, ALGORITHM1)
 PRESETS = ("quick", "paper")
 OPTIMIZERS = ("sgd", "adam")
 ALPHA_FITS = ("online", "validation", "none")
-HEAD_SPLITS = ("train", "validation", "both")
-CL_FRAMES = ("visited", "drawn")
-HEAD_TARGETS = ("none", "target", "double")
-HEAD_INITS = ("algorithm1", "fresh")
+
+#: Field groups: what every run reads, each recipe's own, and the value phase.
+RUN, ALGORITHM1_GROUP, TRUNK_GROUP, VALUES_GROUP = "run", "algorithm1", "trunk", "values"
+GROUP_TITLES = {
+    RUN: "the run",
+    ALGORITHM1_GROUP: "Algorithm 1 (recipe algorithm1, preset paper)",
+    TRUNK_GROUP: "the trunk phase (recipe two-phase, preset quick)",
+    VALUES_GROUP: "the value phase (either recipe)",
+}
+_RECIPE_GROUP = {ALGORITHM1: ALGORITHM1_GROUP, TWO_PHASE: TRUNK_GROUP}
+
+
+def _opt(default: Any, group: str, help_text: str, choices: tuple[str, ...] | None = None,
+         minimum: float | None = None) -> Any:
+    """A field with its CLI help, its group and the checks `validate` applies to it."""
+    meta: dict[str, Any] = {"help": help_text, "group": group}
+    if choices is not None:
+        meta["choices"] = choices
+    if minimum is not None:
+        meta["minimum"] = minimum
+    return field(default=default, metadata=meta)
 
 
 @dataclass
 class TrainConfig:
-    """One training run. Field docs are the CLI's help texts."""
+    """One training run; the defaults are the `quick` preset. Field docs are the CLI's help."""
 
-    data: str = field(default="", metadata={"help": "track store (.h5)"})
-    out: str = field(default="", metadata={"help": "run directory"})
-    encoding: str = field(
-        default=DIRICHLET_ENCODING,
-        metadata={"help": "state encoding: nb|dirichlet", "choices": ENCODINGS},
-    )
-    no_revisit: bool = field(default=False, metadata={"help": "take only actions to unseen frames"})
-    arm: str = field(
-        default=ARMS[0], metadata={"help": "arm whose tracks to train on", "choices": ARMS}
-    )
-    preset: str = field(default="quick", metadata={"help": "quick|paper", "choices": PRESETS})
-    seed: int = field(default=0, metadata={"help": "fixes every random choice"})
-    device: str = field(default="cpu", metadata={"help": "cpu|cuda"})
-    iterations: int = field(default=110, metadata={"help": "training iterations"})
-    batch_size: int = field(default=32, metadata={"help": "episodes per iteration"})
-    moves: int = field(default=5, metadata={"help": "moves per interaction sequence"})
-    gamma: float = field(default=0.9, metadata={"help": "discount factor"})
-    optimizer: str = field(default="adam", metadata={"help": "sgd|adam", "choices": OPTIMIZERS})
-    lr: float = field(default=1e-3, metadata={"help": "learning rate of the network"})
-    momentum: float = field(default=0.9, metadata={"help": "SGD momentum"})
-    weight_decay: float = field(default=0.0, metadata={"help": "L2 weight decay"})
-    lr_milestones: tuple[int, ...] = field(
-        default=(79, 98), metadata={"help": "iterations after which lr is multiplied"}
-    )
-    lr_decay: float = field(default=0.5, metadata={"help": "lr factor at each milestone"})
-    alpha_lr: float = field(default=0.02, metadata={"help": "learning rate of the Dirichlet α"})
-    epsilon_start: float = field(default=0.9, metadata={"help": "ε at the first iteration"})
-    epsilon_end: float = field(default=0.1, metadata={"help": "ε at the last stage"})
-    epsilon_stages: int = field(default=9, metadata={"help": "steps of the ε schedule"})
-    actions: tuple[float, ...] = field(
-        default=PAPER_ACTIONS, metadata={"help": "rotations in radians (default: the paper's 10)"}
-    )
-    trunk_rl: bool = field(
-        default=False,
-        metadata={"help": "let C_RL's gradient reach the visual trunk, as in Algorithm 1 "
-                          "(off: the trunk learns from C_CL alone, the head from C_RL)"},
-    )
-    cl_frames: str = field(
-        default="drawn",
-        metadata={"help": "frames C_CL trains the trunk on: those the episodes visit, as in "
-                          "Algorithm 1 (visited), or as many drawn at random from the training "
-                          "frames at every move (drawn; needs trunk_rl off)",
-                  "choices": CL_FRAMES},
-    )
-    grad_clip: float = field(default=10.0, metadata={"help": "max gradient norm (0: none)"})
-    dropout: float = field(
-        default=0.0, metadata={"help": "dropout of ReLU1 and ReLU2 (the paper: 0.5)"}
-    )
-    checkpoint_every: int = field(default=20, metadata={"help": "iterations between checkpoints"})
-    threads: int = field(default=0, metadata={"help": "CPU threads (0: torch's default)"})
-    validation_tracks: int = field(
-        default=1, metadata={"help": "tracks per object held out of training for validation"}
-    )
-    augment: bool = field(default=True, metadata={"help": "shift and relight training images"})
-    calibrate: bool = field(
-        default=True, metadata={"help": "fit a belief temperature on the validation tracks"}
-    )
-    alpha_fit: str = field(
-        default="validation",
-        metadata={"help": "Dirichlet α from training beliefs as they come (online), after "
-                          "training from the validation tracks' beliefs (validation), or left "
-                          "at the Naive Bayes point after training (none)",
-                 "choices": ALPHA_FITS},
-    )
-    alpha_fit_steps: int = field(
-        default=300, metadata={"help": "Adam steps of the validation fit of α"}
-    )
-    head_iterations: int = field(
-        default=150,
-        metadata={"help": "Q-learning iterations of the action head on cached trunk outputs "
-                          "after training (0: none)"},
-    )
-    head_batch: int = field(default=512, metadata={"help": "episodes per head iteration"})
-    head_lr: float = field(default=1e-3, metadata={"help": "Adam learning rate of the head phase"})
-    head_split: str = field(
-        default="both",
-        metadata={"help": "tracks the head phase plays on: train|validation|both",
-                  "choices": HEAD_SPLITS},
-    )
-    head_init: str = field(
-        default="fresh",
-        metadata={"help": "what the head phase starts each head from: the weights Algorithm 1 "
-                          "trained (algorithm1) or fresh ones (fresh)", "choices": HEAD_INITS},
-    )
-    head_members: int = field(
-        default=5,
-        metadata={"help": "action heads the head phase trains, one after another, after "
-                          "Algorithm 1 trained one; Q is their mean (1: the paper's one head)"},
-    )
-    head_target: str = field(
-        default="none",
-        metadata={"help": "what values the next state in the head phase's target: the head "
-                          "itself, as in Algorithm 1 (none), a target network (target) or "
-                          "Double DQN (double)", "choices": HEAD_TARGETS},
-    )
-    head_target_sync: int = field(
-        default=10, metadata={"help": "head iterations between copies of the target network"}
-    )
+    data: str = _opt("", RUN, "track store (.h5)")
+    out: str = _opt("", RUN, "run directory")
+    recipe: str = _opt(TWO_PHASE, RUN, "two-phase (the quick preset) or algorithm1 (the "
+                       "paper's joint training; the paper preset)", RECIPES)
+    encoding: str = _opt(DIRICHLET_ENCODING, RUN, "state encoding: nb|dirichlet", ENCODINGS)
+    no_revisit: bool = _opt(False, RUN, "take only actions to unseen frames")
+    arm: str = _opt(ARMS[0], RUN, "arm whose tracks to train on", ARMS)
+    seed: int = _opt(0, RUN, "fixes every random choice")
+    device: str = _opt("cpu", RUN, "cpu|cuda")
+    threads: int = _opt(0, RUN, "CPU threads (0: torch's default)", minimum=0)
+    moves: int = _opt(5, RUN, "moves per interaction sequence", minimum=1)
+    gamma: float = _opt(0.9, RUN, "discount factor")
+    actions: tuple[float, ...] = _opt(PAPER_ACTIONS, RUN,
+                                      "rotations in radians (default: the paper's 10)")
+    dropout: float = _opt(0.0, RUN, "dropout of ReLU1 and ReLU2 (the paper: 0.5)")
+    augment: bool = _opt(True, RUN, "shift and relight training images")
+    grad_clip: float = _opt(10.0, RUN, "max gradient norm of the network (0: none)", minimum=0)
+    validation_tracks: int = _opt(1, RUN, "tracks per object held out of training, for "
+                                  "model selection and the value phase", minimum=0)
+
+    iterations: int = _opt(4000, ALGORITHM1_GROUP, "training iterations", minimum=1)
+    batch_size: int = _opt(128, ALGORITHM1_GROUP, "episodes per iteration", minimum=1)
+    optimizer: str = _opt("sgd", ALGORITHM1_GROUP, "sgd|adam", OPTIMIZERS)
+    lr: float = _opt(0.1, ALGORITHM1_GROUP, "learning rate of the network")
+    momentum: float = _opt(0.0, ALGORITHM1_GROUP, "SGD momentum", minimum=0)
+    lr_milestones: tuple[int, ...] = _opt((400, 800, 1200, 1500), ALGORITHM1_GROUP,
+                                          "iterations after which lr is multiplied")
+    lr_decay: float = _opt(0.5, ALGORITHM1_GROUP, "lr factor at each milestone")
+    alpha_lr: float = _opt(0.01, ALGORITHM1_GROUP, "learning rate of the Dirichlet α",
+                           minimum=0)
+    epsilon_start: float = _opt(0.9, ALGORITHM1_GROUP, "ε at the first iteration")
+    epsilon_end: float = _opt(0.1, ALGORITHM1_GROUP, "ε at the last stage")
+    epsilon_stages: int = _opt(9, ALGORITHM1_GROUP, "steps of the ε schedule", minimum=1)
+    checkpoint_every: int = _opt(100, ALGORITHM1_GROUP, "iterations between checkpoints",
+                                 minimum=1)
+
+    trunk_epochs: int = _opt(3, TRUNK_GROUP, "passes over the training frames", minimum=1)
+    trunk_batch: int = _opt(32, TRUNK_GROUP, "images per step", minimum=1)
+    trunk_lr: float = _opt(2e-3, TRUNK_GROUP, "Adam learning rate of the trunk")
+    trunk_lr_milestones: tuple[int, ...] = _opt((2,), TRUNK_GROUP,
+                                                "epochs after which trunk_lr is halved")
+
+    calibrate: bool = _opt(True, VALUES_GROUP, "fit a belief temperature on the validation "
+                           "tracks")
+    alpha_fit: str = _opt("validation", VALUES_GROUP, "Dirichlet α from training beliefs as "
+                          "they come in Algorithm 1 (online), refitted on the validation "
+                          "tracks' beliefs (validation), or set to the Naive Bayes point "
+                          "(none)", ALPHA_FITS)
+    alpha_fit_steps: int = _opt(300, VALUES_GROUP, "Adam steps of the validation fit of α",
+                                minimum=0)
+    head_iterations: int = _opt(150, VALUES_GROUP, "Q-learning iterations of the action "
+                                "heads on cached trunk outputs (0: none)", minimum=0)
+    head_batch: int = _opt(256, VALUES_GROUP, "episodes per head iteration and member",
+                           minimum=1)
+    head_lr: float = _opt(1e-3, VALUES_GROUP, "Adam learning rate of the value phase")
+    head_members: int = _opt(5, VALUES_GROUP, "action heads trained together from fresh "
+                             "weights; Q is their mean (1: the paper's one head)", minimum=1)
 
     def validate(self) -> None:
-        """Raise InputError for impossible values."""
+        """Raise InputError for impossible values: choices and minimums from the fields'
+        metadata, then the checks that involve several fields."""
+        for f in dataclasses.fields(self):
+            value, meta = getattr(self, f.name), f.metadata
+            if "choices" in meta and value not in meta["choices"]:
+                raise InputError(f"unknown {f.name} {value!r} ({'|'.join(meta['choices'])})")
+            if "minimum" in meta and not value >= meta["minimum"]:
+                raise InputError(f"{f.name} must be at least {meta['minimum']:g}, got {value}")
         checks = [
-            (
-                self.encoding in ENCODINGS,
-                f"unknown encoding {self.encoding!r} ({'|'.join(ENCODINGS)})",
-            ),
-            (self.arm in ARMS, f"unknown arm {self.arm!r} ({'|'.join(ARMS)})"),
-            (self.preset in PRESETS, f"unknown preset {self.preset!r} (quick|paper)"),
-            (self.optimizer in OPTIMIZERS, f"unknown optimizer {self.optimizer!r} (sgd|adam)"),
-            (
-                self.device == "cpu" or self.device.startswith("cuda"),
-                f"unknown device {self.device!r}",
-            ),
-            (self.iterations >= 1, f"iterations must be at least 1, got {self.iterations}"),
-            (self.batch_size >= 1, f"batch size must be at least 1, got {self.batch_size}"),
-            (self.moves >= 1, f"moves must be at least 1, got {self.moves}"),
+            (self.device == "cpu" or self.device.startswith("cuda"),
+             f"unknown device {self.device!r}"),
             (0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}"),
-            (self.lr > 0 and self.alpha_lr >= 0, "learning rates must be positive"),
-            (
-                0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0,
-                "need 0 <= epsilon_end <= epsilon_start <= 1",
-            ),
-            (self.epsilon_stages >= 1, "epsilon_stages must be at least 1"),
+            (self.lr > 0 and self.trunk_lr > 0 and self.head_lr > 0,
+             "learning rates must be positive"),
+            (0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0,
+             "need 0 <= epsilon_end <= epsilon_start <= 1"),
             (0.0 <= self.dropout < 1.0, f"dropout must be in [0, 1), got {self.dropout}"),
-            (
-                len(self.actions) >= 1 and all(math.isfinite(a) for a in self.actions),
-                "actions must be at least one finite offset",
-            ),
-            (self.checkpoint_every >= 1, "checkpoint_every must be at least 1"),
-            (self.validation_tracks >= 0, "validation_tracks must be non-negative"),
-            (
-                self.alpha_fit in ALPHA_FITS,
-                f"unknown alpha_fit {self.alpha_fit!r} (online|validation|none)",
-            ),
-            (self.alpha_fit_steps >= 0, "alpha_fit_steps must be non-negative"),
-            (self.head_iterations >= 0, "head_iterations must be non-negative"),
-            (self.head_batch >= 1, f"head_batch must be at least 1, got {self.head_batch}"),
-            (self.head_lr > 0, "head_lr must be positive"),
-            (
-                self.cl_frames in CL_FRAMES,
-                f"unknown cl_frames {self.cl_frames!r} ({'|'.join(CL_FRAMES)})",
-            ),
-            (
-                self.cl_frames == "visited" or not self.trunk_rl,
-                "cl_frames drawn needs trunk_rl off: C_RL would train the trunk on the "
-                "visited frames while C_CL trains it on others",
-            ),
-            (
-                self.head_target in HEAD_TARGETS,
-                f"unknown head_target {self.head_target!r} ({'|'.join(HEAD_TARGETS)})",
-            ),
-            (self.head_target_sync >= 1, "head_target_sync must be at least 1"),
-            (self.head_members >= 1, f"head_members must be at least 1, got {self.head_members}"),
-            (
-                self.head_init in HEAD_INITS,
-                f"unknown head_init {self.head_init!r} ({'|'.join(HEAD_INITS)})",
-            ),
-            (
-                self.head_split in HEAD_SPLITS,
-                f"unknown head_split {self.head_split!r} (train|validation|both)",
-            ),
+            (len(self.actions) >= 1 and all(math.isfinite(a) for a in self.actions),
+             "actions must be at least one finite offset"),
+            (self.recipe == ALGORITHM1 or self.alpha_fit != "online",
+             "alpha_fit online needs recipe algorithm1: the two-phase recipe learns α in "
+             "its value phase (validation) or leaves it at Naive Bayes (none)"),
         ]
         for ok, message in checks:
             if not ok:
@@ -205,58 +155,59 @@ class TrainConfig:
     def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
         return from_values(cls, values, "training")
 
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> TrainConfig:
+        """The named preset (`quick`, `paper`) with `overrides` applied (see `preset`)."""
+        return preset(name, **overrides)
+
+
+def field_group(name: str) -> str:
+    """The group of TrainConfig field `name`."""
+    return {f.name: f.metadata["group"] for f in dataclasses.fields(TrainConfig)}[name]
+
+
+def check_recipe_fields(recipe: str, names: list[str] | tuple[str, ...]) -> None:
+    """InputError if one of `names` (fields a user set) belongs to the other recipe: it would
+    be silently ignored."""
+    other = {g for r, g in _RECIPE_GROUP.items() if r != recipe}
+    for name in names:
+        if field_group(name) in other:
+            raise InputError(
+                f"`{name}` belongs to {GROUP_TITLES[field_group(name)]}; this run follows "
+                f"recipe {recipe}"
+            )
+
 
 def preset(name: str, **overrides: Any) -> TrainConfig:
     """The named preset with `overrides` applied.
 
-    `paper`: the protocol of Section 5.1 (SGD, lr 0.1, 4000 iterations of 128 episodes).
-    `quick`: the same algorithm sized for 2 CPU cores in under three minutes (the demo, CI):
-    110 iterations of 32 episodes, Adam (lr 1e-3) so that so few steps still learn, halved
-    after 71% and 89% of the run (the paper's milestones, at 10-37.5% of 4000 iterations,
-    would leave a short run most of its steps at 1/16 of the rate); C_RL trains the head but
-    not the trunk (early Q targets are noise that the trunk cannot afford in 550 steps), and
-    C_CL trains it on frames drawn afresh at every move, not on the 5 neighbouring frames each
-    episode visits, without dropout (measured better, docs/paper-mapping.md);
-    then the finish (temperature and α on the validation tracks, then 5 action heads, each from
-    fresh weights, 150 head iterations each on the cached outputs of all training tracks, the
-    validation tracks among them; Q is their mean).
+    `paper`: Algorithm 1 with the protocol of Section 5.1 (SGD, lr 0.1, 4000 iterations of 128
+    episodes, dropout 0.5), no value phase. `quick`: the two-phase recipe, TrainConfig's
+    defaults: the trunk for 3 epochs of Adam on C_CL (batches of 32, lr 2e-3 halved for the
+    last epoch, augmented, no dropout), the epoch with the best validation NLL kept; then the
+    temperature and α on the validation tracks and 5 action heads trained together for 150
+    iterations of 256 episodes each on the cached outputs of all training tracks.
+    docs/paper-mapping.md says why each departs from the paper.
     """
     if name == "paper":
-        base = TrainConfig(
-            preset="paper",
-            iterations=4000,
-            batch_size=128,
-            optimizer="sgd",
-            lr=0.1,
-            momentum=0.0,
-            lr_milestones=(400, 800, 1200, 1500),
-            alpha_lr=0.01,
-            checkpoint_every=100,
-            validation_tracks=0,
-            augment=False,
-            calibrate=False,
-            alpha_fit="online",
-            head_iterations=0,
-            head_members=1,
-            head_init="algorithm1",
-            trunk_rl=True,
-            cl_frames="visited",
-            dropout=0.5,
-        )
+        base = TrainConfig(recipe=ALGORITHM1, dropout=0.5, validation_tracks=0, augment=False,
+                           calibrate=False, alpha_fit="online", head_iterations=0,
+                           head_members=1)
     elif name == "quick":
-        base = TrainConfig(preset="quick")
+        base = TrainConfig()
     else:
-        raise InputError(f"unknown preset {name!r} (quick|paper)")
+        raise InputError(f"unknown preset {name!r} ({'|'.join(PRESETS)})")
+    recipe = overrides.get("recipe", base.recipe)
+    check_recipe_fields(recipe, [k for k in overrides if k in TrainConfig.__dataclass_fields__])
     if "iterations" in overrides and "lr_milestones" not in overrides:
         n = int(overrides["iterations"])
         overrides["lr_milestones"] = tuple(
             max(1, round(m * n / base.iterations)) for m in base.lr_milestones
         )
-    if "iterations" in overrides and "head_iterations" not in overrides and base.head_iterations:
-        # a shorter run gets a proportionally shorter head phase, as it gets earlier milestones
-        n = int(overrides["iterations"])
-        overrides["head_iterations"] = max(1, round(base.head_iterations * n / base.iterations))
-    return dataclasses.replace(base, **overrides)
+    try:
+        return dataclasses.replace(base, **overrides)
+    except TypeError as err:
+        raise InputError(f"unknown training option ({err})") from None
 
 
 def epsilon_at(config: TrainConfig, iteration: int) -> float:

@@ -1,6 +1,9 @@
-"""Training metrics: one CSV row per iteration, mirrored to TensorBoard.
+"""Training metrics: one CSV row per step of the recipe, mirrored to TensorBoard.
 
-Every metric, by namespace (all are means over the iteration's moves and episodes):
+The ``iteration`` column counts Algorithm 1's iterations (recipe algorithm1) or the trunk
+phase's epochs (recipe two-phase). Every metric, by namespace:
+
+Algorithm 1 (means over the iteration's moves and episodes):
 
 - ``losses/rl``        C_RL, eq. 2: squared error of Q(s_t, a_t) against R + γ max_a Q(s', a)
 - ``losses/cl``        C_CL, eq. 1: cross-entropy of the image's belief B_t and the true label
@@ -15,19 +18,34 @@ Every metric, by namespace (all are means over the iteration's moves and episode
 - ``schedule/epsilon`` ε of the ε-greedy policy
 - ``schedule/lr``      learning rate of the network (α has its own, constant)
 
-What the run does after its last iteration (`quick` preset; `daor/train/algorithm.py`
-`finish`) goes into ``summary.json``:
+The trunk phase (one row per epoch):
 
-- ``validation_tracks``   the held-out training tracks (store track ids), one per object
+- ``losses/cl``        mean C_CL over the epoch's (augmented) training frames
+- ``trunk/accuracy``   fraction of those frames classified right, while training
+- ``trunk/val_nll``    mean NLL of the validation frames' beliefs at temperature 1 after the
+                      epoch (NaN without validation tracks): the model selection's criterion
+- ``trunk/val_accuracy``  fraction of validation frames classified right after the epoch
+- ``schedule/lr``      the trunk's learning rate in the epoch
+
+``summary.json`` holds what each phase did (every key always of the same shape):
+
+- ``recipe``              ``two-phase`` or ``algorithm1``
+- ``trunk``               the trunk phase: ``epochs``, ``selected_epoch``, ``selected_by``,
+                          ``validation_nll`` of the kept epoch, ``seconds_this_session``
+                          (two-phase only)
+- ``validation_tracks``   the held-out training tracks (store track ids)
 - ``calibration``         on the validation frames: ``accuracy`` of the single-frame beliefs,
                           ``ece_before`` / ``ece`` (expected calibration error, 15 bins) at
                           T = 1 and at the fitted ``temperature``
 - ``alpha_fit``           mean Dirichlet NLL (eq. 9) of the validation episodes' beliefs at the
                           Naive Bayes start (``nll_before``) and after the fit (``nll``)
-- ``head``                the head phase: ``iterations``, ``episodes``, and the first and last
-                          iteration's ``head/rl`` (C_RL) and ``head/reward`` (mean eq. 11
-                          reward after each move)
-- ``seconds_iterations``, ``seconds_finish``  wall time of Algorithm 1 and of the finish
+- ``head``                the action heads: ``members``, ``iterations``, ``episodes`` (all
+                          members), the first and last iteration's ``head/rl`` (C_RL, mean over
+                          members) and ``head/reward`` (mean eq. 11 reward after each move),
+                          and ``seconds``
+- ``fitted``              what each fitted part was fitted on, or why it was not
+- ``seconds``             wall time of this session's phases: ``trunk`` (the trunk phase or
+                          Algorithm 1), ``values`` (the value phase), ``total``
 """
 
 from __future__ import annotations
@@ -39,7 +57,7 @@ from pathlib import Path
 from daor.atomic import write_text_atomic
 from daor.train.run_dir import METRICS_NAME, TENSORBOARD_DIR, read_metrics
 
-METRICS = (
+ALGORITHM1_METRICS = (
     "losses/total",
     "losses/rl",
     "losses/cl",
@@ -51,7 +69,13 @@ METRICS = (
     "schedule/epsilon",
     "schedule/lr",
 )
-COLUMNS = ("iteration", *METRICS)
+TRUNK_METRICS = (
+    "losses/cl",
+    "trunk/accuracy",
+    "trunk/val_nll",
+    "trunk/val_accuracy",
+    "schedule/lr",
+)
 
 
 class MetricsLog:
@@ -61,17 +85,20 @@ class MetricsLog:
     after k, so a resumed run's log equals an uninterrupted one's.
     """
 
-    def __init__(self, run_dir: Path, resume_from: int = 0, tensorboard: bool = True) -> None:
+    def __init__(self, run_dir: Path, metrics: tuple[str, ...], resume_from: int = 0,
+                 tensorboard: bool = True) -> None:
         self.path = Path(run_dir) / METRICS_NAME
+        self.metrics = metrics
+        columns = ("iteration", *metrics)
         rows = read_metrics(run_dir) if resume_from > 0 else []
-        rows = _rows_up_to(rows, resume_from)
+        rows = _rows_up_to(rows, resume_from, columns)
         buf = io.StringIO()
-        writer = csv.DictWriter(buf, COLUMNS, lineterminator="\n")
+        writer = csv.DictWriter(buf, columns, lineterminator="\n")
         writer.writeheader()
         writer.writerows(rows)
         write_text_atomic(self.path, buf.getvalue())
         self._file = open(self.path, "a", newline="")  # noqa: SIM115 (closed in close())
-        self._writer = csv.DictWriter(self._file, COLUMNS, lineterminator="\n")
+        self._writer = csv.DictWriter(self._file, columns, lineterminator="\n")
         self._tb = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
@@ -80,10 +107,11 @@ class MetricsLog:
             self._tb = SummaryWriter(tb_dir, purge_step=resume_from + 1)
 
     def log(self, iteration: int, values: dict[str, float]) -> None:
-        self._writer.writerow({"iteration": iteration, **{k: f"{values[k]:.9g}" for k in METRICS}})
+        self._writer.writerow({"iteration": iteration,
+                               **{k: f"{values[k]:.9g}" for k in self.metrics}})
         self._file.flush()
         if self._tb is not None:
-            for k in METRICS:
+            for k in self.metrics:
                 self._tb.add_scalar(k, values[k], iteration)
 
     def close(self) -> None:
@@ -92,7 +120,8 @@ class MetricsLog:
             self._tb.close()
 
 
-def _rows_up_to(rows: list[dict[str, str]], last: int) -> list[dict[str, str]]:
+def _rows_up_to(rows: list[dict[str, str]], last: int,
+                columns: tuple[str, ...]) -> list[dict[str, str]]:
     """The complete rows of iterations 1..`last`, one per iteration, in order.
 
     A run killed while writing a row leaves a partial last line (perhaps "1" of "12", which
@@ -100,13 +129,13 @@ def _rows_up_to(rows: list[dict[str, str]], last: int) -> list[dict[str, str]]:
     """
     kept: dict[int, dict[str, str]] = {}
     for row in rows:
-        if any(row.get(c) in (None, "") for c in COLUMNS) or None in row:
+        if any(row.get(c) in (None, "") for c in columns) or None in row:
             continue
         try:
             iteration = int(row["iteration"])
-            [float(row[k]) for k in METRICS]
+            [float(row[k]) for k in columns[1:]]
         except ValueError:
             continue
         if 1 <= iteration <= last:
-            kept.setdefault(iteration, {c: row[c] for c in COLUMNS})
+            kept.setdefault(iteration, {c: row[c] for c in columns})
     return [kept[i] for i in sorted(kept)]

@@ -6,6 +6,13 @@ from dataclasses import dataclass
 
 import torch
 
+#: Offsets from the run's seed of the generators each part of training draws from, so that
+#: no two parts share a stream and each is fixed by the seed alone.
+AUGMENT_SEED_OFFSET = 1_000_003
+ALPHA_FIT_SEED_OFFSET = 2_000_003
+HEAD_EPISODES_SEED_OFFSET = 3_000_017
+HEAD_INIT_SEED_OFFSET = 4_000_037
+
 
 @dataclass
 class RandomState:
@@ -22,7 +29,7 @@ class RandomState:
         return cls(
             torch.Generator().manual_seed(seed * 2 + 1),
             torch.Generator().manual_seed(seed * 2 + 2),
-            torch.Generator().manual_seed(seed + 1_000_003),
+            torch.Generator().manual_seed(seed + AUGMENT_SEED_OFFSET),
         )
 
     def state_dict(self) -> dict[str, torch.Tensor]:

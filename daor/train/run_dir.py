@@ -7,7 +7,9 @@
     RUN/checkpoint.pt        everything a resume needs (daor/train/checkpoint.py)
     RUN/model.safetensors    the final weights, with the network's constructor arguments
     RUN/eval/NAME.json|csv   evaluations (daor/evaluation/results.py), NAME from `eval_name`
-    RUN/policies/bts/        the belief-tree-search policy of `daor plan` (daor/train/plan.py):
+    RUN/timings.json         where `daor reproduce` spent a run's time: train, plan, each
+                             policy's evaluation (seconds)
+    RUN/policies/bts/        the belief-tree-search policy of `daor plan` (daor/bts/plan.py):
                              config.json, search.safetensors (the searched examples and the
                              search's statistics), checkpoint.pt, policy.safetensors,
                              summary.json
@@ -35,6 +37,7 @@ METRICS_NAME = "metrics.csv"
 TENSORBOARD_DIR = "tb"
 CHECKPOINT_NAME = "checkpoint.pt"
 WEIGHTS_NAME = "model.safetensors"
+TIMINGS_NAME = "timings.json"
 EVAL_DIR = "eval"
 POLICIES_DIR = "policies"
 BTS_DIR = BTS  # a planned policy lives in a folder named by its key

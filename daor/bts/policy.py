@@ -1,5 +1,6 @@
 """A recurrent policy: a GRU reads the label posterior after each view and the action that
-led to it, and scores the next actions (trained to imitate the tree search, `daor plan`).
+led to it, and scores the next actions (trained to imitate the tree search, `daor.bts.plan`).
+`load_policy` reads a run's.
 
 It carries its hidden state across the steps of an episode batch: `act` at t = 0 starts it
 afresh, so one object can serve any number of evaluations one after another.
@@ -7,10 +8,17 @@ afresh, so one object can serve any number of evaluations one after another.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import torch
 from torch import nn
 
-from daor.policies.base import Situation, best_allowed
+from daor.env.allowed import best_allowed
+from daor.errors import RunError
+from daor.policies.base import Situation
+from daor.train.checkpoint import read_safetensors
+from daor.train.run_dir import BTS_WEIGHTS, bts_dir
 from daor.vocabulary import BTS
 
 
@@ -61,3 +69,17 @@ class RecurrentPolicy:
         action = best_allowed(scores[:, 0], s.allowed)
         self._prev = action
         return action
+
+
+def load_policy(run_dir: str | Path) -> RecurrentPolicy:
+    """The run's BTS policy (`daor plan`); RunError if it has none."""
+    path = bts_dir(run_dir) / BTS_WEIGHTS
+    if not path.exists():
+        raise RunError(f"{run_dir}: no BTS policy ({path.name}); run `daor plan RUN` first")
+    try:
+        meta, weights = read_safetensors(path)
+        net = RecurrentPolicyNet(**json.loads(meta["network"]))
+        net.load_state_dict(weights)
+    except Exception as err:  # damaged or foreign file
+        raise RunError(f"{path}: unreadable BTS policy ({type(err).__name__})") from None
+    return RecurrentPolicy(net)

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import torch
 
+from daor.env.allowed import or_all_where_none
 from daor.env.reward import correct_label_reward
-from daor.env.rotation import allowed_from_unseen
 
 OBJECTIVES = ("reward", "posterior")
 #: Weight of the summed true-label log posterior that breaks ties between reward sums. With
@@ -142,7 +142,7 @@ def search(
         here = levels[-1]
         cand = next_frame[here.frame]  # (N, H)
         unseen = ~(cand[:, :, None] == here.visited[:, None, :]).any(-1)
-        here.allowed = allowed_from_unseen(unseen) if no_revisit else torch.ones_like(unseen)
+        here.allowed = or_all_where_none(unseen) if no_revisit else torch.ones_like(unseen)
         parent, action = torch.nonzero(here.allowed, as_tuple=True)
         frame = cand[parent, action]
         state, post = fuse(here.state[parent], log_beliefs[frame], action)

@@ -1,11 +1,11 @@
-"""`daor plan`: belief tree search on a run's training tracks, distilled into a recurrent
-policy (Malmir & Cottrell, "Belief Tree Search for Active Object Recognition", IROS 2017).
+"""Planning a run's BTS policy: belief tree search on its training tracks, distilled into a
+recurrent policy (Malmir & Cottrell, "Belief Tree Search for Active Object Recognition", IROS 2017).
 
 1. The trained run's network gives every training frame's belief once (the trunk runs once
-   per frame). From every training start frame, `daor.policies.tree_search.search` expands
+   per frame). From every training start frame, `daor.bts.search.search` expands
    the tree of action sequences to `depth`, under the run's action set and revisit rule,
    with the true label known: each node's best next action is a target.
-2. A GRU (`daor.policies.recurrent`) reads the label posterior after each view and the
+2. A GRU (`daor.bts.policy`) reads the label posterior after each view and the
    action that led to it, and is trained by cross-entropy over the allowed actions to pick
    the searched best actions: at every node of each start's best path, and at `off_path`
    other nodes per level, so that it also sees states its own mistakes lead to. Where
@@ -32,14 +32,8 @@ from typing import Any
 import torch
 
 from daor.atomic import remove_stale_temporaries, write_text_atomic
-from daor.data.store import open_store
-from daor.data.validation import validation_tracks
-from daor.env.rotation import RotationEnv
-from daor.errors import InputError, RunError
-from daor.model.network import DAORNetwork
-from daor.options import from_values
-from daor.policies.recurrent import RecurrentPolicy, RecurrentPolicyNet
-from daor.policies.tree_search import (
+from daor.bts.policy import RecurrentPolicyNet
+from daor.bts.search import (
     OBJECTIVES,
     SearchResult,
     beam_width,
@@ -47,6 +41,12 @@ from daor.policies.tree_search import (
     search,
     top_per_start,
 )
+from daor.data.store import open_store
+from daor.data.validation import validation_tracks
+from daor.env.rotation import RotationEnv
+from daor.errors import InputError, RunError
+from daor.model.network import DAORNetwork
+from daor.options import from_values
 from daor.train.checkpoint import (
     load_checkpoint,
     load_network,
@@ -273,7 +273,6 @@ def plan(run_dir: str | Path, config: PlanConfig | None = None, resume: bool = F
     remove_stale_temporaries(out)
     write_text_atomic(out / BTS_CONFIG, json.dumps(dataclasses.asdict(config), indent=2,
                                                    sort_keys=True))
-    torch.manual_seed(config.seed)
     if (out / BTS_EXAMPLES).exists():
         examples, stats, _ = _load_examples(out / BTS_EXAMPLES)
     else:
@@ -288,7 +287,9 @@ def plan(run_dir: str | Path, config: PlanConfig | None = None, resume: bool = F
         log_beliefs, _, _ = net.perceive_frames(env.observations)
         examples, stats = run_search(net, env, config, run_config.gamma, log_beliefs)
         _save_examples(out / BTS_EXAMPLES, examples, stats, config)
-    policy = RecurrentPolicyNet(net.num_classes, net.num_actions, config.hidden)
+    with torch.random.fork_rng(devices=[]):  # the policy's first weights, from the seed alone
+        torch.manual_seed(config.seed)
+        policy = RecurrentPolicyNet(net.num_classes, net.num_actions, config.hidden)
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr)
     generator = torch.Generator().manual_seed(config.seed)
     start = 0
@@ -326,27 +327,3 @@ def plan(run_dir: str | Path, config: PlanConfig | None = None, resume: bool = F
                "final_loss": metrics["loss"], "imitation_accuracy": imitation}
     write_text_atomic(out / BTS_SUMMARY, json.dumps(summary, indent=2))
     return out
-
-
-def load_policy(run_dir: str | Path) -> RecurrentPolicy:
-    """The run's BTS policy (`daor plan`); RunError if it has none."""
-    path = bts_dir(run_dir) / BTS_WEIGHTS
-    if not path.exists():
-        raise RunError(f"{run_dir}: no BTS policy ({path.name}); run `daor plan RUN` first")
-    try:
-        meta, weights = read_safetensors(path)
-        net = RecurrentPolicyNet(**json.loads(meta["network"]))
-        net.load_state_dict(weights)
-    except Exception as err:  # damaged or foreign file
-        raise RunError(f"{path}: unreadable BTS policy ({type(err).__name__})") from None
-    return RecurrentPolicy(net)
-
-
-def reference_accuracy(out: Path, one_step_oracle: list[float]) -> dict[str, Any]:
-    """Record the one-step oracle's accuracy on the training split beside the search's (both
-    see the true label) in the plan's summary; return the summary."""
-    path = out / BTS_SUMMARY
-    summary = json.loads(path.read_text())
-    summary["one_step_oracle_train"] = list(one_step_oracle)
-    write_text_atomic(path, json.dumps(summary, indent=2))
-    return summary

@@ -1,0 +1,209 @@
+"""`train`: one model by its recipe, into a run directory, resumable at any moment.
+
+The recipe (`TrainConfig.recipe`) trains the trunk: Algorithm 1 (`daor/train/algorithm.py`,
+the paper's joint training) or the trunk phase (`daor/train/trunk_phase.py`, C_CL alone with
+model selection). The value phase (`daor/train/value_phase.py`) then fits what the config asks
+for on the trunk's cached outputs. A checkpoint after every checkpointed step holds the
+model, the optimiser, every generator and the step; one more after the value phase marks the
+run finished. So a run interrupted anywhere resumes to the same weights and metrics as an
+uninterrupted one (on CPU).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+from daor.atomic import remove_stale_temporaries, write_text_atomic
+from daor.data.store import open_store
+from daor.data.validation import validation_tracks
+from daor.env.rotation import RotationEnv
+from daor.errors import InputError, RunError
+from daor.model.network import DAORNetwork
+from daor.train.algorithm import build_network, build_optimizer, run_algorithm1
+from daor.train.checkpoint import load_checkpoint, save_checkpoint, save_weights
+from daor.train.config import ALGORITHM1, TrainConfig
+from daor.train.metrics import ALGORITHM1_METRICS, TRUNK_METRICS, MetricsLog
+from daor.train.random_state import RandomState
+from daor.train.run_dir import (
+    CHECKPOINT_NAME,
+    CONFIG_NAME,
+    SUMMARY_NAME,
+    config_json,
+    read_config,
+    read_metrics,
+)
+from daor.train.trunk_phase import (
+    TrunkSelection,
+    build_trunk_optimizer,
+    train_trunk,
+)
+from daor.train.value_phase import fit_values
+
+Progress = Callable[[int, int, dict[str, float]], None]
+
+
+def has_value_phase(config: TrainConfig) -> bool:
+    """Whether anything is fitted after the trunk (the paper preset fits nothing)."""
+    return config.calibrate or config.alpha_fit != "online" or config.head_iterations > 0
+
+
+def _checkpoint(run_dir: Path, net: DAORNetwork, optimizer: torch.optim.Optimizer | None,
+                rng: RandomState, step: int, selection: TrunkSelection | None = None,
+                finished: str | None = None) -> None:
+    """Save the run's state after `step` steps of its recipe; `finished` (JSON) marks the
+    weights as final, `selection` is the trunk phase's best epoch so far."""
+    payload = {"model": net.state_dict(),
+               "optimizer": {} if optimizer is None else optimizer.state_dict(),
+               "rng": rng.state_dict(), "iteration": step}
+    if selection is not None:
+        payload["selection"] = selection.state_dict(net.trunk)
+    if finished is not None:
+        payload["finished"] = finished
+    save_checkpoint(run_dir, payload)
+
+
+def _last_metrics(run_dir: Path) -> dict[str, float]:
+    """The last row of the run's metrics.csv (also right when a resume had nothing to do)."""
+    rows = read_metrics(run_dir)
+    return {k: float(v) for k, v in rows[-1].items() if k != "iteration"} if rows else {}
+
+
+def _check_resumable(run_dir: Path, config: TrainConfig) -> TrainConfig:
+    """The saved config, if `config` asks for the same run: the same options and the same
+    store (wherever the two now lie; the run directory is where it is found)."""
+    saved = read_config(run_dir)
+    given = dataclasses.replace(config, data=str(Path(config.data).resolve()), out=saved.out)
+    if saved != given:
+        diff = [k for k in vars(given) if getattr(given, k) != getattr(saved, k)]
+        raise RunError(f"{run_dir}: `resume` with other options than the run's ({diff[0]})")
+    return dataclasses.replace(saved, out=config.out)
+
+
+def progress_total(config: TrainConfig, train_frames: int) -> int:
+    """Steps the progress callback counts: iterations, or trunk steps over all epochs."""
+    if config.recipe == ALGORITHM1:
+        return config.iterations
+    return config.trunk_epochs * -(-train_frames // config.trunk_batch)
+
+
+def train(
+    config: TrainConfig,
+    resume: bool = False,
+    progress: Progress | None = None,
+    tensorboard: bool = True,
+) -> Path:
+    """Train one model into `config.out`; return the run directory.
+
+    With `resume`, a run interrupted at any moment carries on from its last checkpoint to
+    the same weights and metrics as an uninterrupted run with the same seed (on CPU).
+    `progress(done, total, metrics)` is called after every step of the trunk.
+    """
+    config.validate()
+    run_dir = Path(config.out)
+    device = torch.device(config.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise InputError("`device` cuda, but no CUDA device is available")
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    if resume and (run_dir / CONFIG_NAME).exists():
+        config = _check_resumable(run_dir, config)
+    elif run_dir.exists() and (run_dir / CHECKPOINT_NAME).exists():
+        raise RunError(f"{run_dir}: already holds a run; pass `resume` or another `out`")
+
+    store = open_store(config.data, in_memory=True)
+    held_out = validation_tracks(store.arrays, config.arm, config.validation_tracks, config.seed)
+    env = RotationEnv(
+        store, "train", config.arm, config.actions, no_revisit=config.no_revisit, device=device,
+        exclude_tracks=held_out,
+    )
+    val_env = None
+    if len(held_out) and config.recipe != ALGORITHM1:
+        val_env = RotationEnv(store, "train", config.arm, config.actions, config.no_revisit,
+                              device, only_tracks=held_out)
+    rng = RandomState.from_seed(config.seed)
+    net = build_network(config, env).to(device)
+    algorithm1 = config.recipe == ALGORITHM1
+    optimizer = build_optimizer(config, net) if algorithm1 else (
+        build_trunk_optimizer(config, net) if net.trunk is not None else None)
+    start, finished_json, selection = 0, None, TrunkSelection()
+    if resume and (run_dir / CHECKPOINT_NAME).exists():
+        ckpt = load_checkpoint(run_dir, map_location=device)
+        finished_json = ckpt.get("finished")
+        if finished_json is not None and config.head_iterations > 0:
+            net.replace_head(config.head_members)  # the value phase had replaced it
+        net.load_state_dict(ckpt["model"])
+        if optimizer is not None:
+            optimizer.load_state_dict(ckpt["optimizer"])
+        rng.load_state_dict(ckpt["rng"])
+        start = int(ckpt["iteration"])
+        if "selection" in ckpt:
+            selection = TrunkSelection.from_state(ckpt["selection"], net.trunk)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(run_dir)
+    write_text_atomic(run_dir / CONFIG_NAME, config_json(config, run_dir))
+    log = MetricsLog(run_dir, ALGORITHM1_METRICS if algorithm1 else TRUNK_METRICS,
+                     resume_from=start, tensorboard=tensorboard)
+    total = progress_total(config, env.num_frames)
+    began = time.perf_counter()
+    trunk: dict | None = None
+    try:
+        if algorithm1:
+            def end_of_iteration(done: int, metrics: dict[str, float]) -> None:
+                log.log(done, metrics)
+                if done % config.checkpoint_every == 0 or done == config.iterations:
+                    _checkpoint(run_dir, net, optimizer, rng, done)
+                if progress is not None:
+                    progress(done, total, metrics)
+
+            run_algorithm1(net, env, optimizer, config, rng, start, end_of_iteration)
+        elif net.trunk is not None and finished_json is None:
+            def end_of_epoch(done: int, metrics: dict[str, float],
+                             kept: TrunkSelection) -> None:
+                log.log(done, metrics)
+                _checkpoint(run_dir, net, optimizer, rng, done, kept)
+
+            def on_step(done: int, loss: float) -> None:
+                if progress is not None:
+                    progress(done, total, {"losses/cl": loss})
+
+            trunk = train_trunk(net, env, val_env, optimizer, config, rng, start, selection,
+                                end_of_epoch, on_step)
+    finally:
+        log.close()
+    trunk_seconds = time.perf_counter() - began
+    if finished_json is None:
+        finished: dict = {"recipe": config.recipe}
+        if trunk is not None:
+            finished["trunk"] = trunk
+        values_began = time.perf_counter()
+        if has_value_phase(config):
+            finished.update(fit_values(net, config, store, held_out, device,
+                                       selection.validation_outputs))
+        finished["value_phase_seconds"] = time.perf_counter() - values_began
+        _checkpoint(run_dir, net, optimizer, rng, _steps_done(config),
+                    finished=json.dumps(finished))
+    else:
+        finished = json.loads(finished_json)
+    save_weights(run_dir, net)
+    summary = {
+        **finished,
+        "final": _last_metrics(run_dir),
+        "classes": env.class_names,
+        "actions": list(env.actions),
+        "image_shape": list(env.observations.shape[1:]),
+        "seconds": {"trunk": trunk_seconds, "values": finished["value_phase_seconds"],
+                    "total": time.perf_counter() - began},
+    }
+    write_text_atomic(run_dir / SUMMARY_NAME, json.dumps(summary, indent=2))
+    return run_dir
+
+
+def _steps_done(config: TrainConfig) -> int:
+    """The recipe's step count once the trunk is trained."""
+    return config.iterations if config.recipe == ALGORITHM1 else config.trunk_epochs

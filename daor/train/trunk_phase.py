@@ -1,0 +1,176 @@
+"""The two-phase recipe, phase 1: the visual trunk trained on single frames (eq. 10's C_CL).
+
+Readable top to bottom. Every epoch is one pass over the training frames of the arm (the
+validation tracks left out) in a seeded random order, in batches of `trunk_batch` augmented
+images; each batch is one Adam step on the cross-entropy of the trunk's belief and the true
+label. After every epoch the trunk scores the validation tracks, and the epoch with the lowest
+validation negative log-likelihood is the trunk the run keeps (the last epoch where the data
+leave no validation tracks). The epoch's state is checkpointed, so a resumed run continues
+exactly where the last finished epoch left it.
+
+The action head and α are not touched here: `daor/train/value_phase.py` fits them on this
+trunk's cached outputs.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+
+from daor.env.rotation import RotationEnv
+from daor.model.network import DAORNetwork
+from daor.train.adam import adam
+from daor.train.augment import augment_images
+from daor.train.config import TrainConfig
+from daor.train.random_state import RandomState
+
+
+@dataclass
+class TrunkSelection:
+    """The validation-best epoch so far, the trunk's weights after it, and its unscaled
+    scores and features of the validation frames (which the value phase reuses)."""
+
+    epoch: int = 0
+    nll: float = float("inf")
+    weights: dict[str, torch.Tensor] = field(default_factory=dict)
+    validation_outputs: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    def offer(self, epoch: int, nll: float, trunk: torch.nn.Module,
+              outputs: tuple[torch.Tensor, torch.Tensor] | None, latest: bool = False) -> None:
+        """Keep `trunk`'s weights and `outputs` if `nll` is the lowest yet (ties keep the
+        earlier epoch), or whatever it is with `latest` (no validation tracks to select by)."""
+        if latest or not self.weights or nll < self.nll:
+            self.epoch, self.nll, self.validation_outputs = epoch, nll, outputs
+            self.weights = {k: v.detach().clone() for k, v in trunk.state_dict().items()}
+
+    def state_dict(self, current: torch.nn.Module | None = None) -> dict:
+        """What a checkpoint keeps; the weights are left out where they equal `current`'s
+        (the trunk being trained), which `from_state` then reads back."""
+        same = current is not None and all(
+            torch.equal(v, current.state_dict()[k]) for k, v in self.weights.items())
+        out = {"epoch": self.epoch, "nll": self.nll, "weights": {} if same else self.weights,
+               "weights_are_current": same}
+        if self.validation_outputs is not None:
+            out["validation_scores"], out["validation_features"] = self.validation_outputs
+        return out
+
+    @classmethod
+    def from_state(cls, state: dict, current: torch.nn.Module | None = None) -> TrunkSelection:
+        """The selection `state_dict` saved; `current` is the trunk loaded from the same
+        checkpoint, whose weights are the selection's where the checkpoint says so."""
+        weights = dict(state["weights"])
+        if state.get("weights_are_current") and current is not None:
+            weights = {k: v.detach().clone() for k, v in current.state_dict().items()}
+        outputs = None
+        if "validation_scores" in state:
+            outputs = (state["validation_scores"], state["validation_features"])
+        return cls(int(state["epoch"]), float(state["nll"]), weights, outputs)
+
+
+def trunk_lr_at(config: TrainConfig, epoch: int) -> float:
+    """The trunk's learning rate in epoch `epoch` (0-based): halved after each milestone."""
+    passed = sum(1 for m in config.trunk_lr_milestones if epoch >= m)
+    return config.trunk_lr * 0.5**passed
+
+
+def build_trunk_optimizer(config: TrainConfig, net: DAORNetwork) -> torch.optim.Optimizer:
+    """Adam on Conv1-3, ReLU1-2 and Softmax."""
+    return adam(net.visual_parameters(), config.trunk_lr)
+
+
+@torch.no_grad()
+def validation_scores(net: DAORNetwork, images: torch.Tensor, labels: torch.Tensor,
+                      ) -> tuple[float, float, tuple[torch.Tensor, torch.Tensor]]:
+    """(mean NLL at temperature 1, accuracy, (unscaled scores, features)) of the trunk's
+    beliefs on `images`."""
+    _, logits, features = net.perceive_frames(images)
+    nll = float(F.cross_entropy(logits, labels))
+    return nll, float((logits.argmax(-1) == labels).float().mean()), (logits, features)
+
+
+def train_epoch(net: DAORNetwork, env: RotationEnv, optimizer: torch.optim.Optimizer,
+                config: TrainConfig, rng: RandomState,
+                on_step: Callable[[int, float], None] | None = None) -> dict[str, float]:
+    """One pass over `env`'s frames in a random order; mean C_CL and accuracy."""
+    order = torch.randperm(env.num_frames, generator=rng.episodes).to(env.device)
+    params = net.visual_parameters()
+    net.train()
+    loss_sum = correct = 0.0
+    for step, lo in enumerate(range(0, env.num_frames, config.trunk_batch)):
+        pick = order[lo : lo + config.trunk_batch]
+        images = env.observations[pick]
+        if config.augment:
+            images = augment_images(images, rng.augment)
+        logits = net.scores(images)[0]
+        labels = env.frame_label[pick]
+        loss = F.cross_entropy(logits, labels)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if config.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
+        optimizer.step()
+        loss_sum += float(loss.detach()) * len(pick)
+        correct += float((logits.detach().argmax(-1) == labels).sum())
+        if on_step is not None:
+            on_step(step + 1, float(loss.detach()))
+    return {"losses/cl": loss_sum / env.num_frames, "trunk/accuracy": correct / env.num_frames}
+
+
+def steps_per_epoch(env: RotationEnv, config: TrainConfig) -> int:
+    return -(-env.num_frames // config.trunk_batch)
+
+
+def train_trunk(
+    net: DAORNetwork,
+    env: RotationEnv,
+    val_env: RotationEnv | None,
+    optimizer: torch.optim.Optimizer,
+    config: TrainConfig,
+    rng: RandomState,
+    start_epoch: int,
+    selection: TrunkSelection,
+    end_of_epoch: Callable[[int, dict[str, float], TrunkSelection], None],
+    on_step: Callable[[int, float], None] | None = None,
+) -> dict:
+    """Epochs `start_epoch` … `trunk_epochs` − 1, then the selected epoch's weights loaded.
+
+    `end_of_epoch(epochs done, metrics, selection)` logs and checkpoints each epoch;
+    `on_step(step of the whole phase, loss)` reports progress. Returns what was selected.
+    """
+    began = time.perf_counter()
+    per_epoch = steps_per_epoch(env, config)
+    net.trunk.fuse_backward(True)
+    try:
+        for epoch in range(start_epoch, config.trunk_epochs):
+            lr = trunk_lr_at(config, epoch)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            report = None if on_step is None else (
+                lambda s, loss, e=epoch: on_step(e * per_epoch + s, loss))
+            metrics = train_epoch(net, env, optimizer, config, rng, report)
+            nll = accuracy = float("nan")
+            outputs = None
+            if val_env is not None:
+                nll, accuracy, outputs = validation_scores(net, val_env.observations,
+                                                           val_env.frame_label)
+            selection.offer(epoch + 1, nll, net.trunk, outputs, latest=val_env is None)
+            metrics.update({"trunk/val_nll": nll, "trunk/val_accuracy": accuracy,
+                            "schedule/lr": lr})
+            end_of_epoch(epoch + 1, metrics, selection)
+    finally:
+        net.trunk.fuse_backward(False)
+    net.trunk.load_state_dict(selection.weights)
+    return {
+        "epochs": config.trunk_epochs,
+        "selected_epoch": selection.epoch,
+        "selected_by": "validation NLL" if val_env is not None else
+                       "last epoch (no validation tracks)",
+        "validation_nll": selection.nll if val_env is not None else None,
+        "train_frames": env.num_frames,
+        "validation_frames": 0 if val_env is None else val_env.num_frames,
+        "seconds_this_session": time.perf_counter() - began,
+    }

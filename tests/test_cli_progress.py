@@ -1,0 +1,42 @@
+"""Every command of the CLI that draws a progress bar runs to the end with it on.
+
+`daor demo` draws the bars of `daor data sim` and `daor reproduce` (the same code) and is
+left out: it simulates the whole `small` store.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from daor.cli import main
+
+
+def run_with_bar(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    """Run `daor ARGV`; its stderr, which must show a progress bar."""
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "|" in err and ("it/s" in err or "s/it" in err or "frame" in err), err
+    return err
+
+
+def test_every_command_runs_with_its_progress_bar(toy_path: Path, tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "run"
+    sized = ["--trunk-epochs", "2", "--head-iterations", "2", "--head-batch", "16"]
+    err = run_with_bar(["train", "--data", str(toy_path), "--out", str(run), "--no-revisit",
+                        *sized], capsys)
+    assert "cl=" in err  # the trunk phase shows its loss
+    paper = tmp_path / "paper"
+    err = run_with_bar(["train", "--preset", "paper", "--data", str(toy_path), "--out",
+                        str(paper), "--iterations", "2", "--batch-size", "4"], capsys)
+    assert "loss=" in err and "eps=" in err
+    err = run_with_bar(["plan", str(run), "--depth", "2", "--iterations", "5"], capsys)
+    assert "loss=" in err
+    run_with_bar(["reproduce", "--data", str(toy_path), "--out", str(tmp_path / "exp"),
+                  "--arms", "left", "--variants", "NB", "--set", "trunk_epochs=1",
+                  "--set", "head_iterations=1", "--set", "head_batch=8"], capsys)
+    run_with_bar(["data", "sim", str(tmp_path / "sim.h5"), "--preset", "tiny", "--objects",
+                  "3", "--frames", "8", "--workers", "1"], capsys)

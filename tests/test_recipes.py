@@ -1,0 +1,182 @@
+"""The two recipes: the paper's Algorithm 1 against a stored reference, and the two-phase
+recipe's trunk selection, batched head ensemble and resume in either phase."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from daor.data.store import write_store
+from daor.data.toy import make_toy
+from daor.env.rotation import RotationEnv
+from daor.model import DAORNetwork
+from daor.model.action_head import ActionEnsemble
+from daor.train import preset, train
+from daor.train.cached_q import train_heads
+from daor.train.random_state import RandomState
+
+REFERENCE = Path(__file__).resolve().parent / "data" / "paper_reference.json"
+
+
+def quick(toy_path: Path, out: Path, **kw) -> object:
+    base = dict(data=str(toy_path), out=str(out), trunk_epochs=3, trunk_batch=32,
+                head_iterations=3, head_batch=16, head_members=3)
+    base.update(kw)
+    return preset("quick", **base)
+
+
+def weights(run: Path) -> dict[str, torch.Tensor]:
+    return load_file(str(run / "model.safetensors"))
+
+
+def assert_same_weights(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+@pytest.mark.parametrize("name", ["dirichlet", "nb"])
+def test_paper_preset_gives_the_stored_reference_weights(tmp_path: Path, name: str) -> None:
+    """Algorithm 1 (the paper preset) gives the weights the code before the two-phase recipe
+    gave (tests/data/paper_reference.json: sums and sampled values of every tensor, made with
+    one thread). Bit for bit on the machine that made it (the SHA-256 digests); within float
+    rounding on CPUs whose kernels round differently."""
+    ref = json.loads(REFERENCE.read_text())
+    store = write_store(tmp_path / "toy.h5", make_toy(seed=0))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(ref["threads"])
+    try:
+        config = preset("paper", data=str(store), out=str(tmp_path / "run"),
+                        iterations=ref["iterations"], batch_size=ref["batch_size"],
+                        seed=ref["seed"], checkpoint_every=ref["checkpoint_every"],
+                        **ref["runs"][name])
+        got = weights(train(config, tensorboard=False))
+    finally:
+        torch.set_num_threads(threads)
+    want = ref["weights"][name]
+    assert sorted(got) == sorted(want)
+    identical = 0
+    for key, expect in want.items():
+        flat = got[key].double().flatten()
+        assert list(got[key].shape) == expect["shape"], key
+        torch.testing.assert_close(flat[expect["index"]], torch.tensor(expect["values"],
+                                   dtype=torch.float64), rtol=1e-4, atol=1e-6)
+        assert float(flat.abs().sum()) == pytest.approx(expect["abs_sum"], rel=1e-5), key
+        digest = hashlib.sha256(got[key].contiguous().numpy().tobytes()).hexdigest()
+        identical += digest == expect["sha256"]
+    print(f"{identical}/{len(want)} tensors bit-identical to the reference")
+
+
+def test_batched_ensemble_equals_heads_trained_apart(toy_path: Path) -> None:
+    """K members trained together (stacked weights, one step per move) end with the weights
+    of K heads, each trained alone from the same seeds on its own episodes."""
+    env = RotationEnv(toy_path, "train", "left", no_revisit=True)
+    torch.manual_seed(0)
+    net = DAORNetwork(env.num_classes, env.num_actions, "dirichlet", 64, dropout=0.0)
+    log_b, _, feat = net.perceive_frames(env.observations)
+    seeds, kw = [11, 12, 13], dict(iterations=4, batch_size=8, moves=3, gamma=0.9, lr=1e-2)
+
+    def rng(seed: int) -> RandomState:
+        return RandomState.from_seed(seed, seed_global=False)
+
+    net.replace_head(3)
+    net.head.reinitialise(seeds)
+    report = train_heads(net, env, log_b, feat, rngs=[rng(s) for s in seeds], **kw)
+    assert report["members"] == 3 and report["episodes"] == 3 * 4 * 8
+    together = net.head
+    for k, seed in enumerate(seeds):
+        net.replace_head(1)
+        net.head.reinitialise(seed)
+        train_heads(net, env, log_b, feat, rngs=[rng(seed)], **kw)
+        alone = net.head
+        for layer, linear in enumerate((alone.relu3, alone.relu4, alone.lu)):
+            torch.testing.assert_close(together.weights[layer][k], linear.weight.T,
+                                       rtol=1e-4, atol=1e-5)
+            torch.testing.assert_close(together.biases[layer][k, 0], linear.bias,
+                                       rtol=1e-4, atol=1e-5)
+        assert not torch.equal(together.weights[2][k], together.weights[2][(k + 1) % 3])
+
+
+def test_ensemble_values_actions_by_the_members_mean() -> None:
+    torch.manual_seed(0)
+    ensemble = ActionEnsemble(6, 4, 3, members=4, hidden=8)
+    state, features = torch.rand(5, 6), torch.rand(5, 4)
+    each = ensemble.members_forward(state.expand(4, 5, 6), features.expand(4, 5, 4))
+    torch.testing.assert_close(ensemble(state, features), each.mean(0))
+    # member k is the ActionHead that ActionHead.reinitialise(seed k) draws
+    from daor.model.action_head import ActionHead
+
+    ensemble.reinitialise([1, 2, 3, 4])
+    head = ActionHead(6, 4, 3, hidden=8)
+    head.reinitialise(3)
+    redrawn = ensemble.members_forward(state.expand(4, 5, 6), features.expand(4, 5, 4))
+    torch.testing.assert_close(redrawn[2], head(state, features))
+
+
+def test_trunk_phase_keeps_the_validation_best_epoch(toy_path: Path, tmp_path: Path,
+                                                     monkeypatch) -> None:
+    """Scripted validation NLLs 3, 1, 2: the trunk kept is the one after epoch 2."""
+    from daor.train import trunk_phase
+
+    scripted = iter([3.0, 1.0, 2.0])
+    monkeypatch.setattr(trunk_phase, "validation_scores", lambda *a: (next(scripted), 0.5, None))
+    seen: dict[int, dict[str, torch.Tensor]] = {}
+    real = trunk_phase.train_epoch
+
+    def spy(net, *args, **kwargs):
+        out = real(net, *args, **kwargs)
+        seen[len(seen) + 1] = {k: v.clone() for k, v in net.trunk.state_dict().items()}
+        return out
+
+    monkeypatch.setattr(trunk_phase, "train_epoch", spy)
+    run = train(quick(toy_path, tmp_path / "r", head_iterations=1), tensorboard=False)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["trunk"]["selected_epoch"] == 2 and summary["trunk"]["validation_nll"] == 1.0
+    kept = {k[len("trunk."):]: v for k, v in weights(run).items() if k.startswith("trunk.")}
+    assert_same_weights(kept, seen[2])
+    assert not all(torch.equal(kept[k], seen[3][k]) for k in kept)
+
+
+def test_killed_in_the_trunk_phase_resumes_to_the_same_run(toy_path: Path,
+                                                           tmp_path: Path) -> None:
+    full = train(quick(toy_path, tmp_path / "full"), tensorboard=False)
+
+    def stop_in_epoch_2(done: int, total: int, metrics: dict) -> None:
+        if done == 5:  # the second of 3 steps of epoch 2: epoch 1's checkpoint is the last
+            raise KeyboardInterrupt
+
+    config = quick(toy_path, tmp_path / "cut")
+    with pytest.raises(KeyboardInterrupt):
+        train(config, progress=stop_in_epoch_2, tensorboard=False)
+    assert not (tmp_path / "cut" / "model.safetensors").exists()
+    resumed = train(config, resume=True, tensorboard=False)
+    assert_same_weights(weights(full), weights(resumed))
+    assert (full / "metrics.csv").read_text() == (resumed / "metrics.csv").read_text()
+
+
+def test_killed_in_the_value_phase_resumes_to_the_same_run(toy_path: Path, tmp_path: Path,
+                                                           monkeypatch) -> None:
+    from daor.train import value_phase
+
+    full = train(quick(toy_path, tmp_path / "full"), tensorboard=False)
+    real = value_phase.train_heads
+
+    def killed(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    config = quick(toy_path, tmp_path / "cut")
+    monkeypatch.setattr(value_phase, "train_heads", killed)
+    with pytest.raises(KeyboardInterrupt):
+        train(config, tensorboard=False)
+    assert not (tmp_path / "cut" / "model.safetensors").exists()
+    monkeypatch.setattr(value_phase, "train_heads", real)
+    resumed = train(config, resume=True, tensorboard=False)
+    assert_same_weights(weights(full), weights(resumed))
+    again = train(config, resume=True, tensorboard=False)  # a finished run: nothing changes
+    assert_same_weights(weights(full), weights(again))
+    assert (full / "metrics.csv").read_text() == (resumed / "metrics.csv").read_text()
