@@ -13,7 +13,7 @@ import pytest
 from daor.cli import main
 from daor.data.meshes import decimate, load_mesh
 from daor.data.renderer import Renderer
-from daor.data.sim import PRESETS, config_from, make_objects, plan_tracks, simulate
+from daor.data.sim import PRESETS, config_from, draw_tracks, make_objects, simulate
 from daor.data.sim_scene import PALETTE
 from daor.data.store import TrackStore, validate_arrays
 from daor.errors import InputError
@@ -55,7 +55,7 @@ def test_protocol_counts_per_object(tiny) -> None:
 def test_splits_are_random_within_each_arm() -> None:
     picks = Counter()
     for seed in range(40):
-        for t in plan_tracks(TINY, seed):
+        for t in draw_tracks(TINY, seed):
             if t.label == 0 and t.session == "day1" and t.split == "train":
                 picks[(t.scene.arm, t.scene.grasp)] += 1
     assert len(picks) == 6 and min(picks.values()) > 10  # every day-1 grasp trains sometimes
@@ -89,7 +89,7 @@ def test_bytes_do_not_depend_on_workers() -> None:
 
 
 def test_splits_differ_by_seed_but_not_the_objects() -> None:
-    a, b = plan_tracks(TINY, 0), plan_tracks(TINY, 1)
+    a, b = draw_tracks(TINY, 0), draw_tracks(TINY, 1)
     assert [t.split for t in a] != [t.split for t in b]
     assert make_objects(TINY) == make_objects(replace(TINY))
 
@@ -119,7 +119,7 @@ def test_each_mark_shows_over_its_own_part_of_the_sweep() -> None:
     plain, marked = objects[0], objects[1:3]
     assert all(o.mesh == plain.mesh and o.mark is not None for o in marked)
     assert plain.mark is None
-    scene = replace(plan_tracks(TINY, 0)[0].scene, frames=24, tv_seed=None, occlusion=0.0)
+    scene = replace(draw_tracks(TINY, 0)[0].scene, frames=24, tv_seed=None, occlusion=0.0)
     renderer = Renderer(TINY.camera())
     try:
         a, _ = renderer.render_track(plain, scene)
@@ -138,7 +138,7 @@ def test_each_mark_shows_over_its_own_part_of_the_sweep() -> None:
 
 
 def test_the_screen_behind_changes_from_frame_to_frame() -> None:
-    scene = plan_tracks(TINY, 0)[0].scene
+    scene = draw_tracks(TINY, 0)[0].scene
     colours = scene.tv_colours()
     assert colours.shape == (scene.frames, 24, 3) and 0 <= colours.min() <= colours.max() <= 1
     assert np.abs(np.diff(colours, axis=0)).mean() > 0.01  # the "video" moves
@@ -148,7 +148,7 @@ def test_the_screen_behind_changes_from_frame_to_frame() -> None:
 def test_occluders_pass_in_front_of_some_frames_only() -> None:
     """The occluder covers part of the object in the frames drawn for it, and in no others;
     with `occlusion=0` the images are those of a scene without it, pixel for pixel."""
-    scene = replace(plan_tracks(TINY, 0)[0].scene, frames=12, tv_seed=None, clutter=(),
+    scene = replace(draw_tracks(TINY, 0)[0].scene, frames=12, tv_seed=None, clutter=(),
                     occlusion=0.0)
     occluded = replace(scene, occlusion=0.5)
     present = occluded.occluders()[:, 0].astype(bool)
@@ -170,7 +170,7 @@ def test_occluders_pass_in_front_of_some_frames_only() -> None:
 def test_lasting_occluders_hold_over_runs_of_frames() -> None:
     """With `occlusion_frames` L an occluder, or its absence, lasts L frames on average: runs
     of identical rows, each starting at a per-frame draw; L = 1 is the per-frame draw."""
-    scene = replace(plan_tracks(TINY, 0)[0].scene, frames=4000, occlusion=0.8)
+    scene = replace(draw_tracks(TINY, 0)[0].scene, frames=4000, occlusion=0.8)
     per_frame = scene.occluders()
     lasting = replace(scene, occlusion_frames=6.0).occluders()
     assert np.array_equal(replace(scene, occlusion_frames=1.0).occluders(), per_frame)

@@ -188,3 +188,51 @@ def test_plan_and_evaluate_from_the_command_line(planned_run: Path, tmp_path: Pa
     assert "policy bts" in capsys.readouterr().out
     assert main(["plan", str(tmp_path / "nope"), "--no-progress"]) == 2
     assert "no such run directory" in capsys.readouterr().err
+
+
+TIMING_KEYS = ("search_seconds", "nodes_per_second", "train_seconds_this_session")
+
+
+def _without_timings(text: str) -> dict:
+    import json
+
+    return {k: v for k, v in json.loads(text).items() if k not in TIMING_KEYS}
+
+
+@pytest.mark.slow
+def test_plan_and_reproduce_leave_the_same_bts_files(toy_path: Path, tmp_path: Path) -> None:
+    """`daor reproduce` plans each run through the same library call as `daor plan`: the plan
+    of a run made by `daor reproduce`, redone by `daor plan` on a copy of the run, leaves the
+    same files (timings aside)."""
+    import json
+    import shutil
+
+    from daor.train.checkpoint import read_safetensors
+    from daor.train.run_dir import BTS_EXAMPLES, BTS_SUMMARY, EVAL_DIR
+
+    exp = tmp_path / "exp"
+    assert main(["reproduce", "--data", str(toy_path), "--out", str(exp), "--arms", "left",
+                 "--variants", "DN", "--set", "trunk_epochs=2", "--set", "head_iterations=2",
+                 "--set", "head_batch=16", "--no-progress"]) == 0
+    ran = exp / "runs" / "DN-left-s0"
+    copy = tmp_path / "copy"
+    shutil.copytree(ran, copy)
+    shutil.rmtree(bts_dir(copy))
+    oracle_train = [p.name for p in (ran / EVAL_DIR).glob("oracle-*-train.json")]
+    assert oracle_train
+    for name in oracle_train:
+        (copy / EVAL_DIR / name).unlink()
+    assert main(["plan", str(copy), "--no-progress"]) == 0
+    a, b = bts_dir(ran), bts_dir(copy)
+    assert sorted(p.name for p in a.iterdir()) == sorted(p.name for p in b.iterdir())
+    assert (a / BTS_WEIGHTS).read_bytes() == (b / BTS_WEIGHTS).read_bytes()
+    assert (a / "config.json").read_text() == (b / "config.json").read_text()
+    assert _without_timings((a / BTS_SUMMARY).read_text()) == _without_timings(
+        (b / BTS_SUMMARY).read_text())
+    (meta_a, ex_a), (meta_b, ex_b) = read_safetensors(a / BTS_EXAMPLES), read_safetensors(
+        b / BTS_EXAMPLES)
+    assert ex_a.keys() == ex_b.keys() and all(torch.equal(ex_a[k], ex_b[k]) for k in ex_a)
+    assert meta_a.keys() == meta_b.keys()
+    for name in oracle_train:
+        assert json.loads((ran / EVAL_DIR / name).read_text()) == json.loads(
+            (copy / EVAL_DIR / name).read_text())

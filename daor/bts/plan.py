@@ -250,11 +250,13 @@ def _load_examples(path: Path) -> tuple[Examples, dict[str, Any], dict[str, Any]
 
 
 def plan(run_dir: str | Path, config: PlanConfig | None = None, resume: bool = False,
-         progress: Callable[[int, int, dict[str, float]], None] | None = None) -> Path:
+         progress: Callable[[int, int, dict[str, float]], None] | None = None,
+         train_log_beliefs: torch.Tensor | None = None) -> Path:
     """Search on the run's training split and train its BTS policy; return RUN/policies/bts.
 
     With `resume`, an interrupted plan carries on; without it, a finished or started plan of
-    the run is an error.
+    the run is an error. `train_log_beliefs`: the run's per-frame log beliefs of its arm's
+    training split, where the caller has them (`tracks` train), so the trunk is not run again.
     """
     config = config or PlanConfig()
     config.validate()
@@ -284,7 +286,10 @@ def plan(run_dir: str | Path, config: PlanConfig | None = None, resume: bool = F
         env = RotationEnv(store, "train", run_config.arm, run_config.actions,
                           run_config.no_revisit,
                           only_tracks=held_out if config.tracks == "validation" else None)
-        log_beliefs, _, _ = net.perceive_frames(env.observations)
+        if train_log_beliefs is not None and config.tracks == "train":
+            log_beliefs = train_log_beliefs
+        else:
+            log_beliefs, _, _ = net.perceive_frames(env.observations)
         examples, stats = run_search(net, env, config, run_config.gamma, log_beliefs)
         _save_examples(out / BTS_EXAMPLES, examples, stats, config)
     with torch.random.fork_rng(devices=[]):  # the policy's first weights, from the seed alone

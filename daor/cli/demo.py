@@ -1,11 +1,10 @@
-"""`daor demo`, the main job: simulate the small store, run a reduced grid, report.
+"""`daor demo`: simulate the small store, run a reduced grid, report.
 
 A driver above the experiments and the report, so it lives with the command line.
 
 One arm; DN (Dirichlet, no revisits) with 3 seeds by default, so that DAOR's paired
 difference to random actions has a confidence interval; the other baselines; the quick
-preset. On 2 CPU cores it takes 11.0 minutes (measured 2026-12-15), with progress shown
-throughout.
+preset; progress shown throughout. How long it takes: docs/results.md.
 """
 
 from __future__ import annotations
@@ -23,8 +22,8 @@ from daor.experiments.reproduce import reproduce
 from daor.report import write_report
 from daor.vocabulary import ARMS, BTS
 
-#: The demo shows the paper's comparison; BTS (`daor plan`, about a minute per model) is left
-#: to `daor reproduce`, which keeps the demo well inside its 15 minutes.
+#: The demo shows the paper's comparison; BTS (`daor plan`, the slowest step after training,
+#: docs/performance.md) is left to `daor reproduce`.
 DEMO_POLICIES = tuple(p for p in GRID_POLICIES if p != BTS)
 
 

@@ -1,4 +1,4 @@
-"""`daor reproduce` (the paper's grid) and `daor demo` (the main job)."""
+"""`daor reproduce` (the paper's grid) and `daor demo` (simulate, train, compare, report)."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     _add_grid_options(p)
     p.set_defaults(func=run_reproduce)
 
-    d = commands.add_parser("demo", help="the main job: simulate, train, compare, report")
+    d = commands.add_parser("demo", help="simulate a store, train, compare the policies, report")
     d.add_argument("--out", default="daor-demo", help="where everything goes (default daor-demo)")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--arm", choices=ARMS, default=ARMS[0])

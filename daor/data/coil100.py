@@ -109,7 +109,7 @@ def _check_protocol(train_every: int, train_offset: int, image_size: int, arm: s
         raise InputError(f"`arm` must be one of {list(ARMS)}, got {arm!r}")
 
 
-def _plan_tracks(
+def _layout_tracks(
     found: CoilFolder, train_every: int, train_offset: int, warn: Warn,
     second_offset: int | None = None,
 ) -> list[tuple[int, list[np.ndarray], np.ndarray]]:
@@ -118,7 +118,7 @@ def _plan_tracks(
     With `second_offset`, the views at second_offset + k * train_every form a second
     training track, which a model can hold out as its validation track.
     """
-    plan = []
+    layout = []
     for obj in sorted(found.views):
         degrees = np.array(sorted(found.views[obj]))
         train = is_train_view(degrees, train_every, train_offset)
@@ -132,13 +132,13 @@ def _plan_tracks(
                  f"--train-offset {train_offset} ({len(degrees)} views)")
             continue
         tracks = [degrees[train]] + ([degrees[second]] if second.any() else [])
-        plan.append((obj, tracks, degrees[test]))
-    if not plan:
+        layout.append((obj, tracks, degrees[test]))
+    if not layout:
         raise InputError(
             f"{found.folder}: no object has both a training and a test view with "
             f"--train-every {train_every} --train-offset {train_offset}"
         )
-    return plan
+    return layout
 
 
 def import_coil100(
@@ -155,7 +155,7 @@ def import_coil100(
     seed: int = 0,
 ) -> TrackArrays:
     """Read a COIL-100 folder into store arrays: per object one train and one test track
-    (two training tracks with `second_train_offset_deg`, see `_plan_tracks`).
+    (two training tracks with `second_train_offset_deg`, see `_layout_tracks`).
 
     `occlusion` > 0 paints a grey disc of `occluder_radius` (fraction of the image side) on
     that fraction of all frames, train and test, placed by `seed` (`daor.data.image_occluder`):
@@ -175,10 +175,10 @@ def import_coil100(
     if found.ignored:
         shown = ", ".join(found.ignored[:3]) + (", ..." if len(found.ignored) > 3 else "")
         warn(f"ignored {len(found.ignored)} entries that are not COIL-100 views ({shown})")
-    plan = _plan_tracks(found, train_every_deg, train_offset_deg, warn, second_train_offset_deg)
+    layout = _layout_tracks(found, train_every_deg, train_offset_deg, warn, second_train_offset_deg)
 
     paths, frame_track, degrees, labels, splits = [], [], [], [], []
-    for label, (obj, train_tracks, test_deg) in enumerate(plan):
+    for label, (obj, train_tracks, test_deg) in enumerate(layout):
         for split, degs in [*(("train", t) for t in train_tracks), ("test", test_deg)]:
             frame_track.append(np.full(len(degs), len(labels), dtype=np.int32))
             degrees.append(degs)
@@ -188,10 +188,10 @@ def import_coil100(
     images = load_images(paths, image_size, workers=workers)
     if occlusion > 0:
         images = paint_discs(images, draw_discs(len(images), occlusion, occluder_radius, seed))
-    kept = {obj for obj, _, _ in plan}
-    counts = [len(found.views[obj]) for obj, _, _ in plan]
+    kept = {obj for obj, _, _ in layout}
+    counts = [len(found.views[obj]) for obj, _, _ in layout]
     return TrackArrays(
-        class_names=[f"obj{obj}" for obj, _, _ in plan],
+        class_names=[f"obj{obj}" for obj, _, _ in layout],
         frame_track=np.concatenate(frame_track),
         frame_angle=np.deg2rad(np.concatenate(degrees).astype(np.float64)).astype(np.float32),
         track_label=np.array(labels, dtype=np.int32),

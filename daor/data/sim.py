@@ -184,7 +184,7 @@ def make_objects(cfg: SimConfig) -> list[ObjectSpec]:
 
 
 @dataclass(frozen=True)
-class TrackPlan:
+class TrackDraw:
     """One track to render: its metadata and its scene."""
 
     label: int
@@ -286,9 +286,9 @@ def _split(rng: np.random.Generator, arms: list[str], n_train: int) -> list[str]
     return ["train" if i in train else "test" for i in range(len(arms))]
 
 
-def plan_tracks(cfg: SimConfig, seed: int) -> list[TrackPlan]:
+def draw_tracks(cfg: SimConfig, seed: int) -> list[TrackDraw]:
     """All tracks in store order (object by object; day1 left, day1 right, then day2)."""
-    plans = []
+    drawn = []
     for label in range(cfg.num_objects):
         rng = np.random.default_rng([seed, label])
         day1 = [(arm, grasp_quaternion(*g)) for arm in ARMS
@@ -302,8 +302,8 @@ def plan_tracks(cfg: SimConfig, seed: int) -> list[TrackPlan]:
             zip(day1 + day2, sessions, splits, strict=True)
         ):
             scene = _scene(cfg, np.random.default_rng([seed, label, k]), arm, grasp)
-            plans.append(TrackPlan(label, session, split, scene))
-    return plans
+            drawn.append(TrackDraw(label, session, split, scene))
+    return drawn
 
 
 # ---------------------------------------------------------------- rendering in parallel
@@ -339,16 +339,16 @@ def _results(cfg: SimConfig, jobs: list, workers: int) -> Iterator[tuple[int, np
         yield from pool.imap_unordered(_render_job, jobs, chunksize=1)
 
 
-def _render_all(cfg: SimConfig, objects: list[ObjectSpec], plans: list[TrackPlan],
+def _render_all(cfg: SimConfig, objects: list[ObjectSpec], drawn: list[TrackDraw],
                 workers: int, progress: bool) -> np.ndarray:
-    """Images of all frames, in plan order; the same pixels whatever `workers` is.
+    """Images of all frames, in store order; the same pixels whatever `workers` is.
 
     One array is allocated up front and filled as tracks arrive (in any order).
     """
     from tqdm import tqdm
 
-    jobs = [(i, objects[t.label], t.scene) for i, t in enumerate(plans)]
-    lengths = np.array([t.scene.frames for t in plans])
+    jobs = [(i, objects[t.label], t.scene) for i, t in enumerate(drawn)]
+    lengths = np.array([t.scene.frames for t in drawn])
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     size = cfg.image_size
     out = np.empty((int(lengths.sum()), size, size, 3), dtype=np.uint8)
@@ -396,17 +396,17 @@ def simulate(cfg: SimConfig, seed: int = 0, workers: int = 1, progress: bool = F
     """
     validate_config(cfg)
     objects = make_objects(cfg)
-    plans = plan_tracks(cfg, seed)
-    images = _render_all(cfg, objects, plans, workers, progress)
+    drawn = draw_tracks(cfg, seed)
+    images = _render_all(cfg, objects, drawn, workers, progress)
     return TrackArrays(
         class_names=[o.name for o in objects],
         frame_track=np.concatenate(
-            [np.full(t.scene.frames, i, dtype=np.int32) for i, t in enumerate(plans)]),
-        frame_angle=np.concatenate([t.scene.angles() for t in plans]),
-        track_label=np.array([t.label for t in plans], dtype=np.int32),
-        track_arm=np.array([t.scene.arm for t in plans]),
-        track_session=np.array([t.session for t in plans]),
-        track_split=np.array([t.split for t in plans]),
+            [np.full(t.scene.frames, i, dtype=np.int32) for i, t in enumerate(drawn)]),
+        frame_angle=np.concatenate([t.scene.angles() for t in drawn]),
+        track_label=np.array([t.label for t in drawn], dtype=np.int32),
+        track_arm=np.array([t.scene.arm for t in drawn]),
+        track_session=np.array([t.session for t in drawn]),
+        track_split=np.array([t.split for t in drawn]),
         images=images,
         source=_source(cfg, preset, seed, objects),
     )

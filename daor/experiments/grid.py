@@ -93,13 +93,13 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
         if not (spec.run_dir / SUMMARY_NAME).exists():
             train(config, resume=True, progress=progress)
             timings["train"] = _lap(timings, began)
+        cache: dict = {}  # the trunk runs once per frame of each split, the plan's included
         if BTS in spec.policies and not planned(spec.run_dir):
-            plan_run(spec.run_dir, PlanConfig(seed=spec.seed), resume=True)
+            plan_run(spec.run_dir, PlanConfig(seed=spec.seed), resume=True, cache=cache)
             timings["plan"] = _lap(timings, began)
         run = TrainedRun.load(spec.run_dir)
         if (spec.run_dir / EVAL_DIR).is_dir():
             remove_stale_temporaries(spec.run_dir / EVAL_DIR)
-        cache: dict = {}  # the trunk runs once per frame of each split
         results, env = evaluate(
             run, list(spec.policies), no_revisit, spec.steps, "test", seed=spec.seed, cache=cache
         )

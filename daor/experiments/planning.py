@@ -24,11 +24,18 @@ from daor.vocabulary import ORACLE
 
 def plan_run(run_dir: str | Path, config: PlanConfig, resume: bool = False,
              progress: Callable[[int, int, dict[str, float]], None] | None = None,
-             ) -> tuple[Path, dict[str, Any]]:
-    """Plan the run's BTS policy and record the oracle's reference; (its folder, summary)."""
+             cache: dict | None = None) -> tuple[Path, dict[str, Any]]:
+    """Plan the run's BTS policy and record the oracle's reference; (its folder, summary).
+
+    `cache` (split → per-frame outputs, as `evaluate` keeps it) lets the caller's later
+    evaluations reuse the training frames' trunk outputs, which the search reads too.
+    """
     run = TrainedRun.load(run_dir)  # fails early, with one line, on a run that is not one
-    out = plan(run_dir, config, resume=resume, progress=progress)
-    oracle, env = evaluate(run, [ORACLE], run.config.no_revisit, config.depth, "train")
+    cache = {} if cache is None else cache
+    oracle, env = evaluate(run, [ORACLE], run.config.no_revisit, config.depth, "train",
+                           cache=cache)
+    out = plan(run_dir, config, resume=resume, progress=progress,
+               train_log_beliefs=cache["train"][0])
     write_evaluation(run.path, oracle[0].to_json(env, env.num_actions))
     return out, reference_accuracy(out, oracle[0].accuracy)
 

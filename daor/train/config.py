@@ -98,10 +98,10 @@ class TrainConfig:
     checkpoint_every: int = _opt(100, ALGORITHM1_GROUP, "iterations between checkpoints",
                                  minimum=1)
 
-    trunk_epochs: int = _opt(3, TRUNK_GROUP, "passes over the training frames", minimum=1)
-    trunk_batch: int = _opt(32, TRUNK_GROUP, "images per step", minimum=1)
-    trunk_lr: float = _opt(2e-3, TRUNK_GROUP, "Adam learning rate of the trunk")
-    trunk_lr_milestones: tuple[int, ...] = _opt((2,), TRUNK_GROUP,
+    trunk_epochs: int = _opt(4, TRUNK_GROUP, "passes over the training frames", minimum=1)
+    trunk_batch: int = _opt(16, TRUNK_GROUP, "images per step", minimum=1)
+    trunk_lr: float = _opt(1e-3, TRUNK_GROUP, "Adam learning rate of the trunk")
+    trunk_lr_milestones: tuple[int, ...] = _opt((2, 3), TRUNK_GROUP,
                                                 "epochs after which trunk_lr is halved")
 
     calibrate: bool = _opt(True, VALUES_GROUP, "fit a belief temperature on the validation "
@@ -183,8 +183,9 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
 
     `paper`: Algorithm 1 with the protocol of Section 5.1 (SGD, lr 0.1, 4000 iterations of 128
     episodes, dropout 0.5), no value phase. `quick`: the two-phase recipe, TrainConfig's
-    defaults: the trunk for 3 epochs of Adam on C_CL (batches of 32, lr 2e-3 halved for the
-    last epoch, augmented, no dropout), the epoch with the best validation NLL kept; then the
+    defaults: the trunk for 4 epochs of Adam on C_CL (batches of 16, lr 1e-3 halved after
+    epochs 2 and 3, augmented, no dropout), the epoch with the best validation NLL (at its
+    best temperature) kept; then the
     temperature and α on the validation tracks and 5 action heads trained together for 150
     iterations of 256 episodes each on the cached outputs of all training tracks.
     docs/paper-mapping.md says why each departs from the paper.

@@ -22,8 +22,9 @@ The trunk phase (one row per epoch):
 
 - ``losses/cl``        mean C_CL over the epoch's (augmented) training frames
 - ``trunk/accuracy``   fraction of those frames classified right, while training
-- ``trunk/val_nll``    mean NLL of the validation frames' beliefs at temperature 1 after the
-                      epoch (NaN without validation tracks): the model selection's criterion
+- ``trunk/val_nll``    mean NLL of the validation frames' beliefs after the epoch, at the
+                      temperature that minimises it (NaN without validation tracks): the
+                      model selection's criterion
 - ``trunk/val_accuracy``  fraction of validation frames classified right after the epoch
 - ``schedule/lr``      the trunk's learning rate in the epoch
 

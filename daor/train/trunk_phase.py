@@ -3,10 +3,11 @@
 Readable top to bottom. Every epoch is one pass over the training frames of the arm (the
 validation tracks left out) in a seeded random order, in batches of `trunk_batch` augmented
 images; each batch is one Adam step on the cross-entropy of the trunk's belief and the true
-label. After every epoch the trunk scores the validation tracks, and the epoch with the lowest
-validation negative log-likelihood is the trunk the run keeps (the last epoch where the data
-leave no validation tracks). The epoch's state is checkpointed, so a resumed run continues
-exactly where the last finished epoch left it.
+label. After every epoch the trunk scores the validation tracks (every other frame), and the
+epoch with the lowest validation negative log-likelihood (at its best temperature) is the
+trunk the run keeps (the last epoch where the data leave no validation tracks). The epoch's
+state is checkpointed, so a resumed run continues exactly where the last finished epoch left
+it.
 
 The action head and α are not touched here: `daor/train/value_phase.py` fits them on this
 trunk's cached outputs.
@@ -22,17 +23,23 @@ import torch
 import torch.nn.functional as F
 
 from daor.env.rotation import RotationEnv
+from daor.model.calibration import TEMPERATURE_GRID, nll_at_temperatures
 from daor.model.network import DAORNetwork
 from daor.train.adam import adam
 from daor.train.augment import augment_images
 from daor.train.config import TrainConfig
 from daor.train.random_state import RandomState
 
+#: The trunk phase scores every other validation frame after each epoch: neighbouring frames
+#: of a track are near copies, and half the frames halve the cost of the selection.
+VALIDATION_STRIDE = 2
+
 
 @dataclass
 class TrunkSelection:
     """The validation-best epoch so far, the trunk's weights after it, and its unscaled
-    scores and features of the validation frames (which the value phase reuses)."""
+    scores and features of the scored validation frames (every `VALIDATION_STRIDE`-th; the
+    value phase reuses them)."""
 
     epoch: int = 0
     nll: float = float("inf")
@@ -85,10 +92,15 @@ def build_trunk_optimizer(config: TrainConfig, net: DAORNetwork) -> torch.optim.
 @torch.no_grad()
 def validation_scores(net: DAORNetwork, images: torch.Tensor, labels: torch.Tensor,
                       ) -> tuple[float, float, tuple[torch.Tensor, torch.Tensor]]:
-    """(mean NLL at temperature 1, accuracy, (unscaled scores, features)) of the trunk's
-    beliefs on `images`."""
+    """(mean NLL at the best temperature, accuracy, (unscaled scores, features)) of the
+    trunk's beliefs on `images`.
+
+    The NLL is taken at the temperature that minimises it on these frames, the temperature
+    the value phase will fit: an epoch is judged by what its beliefs are worth once
+    calibrated, not by how over- or under-confident they happen to be.
+    """
     _, logits, features = net.perceive_frames(images)
-    nll = float(F.cross_entropy(logits, labels))
+    nll = float(nll_at_temperatures(logits, labels, TEMPERATURE_GRID).min())
     return nll, float((logits.argmax(-1) == labels).float().mean()), (logits, features)
 
 
@@ -155,8 +167,9 @@ def train_trunk(
             nll = accuracy = float("nan")
             outputs = None
             if val_env is not None:
-                nll, accuracy, outputs = validation_scores(net, val_env.observations,
-                                                           val_env.frame_label)
+                nll, accuracy, outputs = validation_scores(
+                    net, val_env.observations[::VALIDATION_STRIDE],
+                    val_env.frame_label[::VALIDATION_STRIDE])
             selection.offer(epoch + 1, nll, net.trunk, outputs, latest=val_env is None)
             metrics.update({"trunk/val_nll": nll, "trunk/val_accuracy": accuracy,
                             "schedule/lr": lr})

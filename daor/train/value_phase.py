@@ -36,6 +36,7 @@ from daor.train.random_state import (
     HEAD_INIT_SEED_OFFSET,
     RandomState,
 )
+from daor.train.trunk_phase import VALIDATION_STRIDE
 from daor.vocabulary import DIRICHLET_ENCODING
 
 log = logging.getLogger(__name__)
@@ -78,8 +79,9 @@ def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
                validation_outputs: tuple[torch.Tensor, torch.Tensor] | None = None) -> dict:
     """Fit the temperature, α and the action heads of `net` after its trunk; what was done.
 
-    `validation_outputs`: the trunk's unscaled scores and features of the validation frames,
-    where the trunk phase has them (they are not computed again)."""
+    `validation_outputs`: the trunk's unscaled scores and features of every
+    `VALIDATION_STRIDE`-th validation frame, where the trunk phase has them (they are not
+    computed again)."""
     out: dict = {"validation_tracks": [int(t) for t in held_out]}
     fitted: dict[str, str] = {}
     env = RotationEnv(store, "train", config.arm, config.actions, config.no_revisit, device)
@@ -88,7 +90,8 @@ def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
         val_env = RotationEnv(store, "train", config.arm, config.actions, config.no_revisit,
                               device, only_tracks=held_out)
         val = local_frames(env, val_env)
-    scores, features = frame_outputs(net, env, val, validation_outputs)
+    known = None if val is None else val[::VALIDATION_STRIDE]
+    scores, features = frame_outputs(net, env, known, validation_outputs)
     if val is not None:  # measured on the validation tracks; fitted where the config says
         out["calibration"] = calibrate_temperature(net, scores[val], val_env.frame_label,
                                                    fit=config.calibrate)
