@@ -185,7 +185,8 @@ def bench_quick_model(tmp: Path, quick: bool, matmul: float) -> dict:
     `trunk_fraction_of_matmul`: the trunk phase's conv+linear FLOP/s (each epoch: forward and
     backward of every training frame, 3F, and a forward of every validation frame, F) over the
     large fp32 matmul's."""
-    from daor.data.sim import PRESETS, simulate
+    from daor.data.sim import simulate
+    from daor.data.sim_config import PRESETS
     from daor.train import preset, train
 
     name = "tiny" if quick else "small"
@@ -288,7 +289,8 @@ def bench_latency(store: Path, sizes: Sizes) -> dict:
 def bench_sim(sizes: Sizes) -> dict:
     """Frames per second of the simulator in one process (tiny preset, fewer objects)."""
     try:
-        from daor.data.sim import config_from, simulate
+        from daor.data.sim import simulate
+        from daor.data.sim_config import config_from
     except ImportError as err:
         return {"available": False, "reason": f"daor.data.sim: {err}"}
     families = 1 if sizes.sim_objects >= 3 else 0

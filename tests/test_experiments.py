@@ -83,7 +83,8 @@ def keep_threads():
 def test_reproduce_local_then_ray_give_the_same_table(toy_path: Path, tmp_path: Path,
                                                       capsys, keep_threads) -> None:
     # the same thread count in both executors: the same arithmetic, so the same bits
-    options = dict(seeds=1, arms=["left"], overrides={"iterations": 1, "batch_size": 2},
+    options = dict(seeds=1, arms=["left"], overrides={"trunk_epochs": 1, "head_iterations": 1,
+                                                     "head_batch": 4},
                    variants=("NB", "DN"), threads=1)
     local, md_local = reproduce(str(toy_path), str(tmp_path / "local"), **options)
     assert {s["name"] for s in local} == {"NB-left-s0", "DN-left-s0"}

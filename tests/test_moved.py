@@ -36,7 +36,7 @@ def test_a_moved_experiment_still_evaluates_and_reports(tmp_path: Path, capsys) 
     store = write_store(exp / "data" / "toy.h5", make_toy(num_objects=3, frames_per_track=8,
                                                          image_size=24))
     reproduce(str(store), str(exp), seeds=1, arms=["left"], variants=("DN",),
-              overrides={"iterations": 2, "batch_size": 2})
+              overrides={"trunk_epochs": 1, "head_iterations": 1, "head_batch": 4})
     run = exp / "runs" / "DN-left-s0"
     assert json.loads((run / "config.json").read_text())["data"] == "../../data/toy.h5"
     assert json.loads((exp / "experiment.json").read_text())["data"] == "data/toy.h5"

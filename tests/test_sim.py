@@ -13,8 +13,10 @@ import pytest
 from daor.cli import main
 from daor.data.meshes import decimate, load_mesh
 from daor.data.renderer import Renderer
-from daor.data.sim import PRESETS, config_from, draw_tracks, make_objects, simulate
+from daor.data.sim import simulate
+from daor.data.sim_config import PRESETS, config_from
 from daor.data.sim_scene import PALETTE
+from daor.data.sim_tracks import draw_tracks, make_objects
 from daor.data.store import TrackStore, validate_arrays
 from daor.errors import InputError
 

@@ -111,13 +111,13 @@ def test_gradients_are_routed_as_the_paper_says() -> None:
 @pytest.mark.slow
 def test_short_run_lowers_the_loss_and_beats_chance(toy_path: Path, tmp_path: Path) -> None:
     run = train(
-        tiny_paper(toy_path, tmp_path / "r", iterations=24, batch_size=16, encoding="nb",
-                   checkpoint_every=24, lr=0.01, dropout=0.0),
+        tiny(toy_path, tmp_path / "r", trunk_epochs=8, trunk_batch=16, encoding="nb",
+             validation_tracks=0, augment=False, head_iterations=20),
         tensorboard=False,
     )
     rows = read_metrics(run)
     cl = [float(r["losses/cl"]) for r in rows]
-    assert np.mean(cl[-4:]) < np.mean(cl[:4]) - 0.2
+    assert np.mean(cl[-3:]) < np.mean(cl[:3]) - 0.2
     results, _ = evaluate(TrainedRun.load(run), ["daor"], no_revisit=False)
     assert results[0].accuracy[0] > 0.45  # chance is 0.25 with 4 objects
 

@@ -225,7 +225,10 @@ def test_plan_and_reproduce_leave_the_same_bts_files(toy_path: Path, tmp_path: P
     assert main(["plan", str(copy), "--no-progress"]) == 0
     a, b = bts_dir(ran), bts_dir(copy)
     assert sorted(p.name for p in a.iterdir()) == sorted(p.name for p in b.iterdir())
-    assert (a / BTS_WEIGHTS).read_bytes() == (b / BTS_WEIGHTS).read_bytes()
+    (wmeta_a, w_a), (wmeta_b, w_b) = read_safetensors(a / BTS_WEIGHTS), read_safetensors(
+        b / BTS_WEIGHTS)
+    assert wmeta_a == wmeta_b and w_a.keys() == w_b.keys()
+    assert all(torch.equal(w_a[k], w_b[k]) for k in w_a)
     assert (a / "config.json").read_text() == (b / "config.json").read_text()
     assert _without_timings((a / BTS_SUMMARY).read_text()) == _without_timings(
         (b / BTS_SUMMARY).read_text())

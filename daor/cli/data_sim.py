@@ -11,7 +11,7 @@ from daor.vocabulary import ARMS
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add this group's commands to `daor data`."""
-    from daor.data.sim import PRESETS
+    from daor.data.sim_config import PRESETS
 
     sim = commands.add_parser("sim", help="render a GERMS-like store with the built-in simulator")
     sim.add_argument("out", help="output store (.h5)")
@@ -54,7 +54,7 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def _sim_config(args: argparse.Namespace):
-    from daor.data.sim import PRESETS, config_from
+    from daor.data.sim_config import PRESETS, config_from
 
     families = args.families
     if families is None and args.objects is not None:

@@ -14,7 +14,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from daor.data.sim import config_from, default_workers, simulate
+from daor.data.sim import default_workers, simulate
+from daor.data.sim_config import config_from
 from daor.data.store import write_store
 from daor.experiments.directory import RESULTS_NAME, TABLE_NAME
 from daor.experiments.grid import GRID_POLICIES

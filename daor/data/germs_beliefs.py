@@ -14,14 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from daor.data.germs import (
-    UNITS_PER_TURN,
-    Warn,
-    check_common,
-    first_at_each_angle,
-    units_to_radians,
-    warn_default,
-)
+from daor.data import germs
 from daor.data.store import TrackArrays
 from daor.errors import InputError
 
@@ -155,17 +148,17 @@ def _file_tracks(f: BeliefFile) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def import_germs_beliefs(
     files: Sequence[str | os.PathLike[str]],
     trust_pickle: bool = False,
-    units_per_turn: float = UNITS_PER_TURN,
+    units_per_turn: float = germs.UNITS_PER_TURN,
     duplicates: str = "first",
-    warn: Warn | None = None,
+    warn: germs.Warn | None = None,
 ) -> TrackArrays:
     """Turn baseline pickles into a belief store's arrays (session 'unknown').
 
     Tracks are numbered file by file (in the order given), each file's ids ascending, so an id
     used in two files becomes two tracks. All files must share one obj2label.
     """
-    warn = warn or warn_default
-    check_common(units_per_turn, duplicates)
+    warn = warn or germs.warn_default
+    germs.check_common(units_per_turn, duplicates)
     if not files:
         raise InputError("no pickle files given")
     loaded = [read_belief_pickle(p, trust_pickle=trust_pickle) for p in files]
@@ -182,10 +175,10 @@ def import_germs_beliefs(
         splits.extend([f.split] * len(track_labels))
         owner.extend([f"{f.name} track id {k!r}" for k in ids.tolist()])
     frame_track = np.concatenate(tracks).astype(np.int32)
-    angle = units_to_radians(np.concatenate([f.position for f in loaded]), units_per_turn)
+    angle = germs.units_to_radians(np.concatenate([f.position for f in loaded]), units_per_turn)
     angle = angle.astype(np.float32)
     beliefs = np.concatenate([f.beliefs for f in loaded])
-    keep = first_at_each_angle(frame_track, angle, duplicates, lambda t: owner[t])
+    keep = germs.first_at_each_angle(frame_track, angle, duplicates, lambda t: owner[t])
     dropped = int((~keep).sum())
     if dropped:
         warn(f"dropped {dropped} frame(s) at a joint position already seen in their track; "

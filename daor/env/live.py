@@ -18,8 +18,9 @@ import gymnasium as gym
 import numpy as np
 
 from daor.data.renderer import Renderer
-from daor.data.sim import PRESETS, SimConfig, make_objects, random_scene
+from daor.data.sim_config import PRESETS, SimConfig
 from daor.data.sim_scene import ObjectSpec
+from daor.data.sim_tracks import make_objects, random_scene
 from daor.env.actions import PAPER_ACTIONS, angle_seen, unseen_turns
 from daor.env.allowed import default_revisit_tolerance
 from daor.env.reward import Classifier, classifier_reward

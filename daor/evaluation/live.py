@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from daor.data.sim import SimConfig
+from daor.data.sim_config import SimConfig
 from daor.data.store import open_store
 from daor.env.live import LiveRotationEnv
 from daor.env.rotation import RotationEnv
@@ -34,6 +34,11 @@ from daor.vocabulary import INFOGAIN, LIVE_POLICIES
 
 ANGLE_GRID = 1e-3  # radians: live angles as "frames" for the policies that compare frames
 INFOGAIN_BINS = 12
+
+
+#: Episode e of a live evaluation with seed s renders the scene seeded s·stride + e: no two
+#: (seed, episode) pairs share a scene for fewer than a million episodes.
+EPISODE_SEED_STRIDE = 1_000_003
 
 
 def sim_config_of(store_path: str) -> SimConfig:
@@ -124,7 +129,7 @@ def evaluate_live(run: TrainedRun, policies: list[str], episodes: int, steps: in
             generator = torch.Generator().manual_seed(seed)
             began = time.perf_counter()
             right = np.array([
-                play_episode(run, env, policy, seed * 1_000_003 + e, steps, generator)[0]
+                play_episode(run, env, policy, seed * EPISODE_SEED_STRIDE + e, steps, generator)[0]
                 for e in range(episodes)
             ])
             results.append({
