@@ -183,8 +183,8 @@ def bench_quick_model(tmp: Path, quick: bool, matmul: float) -> dict:
     simulated `small` store with seed 7 (the `tiny` store with --quick), the store made first.
 
     `trunk_fraction_of_matmul`: the trunk phase's conv+linear FLOP/s (each epoch: forward and
-    backward of every training frame, 3F, and a forward of every validation frame, F) over the
-    large fp32 matmul's."""
+    backward of every training frame, 3F, and a forward of every scored validation frame, F)
+    over the large fp32 matmul's."""
     from daor.data.sim import simulate
     from daor.data.sim_config import PRESETS
     from daor.train import preset, train
@@ -198,7 +198,8 @@ def bench_quick_model(tmp: Path, quick: bool, matmul: float) -> dict:
     summary = json.loads((run / "summary.json").read_text())
     trunk = summary["trunk"]
     flops = cnn_forward_flops(len(summary["classes"]))
-    trunk_flops = trunk["epochs"] * (3 * trunk["train_frames"] + trunk["validation_frames"]) * flops
+    scored = trunk["validation_frames_scored"]
+    trunk_flops = trunk["epochs"] * (3 * trunk["train_frames"] + scored) * flops
     return {
         "store": f"{name}, seed 7",
         "quick_model_seconds": seconds,

@@ -32,7 +32,9 @@ The trunk phase (one row per epoch):
 
 - ``recipe``              ``two-phase`` or ``algorithm1``
 - ``trunk``               the trunk phase: ``epochs``, ``selected_epoch``, ``selected_by``,
-                          ``validation_nll`` of the kept epoch, ``seconds_this_session``
+                          ``validation_nll`` of the kept epoch, ``train_frames``,
+                          ``validation_frames``, ``validation_frames_scored``,
+                          ``seconds_this_session``
                           (two-phase only)
 - ``validation_tracks``   the held-out training tracks (store track ids)
 - ``calibration``         on the validation frames: ``accuracy`` of the single-frame beliefs,

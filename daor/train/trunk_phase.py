@@ -185,5 +185,7 @@ def train_trunk(
         "validation_nll": selection.nll if val_env is not None else None,
         "train_frames": env.num_frames,
         "validation_frames": 0 if val_env is None else val_env.num_frames,
+        "validation_frames_scored": 0 if val_env is None else
+                                    len(range(0, val_env.num_frames, VALIDATION_STRIDE)),
         "seconds_this_session": time.perf_counter() - began,
     }
