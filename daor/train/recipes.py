@@ -41,6 +41,7 @@ from daor.train.run_dir import (
 from daor.train.trunk_phase import (
     TrunkSelection,
     build_trunk_optimizer,
+    steps_per_epoch,
     train_trunk,
 )
 from daor.train.value_phase import fit_values
@@ -85,11 +86,11 @@ def _check_resumable(run_dir: Path, config: TrainConfig) -> TrainConfig:
     return dataclasses.replace(saved, out=config.out)
 
 
-def progress_total(config: TrainConfig, train_frames: int) -> int:
+def progress_total(config: TrainConfig, env: RotationEnv) -> int:
     """Steps the progress callback counts: iterations, or trunk steps over all epochs."""
     if config.recipe == ALGORITHM1:
         return config.iterations
-    return config.trunk_epochs * -(-train_frames // config.trunk_batch)
+    return config.trunk_epochs * steps_per_epoch(env, config)
 
 
 def train(
@@ -149,7 +150,7 @@ def train(
     write_text_atomic(run_dir / CONFIG_NAME, config_json(config, run_dir))
     log = MetricsLog(run_dir, ALGORITHM1_METRICS if algorithm1 else TRUNK_METRICS,
                      resume_from=start, tensorboard=tensorboard)
-    total = progress_total(config, env.num_frames)
+    total = progress_total(config, env)
     began = time.perf_counter()
     trunk: dict | None = None
     try:
