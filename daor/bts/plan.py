@@ -54,6 +54,7 @@ from daor.train.checkpoint import (
     save_checkpoint,
     write_safetensors,
 )
+from daor.train.config import BELIEF_SOURCES, OUT_OF_FOLD
 from daor.train.run_dir import (
     BTS_CHECKPOINT,
     BTS_CONFIG,
@@ -61,6 +62,8 @@ from daor.train.run_dir import (
     BTS_SUMMARY,
     BTS_WEIGHTS,
     NETWORK_METADATA,
+    OUT_OF_FOLD_FORMAT,
+    OUT_OF_FOLD_NAME,
     bts_dir,
     read_config,
 )
@@ -90,6 +93,14 @@ class PlanConfig:
                           "validation tracks, which Algorithm 1 did not train on (validation)",
                   "choices": PLAN_TRACKS},
     )
+    beliefs: str = field(
+        default="in_fold",
+        metadata={"help": "beliefs searched: the run's trunk's on its own training tracks "
+                          "(in_fold), or the run's out-of-fold table (out_of_fold: each frame "
+                          "scored by a fold trunk that did not train on it; needs a run "
+                          "trained with folds)",
+                  "choices": BELIEF_SOURCES},
+    )
     off_path: int = field(
         default=8, metadata={"help": "nodes off the best path per start and level to imitate"}
     )
@@ -109,6 +120,8 @@ class PlanConfig:
              f"unknown `objective` {self.objective!r} ({'|'.join(OBJECTIVES)})"),
             (self.tracks in PLAN_TRACKS,
              f"unknown `tracks` {self.tracks!r} ({'|'.join(PLAN_TRACKS)})"),
+            (self.beliefs in BELIEF_SOURCES,
+             f"unknown `beliefs` {self.beliefs!r} ({'|'.join(BELIEF_SOURCES)})"),
             (self.off_path >= 0, f"`off_path` must be non-negative, got {self.off_path}"),
             (self.hidden >= 1 and self.iterations >= 1 and self.batch_size >= 1 and
              self.chunk >= 1 and self.checkpoint_every >= 1,
@@ -249,6 +262,27 @@ def _load_examples(path: Path) -> tuple[Examples, dict[str, Any], dict[str, Any]
         raise RunError(f"{path}: unreadable search results ({type(err).__name__})") from None
 
 
+def out_of_fold_log_beliefs(run_dir: Path, net: DAORNetwork, env: RotationEnv) -> torch.Tensor:
+    """(N, C) log beliefs of `env`'s frames from the run's out-of-fold table, at the run's
+    temperature."""
+    path = run_dir / OUT_OF_FOLD_NAME
+    try:
+        meta, tensors = read_safetensors(path)
+        global_frame, scores = tensors["global_frame"], tensors["scores"]
+    except Exception as err:  # damaged file: any of many exception types
+        raise RunError(f"{path}: unreadable out-of-fold beliefs ({type(err).__name__})") from None
+    if meta.get("format") != OUT_OF_FOLD_FORMAT:
+        raise RunError(f"{path}: not a table of out-of-fold beliefs")
+    row = torch.full((int(max(global_frame.max(), env.global_frame.max())) + 1,), -1,
+                     dtype=torch.long)
+    row[global_frame] = torch.arange(global_frame.shape[0])
+    picked = row[env.global_frame.cpu()]
+    if (picked < 0).any():
+        raise RunError(f"{path}: has no beliefs for some of the searched frames")
+    with torch.no_grad():
+        return net.log_beliefs(scores[picked])
+
+
 def plan(run_dir: str | Path, config: PlanConfig | None = None, resume: bool = False,
          progress: Callable[[int, int, dict[str, float]], None] | None = None,
          train_log_beliefs: torch.Tensor | None = None) -> Path:
@@ -263,6 +297,9 @@ def plan(run_dir: str | Path, config: PlanConfig | None = None, resume: bool = F
     run_dir = Path(run_dir)
     run_config = read_config(run_dir)
     net = load_network(run_dir)
+    if config.beliefs == OUT_OF_FOLD and not (run_dir / OUT_OF_FOLD_NAME).exists():
+        raise InputError(f"{run_dir}: no out-of-fold beliefs ({OUT_OF_FOLD_NAME}); train the "
+                         "run with `folds` of at least 2")
     out = bts_dir(run_dir)
     if out.exists() and any(out.iterdir()) and not resume:
         raise RunError(f"{out}: already holds a plan; pass `resume` to carry it on")
@@ -286,7 +323,9 @@ def plan(run_dir: str | Path, config: PlanConfig | None = None, resume: bool = F
         env = RotationEnv(store, "train", run_config.arm, run_config.actions,
                           run_config.no_revisit,
                           only_tracks=held_out if config.tracks == "validation" else None)
-        if train_log_beliefs is not None and config.tracks == "train":
+        if config.beliefs == OUT_OF_FOLD:
+            log_beliefs = out_of_fold_log_beliefs(run_dir, net, env)
+        elif train_log_beliefs is not None and config.tracks == "train":
             log_beliefs = train_log_beliefs
         else:
             log_beliefs, _, _ = net.perceive_frames(env.observations)

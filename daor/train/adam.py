@@ -1,4 +1,4 @@
-"""Adam, fused into one kernel where the installed torch has that for the device."""
+"""Adam fused into one kernel (torch ≥ 2.4 fuses it on CPU as well as on CUDA)."""
 
 from __future__ import annotations
 
@@ -8,12 +8,7 @@ from typing import Any
 import torch
 
 
-def fused_adam_available() -> bool:
-    """torch ≥ 2.4 fuses Adam on CPU too; older versions only on CUDA."""
-    major, minor = (int(x) for x in torch.__version__.split(".")[:2])
-    return (major, minor) >= (2, 4)
-
-
 def adam(params: Iterable[Any], lr: float) -> torch.optim.Adam:
-    """`torch.optim.Adam(params, lr)`, fused where it can be."""
-    return torch.optim.Adam(params, lr=lr, fused=fused_adam_available() or None)
+    """`torch.optim.Adam(params, lr)`, fused: the same update as the default
+    implementation up to rounding, in fewer passes over the parameters."""
+    return torch.optim.Adam(params, lr=lr, fused=True)

@@ -35,6 +35,8 @@ RECIPES = (TWO_PHASE, ALGORITHM1)
 PRESETS = ("quick", "paper")
 OPTIMIZERS = ("sgd", "adam")
 ALPHA_FITS = ("online", "validation", "none")
+IN_FOLD, OUT_OF_FOLD = "in_fold", "out_of_fold"
+BELIEF_SOURCES = (IN_FOLD, OUT_OF_FOLD)
 
 #: Field groups: what every run reads, each recipe's own, and the value phase.
 RUN, ALGORITHM1_GROUP, TRUNK_GROUP, VALUES_GROUP = "run", "algorithm1", "trunk", "values"
@@ -103,13 +105,16 @@ class TrainConfig:
     trunk_lr: float = _opt(1e-3, TRUNK_GROUP, "Adam learning rate of the trunk")
     trunk_lr_milestones: tuple[int, ...] = _opt((2, 3), TRUNK_GROUP,
                                                 "epochs after which trunk_lr is halved")
+    folds: int = _opt(0, TRUNK_GROUP, "fold trunks, each trained on all folds of the training "
+                      "tracks but one and scoring that one, for out-of-fold beliefs (0: none)",
+                      minimum=0)
 
-    calibrate: bool = _opt(True, VALUES_GROUP, "fit a belief temperature on the validation "
-                           "tracks")
+    calibrate: bool = _opt(True, VALUES_GROUP, "fit a belief temperature on held-out beliefs "
+                           "(the validation tracks, else the out-of-fold table)")
     alpha_fit: str = _opt("validation", VALUES_GROUP, "Dirichlet α from training beliefs as "
-                          "they come in Algorithm 1 (online), refitted on the validation "
-                          "tracks' beliefs (validation), or set to the Naive Bayes point "
-                          "(none)", ALPHA_FITS)
+                          "they come in Algorithm 1 (online), refitted on held-out beliefs "
+                          "(validation: the validation tracks, else the out-of-fold table), "
+                          "or set to the Naive Bayes point (none)", ALPHA_FITS)
     alpha_fit_steps: int = _opt(300, VALUES_GROUP, "Adam steps of the validation fit of α",
                                 minimum=0)
     head_iterations: int = _opt(150, VALUES_GROUP, "Q-learning iterations of the action "
@@ -117,6 +122,9 @@ class TrainConfig:
     head_batch: int = _opt(256, VALUES_GROUP, "episodes per head iteration and member",
                            minimum=1)
     head_lr: float = _opt(1e-3, VALUES_GROUP, "Adam learning rate of the value phase")
+    head_beliefs: str = _opt(IN_FOLD, VALUES_GROUP, "beliefs the action heads learn on: the "
+                             "final trunk's on its own training tracks (in_fold), or the fold "
+                             "trunks' (out_of_fold, needs folds)", BELIEF_SOURCES)
     head_members: int = _opt(5, VALUES_GROUP, "action heads trained together from fresh "
                              "weights; Q is their mean (1: the paper's one head)", minimum=1)
 
@@ -143,6 +151,11 @@ class TrainConfig:
             (self.recipe == ALGORITHM1 or self.alpha_fit != "online",
              "alpha_fit online needs recipe algorithm1: the two-phase recipe learns α in "
              "its value phase (validation) or leaves it at Naive Bayes (none)"),
+            (self.folds != 1, "folds must be 0 (none) or at least 2"),
+            (self.folds == 0 or self.recipe == TWO_PHASE,
+             "folds are trained by the trunk phase: they need recipe two-phase"),
+            (self.head_beliefs == IN_FOLD or self.folds >= 2,
+             "head_beliefs out_of_fold needs folds of at least 2"),
         ]
         for ok, message in checks:
             if not ok:

@@ -20,19 +20,28 @@ from pathlib import Path
 import torch
 
 from daor.atomic import remove_stale_temporaries, write_text_atomic
+from daor.data.folds import fold_kinds, frame_folds
 from daor.data.store import open_store
 from daor.data.validation import validation_tracks
 from daor.env.rotation import RotationEnv
 from daor.errors import InputError, RunError
 from daor.model.network import DAORNetwork
 from daor.train.algorithm import build_network, build_optimizer, run_algorithm1
-from daor.train.checkpoint import load_checkpoint, save_checkpoint, save_weights
+from daor.train.checkpoint import (
+    load_checkpoint,
+    save_checkpoint,
+    save_weights,
+    write_safetensors,
+)
 from daor.train.config import ALGORITHM1, TrainConfig
 from daor.train.metrics import ALGORITHM1_METRICS, TRUNK_METRICS, MetricsLog
+from daor.train.out_of_fold import fold_steps, train_fold_trunks
 from daor.train.random_state import RandomState
 from daor.train.run_dir import (
     CHECKPOINT_NAME,
     CONFIG_NAME,
+    OUT_OF_FOLD_FORMAT,
+    OUT_OF_FOLD_NAME,
     SUMMARY_NAME,
     config_json,
     read_config,
@@ -56,14 +65,17 @@ def has_value_phase(config: TrainConfig) -> bool:
 
 def _checkpoint(run_dir: Path, net: DAORNetwork, optimizer: torch.optim.Optimizer | None,
                 rng: RandomState, step: int, selection: TrunkSelection | None = None,
-                finished: str | None = None) -> None:
+                finished: str | None = None, folds: dict | None = None) -> None:
     """Save the run's state after `step` steps of its recipe; `finished` (JSON) marks the
-    weights as final, `selection` is the trunk phase's best epoch so far."""
+    weights as final, `selection` is the trunk phase's best epoch so far, `folds` where the
+    fold loop stands."""
     payload = {"model": net.state_dict(),
                "optimizer": {} if optimizer is None else optimizer.state_dict(),
                "rng": rng.state_dict(), "iteration": step}
     if selection is not None:
         payload["selection"] = selection.state_dict(net.trunk)
+    if folds is not None:
+        payload["folds"] = folds
     if finished is not None:
         payload["finished"] = finished
     save_checkpoint(run_dir, payload)
@@ -129,10 +141,16 @@ def train(
                               device, only_tracks=held_out)
     rng = RandomState.from_seed(config.seed)
     net = build_network(config, env).to(device)
+    fold = None
+    if config.folds:
+        if net.trunk is None:
+            raise InputError("`folds` needs an image store: a belief store has no trunk")
+        fold = torch.as_tensor(frame_folds(store.arrays, config.arm, config.folds, config.seed,
+                                           held_out), device=device)[env.global_frame]
     algorithm1 = config.recipe == ALGORITHM1
     optimizer = build_optimizer(config, net) if algorithm1 else (
         build_trunk_optimizer(config, net) if net.trunk is not None else None)
-    start, finished_json, selection = 0, None, TrunkSelection()
+    start, finished_json, selection, fold_state = 0, None, TrunkSelection(), None
     if resume and (run_dir / CHECKPOINT_NAME).exists():
         ckpt = load_checkpoint(run_dir, map_location=device)
         finished_json = ckpt.get("finished")
@@ -145,12 +163,14 @@ def train(
         start = int(ckpt["iteration"])
         if "selection" in ckpt:
             selection = TrunkSelection.from_state(ckpt["selection"], net.trunk)
+        fold_state = ckpt.get("folds")
     run_dir.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(run_dir)
     write_text_atomic(run_dir / CONFIG_NAME, config_json(config, run_dir))
     log = MetricsLog(run_dir, ALGORITHM1_METRICS if algorithm1 else TRUNK_METRICS,
                      resume_from=start, tensorboard=tensorboard)
-    total = progress_total(config, env)
+    trunk_steps = progress_total(config, env)
+    total = trunk_steps + (0 if fold is None else fold_steps(config, env, fold))
     began = time.perf_counter()
     trunk: dict | None = None
     try:
@@ -182,11 +202,35 @@ def train(
         finished: dict = {"recipe": config.recipe}
         if trunk is not None:
             finished["trunk"] = trunk
+        folds_began = time.perf_counter()
+        out_of_fold = None
+        if fold is not None:
+            def save_folds(state: dict) -> None:
+                _checkpoint(run_dir, net, optimizer, rng, _steps_done(config), selection,
+                            folds=state)
+
+            def on_fold_step(done: int, loss: float) -> None:
+                if progress is not None:
+                    progress(trunk_steps + done, total, {"losses/cl": loss})
+
+            table, finished["out_of_fold"] = train_fold_trunks(
+                lambda: build_network(config, env).to(device), env, val_env, fold, config,
+                fold_state, save_folds, on_fold_step)
+            finished["out_of_fold"].update(fold_kinds(store.arrays, frame_folds(
+                store.arrays, config.arm, config.folds, config.seed, held_out), config.folds))
+            out_of_fold = (env.global_frame, table)
+        finished["folds_seconds"] = time.perf_counter() - folds_began
         values_began = time.perf_counter()
         if has_value_phase(config):
-            finished.update(fit_values(net, config, store, held_out, device,
-                                       selection.validation_outputs))
+            fitted, out_of_fold = fit_values(net, config, store, held_out, device,
+                                             selection.validation_outputs, out_of_fold)
+            finished.update(fitted)
         finished["value_phase_seconds"] = time.perf_counter() - values_began
+        if out_of_fold is not None:
+            write_safetensors(run_dir / OUT_OF_FOLD_NAME,
+                              {"global_frame": out_of_fold[0].cpu(),
+                               "scores": out_of_fold[1].cpu().contiguous()},
+                              {"format": OUT_OF_FOLD_FORMAT, "folds": str(config.folds)})
         _checkpoint(run_dir, net, optimizer, rng, _steps_done(config),
                     finished=json.dumps(finished))
     else:
@@ -198,7 +242,8 @@ def train(
         "classes": env.class_names,
         "actions": list(env.actions),
         "image_shape": list(env.observations.shape[1:]),
-        "seconds": {"trunk": trunk_seconds, "values": finished["value_phase_seconds"],
+        "seconds": {"trunk": trunk_seconds, "folds": finished.get("folds_seconds", 0.0),
+                    "values": finished["value_phase_seconds"],
                     "total": time.perf_counter() - began},
     }
     write_text_atomic(run_dir / SUMMARY_NAME, json.dumps(summary, indent=2))

@@ -6,6 +6,9 @@
     RUN/tb/                  the same as TensorBoard events
     RUN/checkpoint.pt        everything a resume needs (daor/train/checkpoint.py)
     RUN/model.safetensors    the final weights, with the network's constructor arguments
+    RUN/out_of_fold.safetensors  with `folds`: every training frame's unscaled scores from
+                             the fold trunk that did not train on it, and its store index
+                             (daor/train/out_of_fold.py)
     RUN/eval/NAME.json|csv   evaluations (daor/evaluation/results.py), NAME from `eval_name`
     RUN/timings.json         where `daor reproduce` spent a run's time: train, plan, each
                              policy's evaluation (seconds)
@@ -38,6 +41,8 @@ TENSORBOARD_DIR = "tb"
 CHECKPOINT_NAME = "checkpoint.pt"
 WEIGHTS_NAME = "model.safetensors"
 TIMINGS_NAME = "timings.json"
+OUT_OF_FOLD_NAME = "out_of_fold.safetensors"  # daor/train/out_of_fold.py
+OUT_OF_FOLD_FORMAT = "daor-out-of-fold"
 EVAL_DIR = "eval"
 POLICIES_DIR = "policies"
 BTS_DIR = BTS  # a planned policy lives in a folder named by its key

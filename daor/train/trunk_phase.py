@@ -18,11 +18,11 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import torch
 import torch.nn.functional as F
 
-from daor.env.rotation import RotationEnv
 from daor.model.calibration import TEMPERATURE_GRID, nll_at_temperatures
 from daor.model.network import DAORNetwork
 from daor.train.adam import adam
@@ -33,6 +33,38 @@ from daor.train.random_state import RandomState
 #: The trunk phase scores every other validation frame after each epoch: neighbouring frames
 #: of a track are near copies, and half the frames halve the cost of the selection.
 VALIDATION_STRIDE = 2
+
+
+class Frames(Protocol):
+    """What the trunk phase reads of its frames: a `RotationEnv`, or `FrameSubset`."""
+
+    observations: torch.Tensor
+    frame_label: torch.Tensor
+    global_frame: torch.Tensor
+    device: torch.device
+
+    @property
+    def num_frames(self) -> int: ...
+
+
+@dataclass
+class FrameSubset:
+    """Some frames of an environment (a fold trunk's training frames)."""
+
+    observations: torch.Tensor
+    frame_label: torch.Tensor
+    global_frame: torch.Tensor
+    device: torch.device
+
+    @classmethod
+    def of(cls, env: Frames, keep: torch.Tensor) -> FrameSubset:
+        """The frames of `env` where the boolean mask `keep` holds."""
+        return cls(env.observations[keep], env.frame_label[keep], env.global_frame[keep],
+                   env.device)
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.global_frame.shape[0])
 
 
 @dataclass
@@ -104,7 +136,7 @@ def validation_scores(net: DAORNetwork, images: torch.Tensor, labels: torch.Tens
     return nll, float((logits.argmax(-1) == labels).float().mean()), (logits, features)
 
 
-def train_epoch(net: DAORNetwork, env: RotationEnv, optimizer: torch.optim.Optimizer,
+def train_epoch(net: DAORNetwork, env: Frames, optimizer: torch.optim.Optimizer,
                 config: TrainConfig, rng: RandomState,
                 on_step: Callable[[int, float], None] | None = None) -> dict[str, float]:
     """One pass over `env`'s frames in a random order; mean C_CL and accuracy."""
@@ -132,14 +164,14 @@ def train_epoch(net: DAORNetwork, env: RotationEnv, optimizer: torch.optim.Optim
     return {"losses/cl": loss_sum / env.num_frames, "trunk/accuracy": correct / env.num_frames}
 
 
-def steps_per_epoch(env: RotationEnv, config: TrainConfig) -> int:
+def steps_per_epoch(env: Frames, config: TrainConfig) -> int:
     return -(-env.num_frames // config.trunk_batch)
 
 
 def train_trunk(
     net: DAORNetwork,
-    env: RotationEnv,
-    val_env: RotationEnv | None,
+    env: Frames,
+    val_env: Frames | None,
     optimizer: torch.optim.Optimizer,
     config: TrainConfig,
     rng: RandomState,

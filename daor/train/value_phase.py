@@ -3,16 +3,21 @@
 Readable top to bottom. With the trunk fixed, every training frame of the arm goes through
 it once; then, each step switched by the config and seeded from it alone:
 
-1. the belief temperature, on the validation tracks (`daor/train/calibrate.py`);
-2. the Dirichlet α (eq. 9), on beliefs of random episodes on the validation tracks, from the
-   Naive Bayes point (`alpha_fit` validation), or set to that point (`alpha_fit` none);
+1. the belief temperature, on held-out beliefs (`daor/train/calibrate.py`);
+2. the Dirichlet α (eq. 9), on held-out beliefs of random episodes, from the Naive Bayes
+   point (`alpha_fit` validation), or set to that point (`alpha_fit` none);
 3. `head_members` action heads from fresh weights, trained together by Q-learning on all
    training tracks, the validation tracks among them (`daor/train/cached_q.py`); Q is their
-   mean.
+   mean. They learn on the final trunk's beliefs of those tracks (`head_beliefs` in_fold) or
+   on the out-of-fold table (out_of_fold); their other input, the features, is always the
+   final trunk's, the one they are deployed on (a fold trunk's features are in a basis of
+   their own).
 
-A step that needs validation tracks where the data leave none is not run, and the run says
-so: in one line on stderr and in `summary.json` (``fitted``), which records what each part of
-the model was fitted on. It follows either recipe's trunk; the paper preset runs none of it.
+Held-out beliefs are the validation tracks' where there are any, else the out-of-fold table
+(`folds`, `daor/train/out_of_fold.py`). A step that needs them where the run has neither is
+not run, and the run says so: in one line on stderr and in `summary.json` (``fitted``), which
+records what each part of the model was fitted on. It follows either recipe's trunk; the
+paper preset runs none of it.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from daor.model.dirichlet import init_alpha
 from daor.model.network import DAORNetwork
 from daor.train.cached_q import train_heads
 from daor.train.calibrate import calibrate_temperature, fit_alpha
-from daor.train.config import ALGORITHM1, TrainConfig
+from daor.train.config import ALGORITHM1, OUT_OF_FOLD, TrainConfig
 from daor.train.random_state import (
     ALPHA_FIT_SEED_OFFSET,
     HEAD_EPISODES_SEED_OFFSET,
@@ -42,12 +47,12 @@ from daor.vocabulary import DIRICHLET_ENCODING
 log = logging.getLogger(__name__)
 
 
-def local_frames(env: RotationEnv, of: RotationEnv) -> torch.Tensor:
-    """Indices into `env`'s frames of the frames of `of` (a subset of `env`'s tracks)."""
+def local_frames(env: RotationEnv, global_frame: torch.Tensor) -> torch.Tensor:
+    """Indices into `env`'s frames of the store frames `global_frame` (all in `env`)."""
     inverse = torch.full((int(env.global_frame.max()) + 1,), -1, dtype=torch.long,
                          device=env.device)
     inverse[env.global_frame] = torch.arange(env.num_frames, device=env.device)
-    return inverse[of.global_frame]
+    return inverse[global_frame.to(env.device)]
 
 
 def _skip(fitted: dict, part: str, why: str) -> None:
@@ -76,12 +81,17 @@ def frame_outputs(net: DAORNetwork, env: RotationEnv, known: torch.Tensor | None
 
 def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
                held_out: np.ndarray, device: torch.device,
-               validation_outputs: tuple[torch.Tensor, torch.Tensor] | None = None) -> dict:
-    """Fit the temperature, α and the action heads of `net` after its trunk; what was done.
+               validation_outputs: tuple[torch.Tensor, torch.Tensor] | None = None,
+               out_of_fold: tuple[torch.Tensor, torch.Tensor] | None = None,
+               ) -> tuple[dict, tuple[torch.Tensor, torch.Tensor] | None]:
+    """Fit the temperature, α and the action heads of `net` after its trunk; (what was
+    done, the out-of-fold table of every training frame of the arm as (store frames, unscaled
+    scores), where there are folds).
 
     `validation_outputs`: the trunk's unscaled scores and features of every
     `VALIDATION_STRIDE`-th validation frame, where the trunk phase has them (they are not
-    computed again)."""
+    computed again). `out_of_fold`: (store frames, their out-of-fold unscaled scores) of the
+    training frames outside the validation tracks, where the run has fold trunks."""
     out: dict = {"validation_tracks": [int(t) for t in held_out]}
     fitted: dict[str, str] = {}
     env = RotationEnv(store, "train", config.arm, config.actions, config.no_revisit, device)
@@ -89,52 +99,92 @@ def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
     if len(held_out):
         val_env = RotationEnv(store, "train", config.arm, config.actions, config.no_revisit,
                               device, only_tracks=held_out)
-        val = local_frames(env, val_env)
+        val = local_frames(env, val_env.global_frame)
     known = None if val is None else val[::VALIDATION_STRIDE]
     scores, features = frame_outputs(net, env, known, validation_outputs)
+    oof_scores = None
+    if out_of_fold is not None:  # the validation frames keep the final trunk's: it never saw them
+        oof_scores = scores.clone()
+        oof_scores[local_frames(env, out_of_fold[0])] = out_of_fold[1].to(device)
+        out["out_of_fold_accuracy"] = float(
+            (oof_scores.argmax(-1) == env.frame_label).float().mean())
+        out["in_fold_accuracy"] = float((scores.argmax(-1) == env.frame_label).float().mean())
+
     if val is not None:  # measured on the validation tracks; fitted where the config says
         out["calibration"] = calibrate_temperature(net, scores[val], val_env.frame_label,
                                                    fit=config.calibrate)
+    elif oof_scores is not None:
+        out["calibration"] = calibrate_temperature(net, oof_scores, env.frame_label,
+                                                   fit=config.calibrate)
     if config.calibrate and val is not None:
         fitted["temperature"] = "validation tracks"
+    elif config.calibrate and oof_scores is not None:
+        fitted["temperature"] = "out-of-fold beliefs of the training tracks"
     elif config.calibrate:
-        _skip(fitted, "temperature", "no validation tracks (kept at 1)")
+        _skip(fitted, "temperature", "no validation tracks and no folds (kept at 1)")
     log_beliefs = net.log_beliefs(scores)
+    oof_log_beliefs = None if oof_scores is None else net.log_beliefs(oof_scores)
 
     if config.encoding == DIRICHLET_ENCODING:
-        if config.alpha_fit == "none":
-            with torch.no_grad():  # Dirichlet fusion of the beliefs is then Naive Bayes
-                net.fusion.log_alpha.copy_(init_alpha(net.num_classes, net.num_actions).log())
-            fitted["alpha"] = "the Naive Bayes point"
-        elif config.alpha_fit == "validation" and val is not None:
-            generator = torch.Generator().manual_seed(config.seed + ALPHA_FIT_SEED_OFFSET)
-            out["alpha_fit"] = fit_alpha(net, val_env, log_beliefs[val], config.moves,
-                                         config.alpha_fit_steps, generator)
-            fitted["alpha"] = "validation tracks"
-        elif config.alpha_fit == "validation":
-            kept = "what Algorithm 1 learned" if config.recipe == ALGORITHM1 else \
-                "the Naive Bayes point"
-            _skip(fitted, "alpha", f"no validation tracks (left at {kept})")
-        else:
-            fitted["alpha"] = "training tracks, online (Algorithm 1)"
+        _fit_alpha(net, config, env, val_env, val, log_beliefs, oof_log_beliefs, out, fitted)
 
     if config.head_iterations > 0:
-        k = config.head_members
-        net.replace_head(k)
-        seeds = [config.seed + HEAD_INIT_SEED_OFFSET + i for i in range(k)]
-        if k == 1:
-            net.head.reinitialise(seeds[0])
-        else:
-            net.head.reinitialise(seeds)
-        rngs = [RandomState.from_seed(config.seed + HEAD_EPISODES_SEED_OFFSET + i,
-                                      seed_global=False) for i in range(k)]
-        head_began = time.perf_counter()
-        out["head"] = train_heads(
-            net, env, log_beliefs, features, iterations=config.head_iterations,
-            batch_size=config.head_batch, moves=config.moves, gamma=config.gamma,
-            lr=config.head_lr, rngs=rngs,
-        )
-        out["head"]["seconds"] = time.perf_counter() - head_began
-        fitted["action heads"] = "all training tracks (validation tracks among them)"
+        on_out_of_fold = config.head_beliefs == OUT_OF_FOLD
+        out["head"] = _fit_heads(net, config, env,
+                                 oof_log_beliefs if on_out_of_fold else log_beliefs, features)
+        fitted["action heads"] = ("out-of-fold beliefs of all training tracks"
+                                  if on_out_of_fold else
+                                  "all training tracks (validation tracks among them)")
     out["fitted"] = fitted
-    return out
+    return out, None if oof_scores is None else (env.global_frame, oof_scores)
+
+
+def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
+               val_env: RotationEnv | None, val: torch.Tensor | None,
+               log_beliefs: torch.Tensor, oof_log_beliefs: torch.Tensor | None,
+               out: dict, fitted: dict[str, str]) -> None:
+    """α as `alpha_fit` says: on the validation tracks, else on the out-of-fold table."""
+    if config.alpha_fit == "none":
+        with torch.no_grad():  # Dirichlet fusion of the beliefs is then Naive Bayes
+            net.fusion.log_alpha.copy_(init_alpha(net.num_classes, net.num_actions).log())
+        fitted["alpha"] = "the Naive Bayes point"
+        return
+    if config.alpha_fit != "validation":
+        fitted["alpha"] = "training tracks, online (Algorithm 1)"
+        return
+    generator = torch.Generator().manual_seed(config.seed + ALPHA_FIT_SEED_OFFSET)
+    if val is not None:
+        out["alpha_fit"] = fit_alpha(net, val_env, log_beliefs[val], config.moves,
+                                     config.alpha_fit_steps, generator)
+        fitted["alpha"] = "validation tracks"
+    elif oof_log_beliefs is not None:
+        out["alpha_fit"] = fit_alpha(net, env, oof_log_beliefs, config.moves,
+                                     config.alpha_fit_steps, generator)
+        fitted["alpha"] = "out-of-fold beliefs of the training tracks"
+    else:
+        kept = "what Algorithm 1 learned" if config.recipe == ALGORITHM1 else \
+            "the Naive Bayes point"
+        _skip(fitted, "alpha", f"no validation tracks and no folds (left at {kept})")
+
+
+def _fit_heads(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
+               log_beliefs: torch.Tensor, features: torch.Tensor) -> dict:
+    """`head_members` fresh action heads, trained together by Q-learning on `log_beliefs`
+    and the final trunk's `features` of `env`'s frames."""
+    k = config.head_members
+    net.replace_head(k)
+    seeds = [config.seed + HEAD_INIT_SEED_OFFSET + i for i in range(k)]
+    if k == 1:
+        net.head.reinitialise(seeds[0])
+    else:
+        net.head.reinitialise(seeds)
+    rngs = [RandomState.from_seed(config.seed + HEAD_EPISODES_SEED_OFFSET + i,
+                                  seed_global=False) for i in range(k)]
+    began = time.perf_counter()
+    head = train_heads(
+        net, env, log_beliefs, features, iterations=config.head_iterations,
+        batch_size=config.head_batch, moves=config.moves, gamma=config.gamma,
+        lr=config.head_lr, rngs=rngs,
+    )
+    head["seconds"] = time.perf_counter() - began
+    return head

@@ -1,0 +1,135 @@
+"""Out-of-fold beliefs: every training frame scored by a trunk that never trained on it.
+
+Readable top to bottom. The training frames (the validation tracks left out) are dealt into
+`folds` folds (`daor/data/folds.py`). For each fold f in turn, a fold trunk is trained by the
+trunk phase (`train_trunk`, the run's trunk options, the epoch kept by the same validation
+tracks) on the frames of the other folds, and it scores fold f. The unscaled scores of the
+frames, each from the trunk that did not see it, are the out-of-fold table.
+
+Fold trunk f is a fresh network with its own generators, all drawn from `fold_seed(seed, f)`
+alone: it shares no weights and no random stream with the run's final trunk, which is
+trained first on every fold and is the trunk the run deploys. The table only stands in for
+what the final trunk's beliefs will look like on tracks it has not seen; the value phase and
+the tree search learn from it (`head_beliefs`, `daor plan --beliefs`). Each fold's training
+state is checkpointed after every epoch, so a run killed in the loop resumes within it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import torch
+
+from daor.errors import InputError
+from daor.model.network import DAORNetwork
+from daor.train.config import TrainConfig
+from daor.train.random_state import FOLD_SEED_OFFSET, RandomState
+from daor.train.trunk_phase import (
+    Frames,
+    FrameSubset,
+    TrunkSelection,
+    build_trunk_optimizer,
+    steps_per_epoch,
+    train_trunk,
+)
+
+
+def fold_seed(seed: int, fold: int) -> int:
+    """The number fold trunk `fold`'s weights and generators are drawn from."""
+    return seed + FOLD_SEED_OFFSET + fold
+
+
+def check_folds(fold: torch.Tensor, folds: int) -> None:
+    """InputError unless every fold has frames to score and frames to train on."""
+    counts = torch.bincount(fold[fold >= 0], minlength=folds)
+    if (counts == 0).any() or int(counts.sum()) == int(counts.max()):
+        raise InputError(f"the training frames do not fill {folds} folds "
+                         f"(frames per fold: {counts.tolist()})")
+
+
+def fold_steps(config: TrainConfig, env: Frames, fold: torch.Tensor) -> int:
+    """Trunk steps of all fold trunks together (for progress)."""
+    return sum(config.trunk_epochs * steps_per_epoch(FrameSubset.of(env, fold != f), config)
+               for f in range(config.folds))
+
+
+def _fold_checkpoint(state: dict, f: int, epoch: int, net: DAORNetwork,
+                     optimizer: torch.optim.Optimizer, rng: RandomState,
+                     selection: TrunkSelection) -> dict:
+    state["current"] = {"fold": f, "epoch": epoch, "model": net.state_dict(),
+                        "optimizer": optimizer.state_dict(), "rng": rng.state_dict(),
+                        "selection": selection.state_dict(net.trunk)}
+    return state
+
+
+def _fold_trunk(make_network: Callable[[], DAORNetwork], config: TrainConfig, f: int,
+                current: dict | None) -> tuple[DAORNetwork, torch.optim.Optimizer,
+                                                 RandomState, TrunkSelection, int]:
+    """Fold trunk `f` as drawn from its seed, or as `current` (its checkpoint) left it."""
+    rng = RandomState.from_seed(fold_seed(config.seed, f))
+    net = make_network()
+    optimizer = build_trunk_optimizer(config, net)
+    selection, start = TrunkSelection(), 0
+    if current is not None and current["fold"] == f:
+        net.load_state_dict(current["model"])
+        optimizer.load_state_dict(current["optimizer"])
+        rng.load_state_dict(current["rng"])
+        selection = TrunkSelection.from_state(current["selection"], net.trunk)
+        start = int(current["epoch"])
+    return net, optimizer, rng, selection, start
+
+
+def train_fold_trunks(
+    make_network: Callable[[], DAORNetwork],
+    env: Frames,
+    val_env: Frames | None,
+    fold: torch.Tensor,
+    config: TrainConfig,
+    state: dict | None,
+    save: Callable[[dict], None],
+    on_step: Callable[[int, float], None] | None = None,
+) -> tuple[torch.Tensor, dict]:
+    """(unscaled scores (N, C) of `env`'s frames, each by the trunk of the other folds, and
+    what was done). `fold` (N,) is each frame's fold; `state` is what `save` last received
+    (None: nothing done yet); `save(state)` checkpoints it after every epoch and fold."""
+    check_folds(fold, config.folds)
+    state = state if state is not None else {"scores": {}, "folds": [], "current": None}
+    steps_before = 0
+    for f in range(config.folds):
+        held = fold == f
+        frames = FrameSubset.of(env, ~held)
+        per_fold = config.trunk_epochs * steps_per_epoch(frames, config)
+        if f in state["scores"]:
+            steps_before += per_fold
+            continue
+        began = time.perf_counter()
+        net, optimizer, rng, selection, start = _fold_trunk(make_network, config, f,
+                                                            state["current"])
+
+        def end_of_epoch(done: int, metrics: dict, kept: TrunkSelection, f: int = f,
+                         net: DAORNetwork = net, optimizer=optimizer, rng=rng) -> None:
+            save(_fold_checkpoint(state, f, done, net, optimizer, rng, kept))
+
+        report = None if on_step is None else (
+            lambda s, loss, b=steps_before: on_step(b + s, loss))
+        kept = train_trunk(net, frames, val_env, optimizer, config, rng, start, selection,
+                           end_of_epoch, report)
+        _, scores, _ = net.perceive_frames(env.observations[held])
+        state["scores"][f] = scores
+        state["folds"].append({
+            "fold": f, "train_frames": frames.num_frames, "scored_frames": int(held.sum()),
+            "selected_epoch": kept["selected_epoch"],
+            "accuracy": float((scores.argmax(-1) == env.frame_label[held]).float().mean()),
+            "seconds_this_session": time.perf_counter() - began,
+        })
+        state["current"] = None
+        save(state)
+        steps_before += per_fold
+    first = next(iter(state["scores"].values()))
+    table = first.new_empty(env.num_frames, first.shape[1])
+    for f, scores in state["scores"].items():
+        table[fold == f] = scores
+    accuracy = float((table.argmax(-1) == env.frame_label).float().mean())
+    return table, {"folds": config.folds, "per_fold": state["folds"], "accuracy": accuracy}
+
