@@ -32,13 +32,28 @@ def _element(kind: Any) -> Any | None:
     return None
 
 
+def _is(value: Any, kind: Any) -> bool:
+    """Whether a JSON value is of scalar type `kind` (an int is a float; a bool is neither)."""
+    if kind is bool:
+        return isinstance(value, bool)
+    if kind is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    return isinstance(value, kind)
+
+
 def coerce(cls: type, name: str, value: Any) -> Any:
-    """A JSON value as field `name` of `cls` holds it (lists become typed tuples)."""
+    """A JSON value as field `name` of `cls` holds it (lists become typed tuples); InputError
+    where it is of another type."""
     kind = field_types(cls)[name]
     element = _element(kind)
-    if element is not None and isinstance(value, (list, tuple)):
-        return tuple(element(v) for v in value)
-    return value
+    if element is not None:
+        if isinstance(value, list | tuple) and all(_is(v, element) for v in value):
+            return tuple(element(v) for v in value)
+    elif _is(value, kind):
+        return kind(value) if kind is float else value
+    raise InputError(f"option {name!r}: {value!r} is not of type {type_name(cls, name)}")
 
 
 def from_values(cls: type, values: dict[str, Any], kind: str) -> Any:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from daor.checks import check_device, check_number
 from daor.env.actions import unseen_turns
 from daor.env.allowed import best_allowed, default_revisit_tolerance
 from daor.errors import InputError
@@ -65,7 +66,7 @@ class ActiveRecognizer:
         """The run's network, classes and actions; `joint_range` (radians) lets the
         no-revisit rule see that a turn past the end of the range stays at the end."""
         config, summary = read_config(run_dir), read_summary(run_dir)
-        net = load_network(run_dir, device)
+        net = load_network(run_dir, check_device(device))
         return cls(net, summary["classes"], summary["actions"], config.no_revisit, device,
                    joint_range)
 
@@ -86,13 +87,16 @@ class ActiveRecognizer:
     def observe(self, observation: np.ndarray, angle: float | None = None) -> Decision:
         """Fuse one view (reached by the last decision's rotation) and decide the next move."""
         obs = torch.as_tensor(np.asarray(observation), device=self.device)[None]
-        expected = self.net.trunk is not None
-        if expected and (obs.dtype != torch.uint8 or obs.ndim != 4 or obs.shape[-1] != 3):
-            raise InputError(
-                f"expected a uint8 H×W×3 image, got {tuple(obs.shape[1:])} {obs.dtype}"
-            )
+        size = self.net.constructor_args.get("image_size")
+        if self.net.trunk is not None and (obs.dtype != torch.uint8 or
+                                           tuple(obs.shape[1:]) != (size, size, 3)):
+            raise InputError(f"expected a uint8 {size}×{size}×3 image, got "
+                             f"{tuple(obs.shape[1:])} {str(obs.dtype).removeprefix('torch.')}")
+        if self.net.trunk is None and tuple(obs.shape[1:]) != (self.net.num_classes,):
+            raise InputError(f"expected a belief of {self.net.num_classes} classes, got shape "
+                             f"{tuple(obs.shape[1:])}")
         if angle is not None:
-            self.seen_angles.append(float(angle))
+            self.seen_angles.append(check_number(angle, "angle"))
         out = self.net.step(obs, self.state, self.last_action)
         self.state = out.state
         allowed = self._allowed(angle).to(self.device)

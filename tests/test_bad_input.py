@@ -384,14 +384,14 @@ def _left_only_store(ws: Workspace) -> Path:
 
 
 OPTION_CASES: dict[str, tuple[Callable[[Workspace], list[str]], tuple[str, ...]]] = {
-    "batch-0": (lambda w: _train_argv(w, "--trunk-batch", "0"), ("trunk_batch",)),
-    "negative-epochs": (lambda w: _train_argv(w, "--trunk-epochs", "-3"), ("trunk_epochs",)),
+    "batch-0": (lambda w: _train_argv(w, "--trunk-batch", "0"), ("--trunk-batch",)),
+    "negative-epochs": (lambda w: _train_argv(w, "--trunk-epochs", "-3"), ("--trunk-epochs",)),
     "other-recipes-option": (lambda w: _train_argv(w, "--iterations", "3"),
                              ("iterations", "two-phase")),
     "checkpoint-every-0": (lambda w: ["train", "--data", str(w.toy), "--out", str(w.out),
                                       "--preset", "paper", "--iterations", "2",
                                       "--checkpoint-every", "0", "--no-progress"],
-                           ("checkpoint_every",)),
+                           ("--checkpoint-every",)),
     "gamma-above-1": (lambda w: _train_argv(w, "--gamma", "1.5"), ("gamma",)),
     "dropout-1": (lambda w: _train_argv(w, "--dropout", "1"), ("dropout",)),
     "unknown-encoding": (lambda w: _train_argv(w, "--encoding", "bayes"),
@@ -425,7 +425,7 @@ OPTION_CASES: dict[str, tuple[Callable[[Workspace], list[str]], tuple[str, ...]]
     "reproduce-batch-0": (
         lambda w: ["reproduce", "--data", str(w.toy), "--out", str(w.out),
                    "--set", "trunk_batch=0"],
-        ("trunk_batch",),
+        ("--trunk-batch",),
     ),
     "set-unknown-key": (
         lambda w: ["reproduce", "--data", str(w.toy), "--out", str(w.out), "--set", "colour=1"],
@@ -461,7 +461,7 @@ OPTION_CASES: dict[str, tuple[Callable[[Workspace], list[str]], tuple[str, ...]]
     ),
     "output-is-a-folder": (
         lambda w: ["data", "coil100", str(_coil_folder(w.root / "coil")), str(w.root)],
-        ("is a directory",),
+        ("is a folder",),
     ),
 }
 

@@ -147,7 +147,7 @@ def test_plan_on_out_of_fold_beliefs_needs_the_table(toy_path: Path, tmp_path: P
 @pytest.mark.parametrize(("options", "message"), [
     ({"folds": 1}, "folds must be 0"),
     ({"folds": 0, "head_beliefs": "out_of_fold"}, "needs folds"),
-    ({"head_beliefs": "both"}, "unknown head_beliefs"),
+    ({"head_beliefs": "both"}, "unknown `head_beliefs`"),
 ])
 def test_fold_options_are_checked(options: dict, message: str) -> None:
     with pytest.raises(InputError, match=message):

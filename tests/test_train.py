@@ -68,9 +68,9 @@ def test_options_of_the_other_recipe_are_refused() -> None:
         preset("paper", trunk_epochs=2)
     with pytest.raises(InputError, match="alpha_fit online"):
         preset("quick", alpha_fit="online").validate()
-    with pytest.raises(InputError, match="unknown optimizer"):
+    with pytest.raises(InputError, match="unknown `optimizer`"):
         preset("paper", optimizer="rmsprop").validate()
-    with pytest.raises(InputError, match="head_members must be at least 1"):
+    with pytest.raises(InputError, match="`head_members` must be at least 1"):
         preset("quick", head_members=0).validate()
 
 
@@ -257,7 +257,8 @@ def test_finished_run_reports_what_each_phase_did(toy_path: Path, tmp_path: Path
     assert summary["alpha_fit"]["nll"] <= summary["alpha_fit"]["nll_before"]
     assert summary["head"]["episodes"] == 5 * 3 * 64 and summary["head"]["members"] == 5
     assert set(summary["fitted"]) == {"temperature", "alpha", "action heads"}
-    assert set(summary["seconds"]) == {"trunk", "values", "total"}
+    assert set(summary["seconds"]) == {"trunk", "folds", "values", "total"}
+    assert summary["seconds"]["folds"] == 0.0 and "out_of_fold" not in summary  # no folds
     net = TrainedRun.load(run).net
     assert float(net.temperature) == pytest.approx(cal["temperature"])
     rows = read_metrics(run)

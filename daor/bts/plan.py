@@ -45,6 +45,7 @@ from daor.data.store import open_store
 from daor.data.validation import validation_tracks
 from daor.env.rotation import RotationEnv
 from daor.errors import InputError, RunError
+from daor.folder_lock import folder_lock
 from daor.model.network import DAORNetwork
 from daor.options import from_values
 from daor.train.checkpoint import (
@@ -54,7 +55,7 @@ from daor.train.checkpoint import (
     save_checkpoint,
     write_safetensors,
 )
-from daor.train.config import BELIEF_SOURCES, OUT_OF_FOLD
+from daor.train.config import BELIEF_SOURCES, OUT_OF_FOLD, TrainConfig
 from daor.train.run_dir import (
     BTS_CHECKPOINT,
     BTS_CONFIG,
@@ -65,6 +66,7 @@ from daor.train.run_dir import (
     OUT_OF_FOLD_FORMAT,
     OUT_OF_FOLD_NAME,
     bts_dir,
+    check_store_fits,
     read_config,
 )
 
@@ -300,6 +302,33 @@ def plan(run_dir: str | Path, config: PlanConfig | None = None, resume: bool = F
     if config.beliefs == OUT_OF_FOLD and not (run_dir / OUT_OF_FOLD_NAME).exists():
         raise InputError(f"{run_dir}: no out-of-fold beliefs ({OUT_OF_FOLD_NAME}); train the "
                          "run with `folds` of at least 2")
+    with folder_lock(run_dir):
+        return _plan(run_dir, run_config, net, config, resume, progress, train_log_beliefs)
+
+
+def _searched(run_dir: Path, run_config: TrainConfig, net: DAORNetwork, config: PlanConfig,
+              train_log_beliefs: torch.Tensor | None) -> tuple[RotationEnv, torch.Tensor]:
+    """(the environment of the searched tracks, their per-frame log beliefs), from the run's
+    store, checked to be the one it was trained on."""
+    store = open_store(run_config.data, in_memory=True)
+    check_store_fits(run_dir, store)
+    held_out = validation_tracks(store.arrays, run_config.arm, run_config.validation_tracks,
+                                 run_config.seed)
+    if config.tracks == "validation" and held_out.size == 0:
+        raise InputError(f"{run_dir}: the run held out no validation tracks to search")
+    env = RotationEnv(store, "train", run_config.arm, run_config.actions, run_config.no_revisit,
+                      only_tracks=held_out if config.tracks == "validation" else None)
+    if config.beliefs == OUT_OF_FOLD:
+        return env, out_of_fold_log_beliefs(run_dir, net, env)
+    if train_log_beliefs is not None and config.tracks == "train":
+        return env, train_log_beliefs
+    return env, net.perceive_frames(env.observations)[0]
+
+
+def _plan(run_dir: Path, run_config: TrainConfig, net: DAORNetwork, config: PlanConfig,
+          resume: bool, progress: Callable[[int, int, dict[str, float]], None] | None,
+          train_log_beliefs: torch.Tensor | None) -> Path:
+    """`plan`, with the run directory's writer lock held."""
     out = bts_dir(run_dir)
     if out.exists() and any(out.iterdir()) and not resume:
         raise RunError(f"{out}: already holds a plan; pass `resume` to carry it on")
@@ -308,28 +337,17 @@ def plan(run_dir: str | Path, config: PlanConfig | None = None, resume: bool = F
         if saved != config:
             diff = [k for k in vars(config) if getattr(config, k) != getattr(saved, k)]
             raise RunError(f"{out}: `resume` with other options than the plan's ({diff[0]})")
+    searched = None  # what is needed is read before anything is written
+    if not (out / BTS_EXAMPLES).exists():
+        searched = _searched(run_dir, run_config, net, config, train_log_beliefs)
     out.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(out)
     write_text_atomic(out / BTS_CONFIG, json.dumps(dataclasses.asdict(config), indent=2,
                                                    sort_keys=True))
-    if (out / BTS_EXAMPLES).exists():
+    if searched is None:
         examples, stats, _ = _load_examples(out / BTS_EXAMPLES)
     else:
-        store = open_store(run_config.data, in_memory=True)
-        held_out = validation_tracks(store.arrays, run_config.arm, run_config.validation_tracks,
-                                     run_config.seed)
-        if config.tracks == "validation" and held_out.size == 0:
-            raise InputError(f"{run_dir}: the run held out no validation tracks to search")
-        env = RotationEnv(store, "train", run_config.arm, run_config.actions,
-                          run_config.no_revisit,
-                          only_tracks=held_out if config.tracks == "validation" else None)
-        if config.beliefs == OUT_OF_FOLD:
-            log_beliefs = out_of_fold_log_beliefs(run_dir, net, env)
-        elif train_log_beliefs is not None and config.tracks == "train":
-            log_beliefs = train_log_beliefs
-        else:
-            log_beliefs, _, _ = net.perceive_frames(env.observations)
-        examples, stats = run_search(net, env, config, run_config.gamma, log_beliefs)
+        examples, stats = run_search(net, searched[0], config, run_config.gamma, searched[1])
         _save_examples(out / BTS_EXAMPLES, examples, stats, config)
     with torch.random.fork_rng(devices=[]):  # the policy's first weights, from the seed alone
         torch.manual_seed(config.seed)

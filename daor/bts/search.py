@@ -103,7 +103,7 @@ def beam_width(depth: int, num_actions: int, budget: int) -> int:
 
 
 def top_per_start(start: torch.Tensor, score: torch.Tensor, keep: int) -> torch.Tensor:
-    """Indices of the `keep` highest-scoring nodes of each start (ties: the earlier node)."""
+    """Indices of the `keep` highest-scoring nodes of each start (ties: the node of lower index)."""
     order = torch.argsort(score, descending=True, stable=True)
     order = order[torch.argsort(start[order], stable=True)]
     counts = torch.bincount(start, minlength=int(start.max()) + 1)

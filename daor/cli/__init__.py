@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 import traceback
+import warnings
 from collections.abc import Sequence
 
 from daor.errors import InputError, as_flag_message
@@ -66,12 +67,25 @@ def one_line(message: str) -> str:
     return message.replace("\n", "\\n").replace("\r", "\\r")
 
 
+def _show(caught: list[warnings.WarningMessage]) -> None:
+    """The warnings libraries raised during a command that succeeded, each once, one line."""
+    for text in dict.fromkeys(one_line(f"{w.category.__name__}: {w.message}") for w in caught):
+        sys.stderr.write(f"daor: warning: {text}\n")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; return the exit code."""
+    """Run the command line; return the exit code.
+
+    Warnings raised by libraries are held back while the command runs: shown one line each
+    after it succeeds, dropped where it fails, so that an error stays one line.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        code = args.func(args)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("default")
+            code = args.func(args)
+        _show(caught)
     except InputError as err:
         message = as_flag_message(str(err), getattr(args, "flag_names", None))
         sys.stderr.write(f"daor: error: {one_line(message)}\n")

@@ -8,21 +8,12 @@ import time
 from pathlib import Path
 
 from daor.data.store import TrackArrays, write_store
-from daor.errors import InputError
+from daor.output_paths import check_output_file
 from daor.vocabulary import ARMS
 
 
 def _warn(message: str) -> None:
     sys.stderr.write(f"daor: warning: {message}\n")
-
-
-def _check_out(out: str) -> None:
-    """Fail before any work if OUT cannot be a store file."""
-    path = Path(out)
-    if path.is_dir():
-        raise InputError(f"{out}: is a directory, expected the output store file (.h5)")
-    if path.parent.exists() and not path.parent.is_dir():
-        raise InputError(f"{out}: {path.parent} is not a directory")
 
 
 def _add_common(p: argparse.ArgumentParser, images: bool) -> None:
@@ -96,7 +87,7 @@ def _report(path: Path, arrays: TrackArrays, seconds: float, extra: str = "") ->
 def run_coil100(args: argparse.Namespace) -> int:
     from daor.data.coil100 import import_coil100, single_view_nn_accuracy
 
-    _check_out(args.out)
+    check_output_file(args.out)
     start = time.perf_counter()
     arrays = import_coil100(args.dir, train_every_deg=args.train_every,
                             train_offset_deg=args.train_offset, image_size=args.image_size,
@@ -115,7 +106,7 @@ def run_coil100(args: argparse.Namespace) -> int:
 def run_germs_frames(args: argparse.Namespace) -> int:
     from daor.data.germs_frames import import_germs_frames
 
-    _check_out(args.out)
+    check_output_file(args.out)
     start = time.perf_counter()
     arrays = import_germs_frames(args.dir, units_per_turn=args.units_per_turn, seed=args.seed,
                                  image_size=args.image_size, duplicates=args.duplicates,
@@ -127,7 +118,7 @@ def run_germs_frames(args: argparse.Namespace) -> int:
 def run_germs_beliefs(args: argparse.Namespace) -> int:
     from daor.data.germs_beliefs import import_germs_beliefs
 
-    _check_out(args.out)
+    check_output_file(args.out)
     start = time.perf_counter()
     arrays = import_germs_beliefs(args.files, trust_pickle=args.trust_pickle,
                                   units_per_turn=args.units_per_turn,

@@ -73,7 +73,9 @@ def run_sim(args: argparse.Namespace) -> int:
     from daor.data.sim import default_workers, simulate
     from daor.data.store import write_store
     from daor.errors import InputError
+    from daor.output_paths import check_output_file
 
+    check_output_file(args.out)
     cfg = _sim_config(args)
     workers = default_workers() if args.workers is None else args.workers
     if workers < 1:
@@ -90,7 +92,9 @@ def run_sim(args: argparse.Namespace) -> int:
 
 def run_sheet(args: argparse.Namespace) -> int:
     from daor.data.sheet import make_sheet
+    from daor.output_paths import check_output_file
 
+    check_output_file(args.out, "out")
     path = make_sheet(args.store, args.out, tracks=args.tracks, frames=args.frames, seed=args.seed)
     print(f"wrote {path}")
     return 0

@@ -35,6 +35,9 @@ def _positive(name: str, value: int) -> None:
 
 
 def run_toy(args: argparse.Namespace) -> int:
+    from daor.output_paths import check_output_file
+
+    check_output_file(args.out)
     _positive("objects", args.objects)
     _positive("frames", args.frames)
     _positive("image-size", args.image_size)

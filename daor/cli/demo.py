@@ -14,12 +14,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+from daor.checks import check_threads
 from daor.data.sim import default_workers, simulate
 from daor.data.sim_config import config_from
 from daor.data.store import write_store
 from daor.experiments.directory import RESULTS_NAME, TABLE_NAME
 from daor.experiments.grid import GRID_POLICIES
 from daor.experiments.reproduce import reproduce
+from daor.output_paths import check_output_folder
 from daor.report import write_report
 from daor.vocabulary import ARMS, BTS
 
@@ -63,7 +65,8 @@ def demo(
     Returns the report's path.
     """
     began = time.perf_counter()
-    out = Path(out).resolve()
+    check_threads(threads)
+    out = check_output_folder(out).resolve()
     store = demo_store(out, seed)
     _, table = reproduce(
         str(store),

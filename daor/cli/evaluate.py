@@ -53,17 +53,23 @@ def format_accuracy(result: dict) -> str:
 
 def run_evaluate(args: argparse.Namespace) -> int:
     from daor.errors import InputError
-    from daor.evaluation.accuracy import evaluate
-    from daor.evaluation.results import write_evaluation
     from daor.evaluation.trained_run import TrainedRun
+    from daor.folder_lock import folder_lock
 
     if args.steps < 0:
         raise InputError(f"--steps must be at least 0, got {args.steps}")
     if args.episodes is not None and args.episodes < 1:
         raise InputError(f"--episodes must be at least 1, got {args.episodes}")
     run = TrainedRun.load(args.run, device=args.device, data=args.data)
-    if args.live:
-        return _run_live(run, args)
+    with folder_lock(run.path):  # it writes RUN/eval
+        return _run_live(run, args) if args.live else _run_static(run, args)
+
+
+def _run_static(run, args: argparse.Namespace) -> int:
+    """The recorded tracks: the policy on every start frame (or a seeded sample)."""
+    from daor.evaluation.accuracy import evaluate
+    from daor.evaluation.results import write_evaluation
+
     results, env = evaluate(
         run, [args.policy or DAOR], args.no_revisit, args.steps, args.split, args.episodes,
         args.seed,

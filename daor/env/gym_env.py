@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from daor.checks import check_count
 from daor.data.store import TrackStore, open_store
 from daor.env.actions import PAPER_ACTIONS
 from daor.env.reward import Classifier, classifier_reward
@@ -43,8 +44,8 @@ class ActiveRecognitionEnv(gym.Env):
         classifier: Classifier | None = None,
         render_mode: str | None = None,
     ) -> None:
+        self.max_moves = check_count(max_moves, "max_moves", minimum=1)
         self._env = RotationEnv(open_store(store), split, arm, actions, no_revisit)
-        self.max_moves = max_moves
         self.classifier = classifier
         self.render_mode = render_mode
         self.action_space = gym.spaces.Discrete(self._env.num_actions)

@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
+from daor.checks import check_angles, check_count, check_number
 from daor.data.renderer import Renderer
 from daor.data.sim_config import PRESETS, SimConfig
 from daor.data.sim_scene import ObjectSpec
@@ -74,10 +75,10 @@ class LiveRotationEnv(gym.Env):
             raise InputError(f"unknown preset {preset!r}, expected one of {list(PRESETS)}")
         if not joint_range[0] < joint_range[1]:
             raise InputError(f"joint_range must be (low, high) with low < high, got {joint_range}")
-        if len(actions) == 0:
-            raise InputError("the action set is empty")
-        if max_moves < 1:
-            raise InputError(f"max_moves must be at least 1, got {max_moves}")
+        actions = check_angles(actions, "actions")
+        max_moves = check_count(max_moves, "max_moves", minimum=1)
+        max_turn = check_number(max_turn, "max_turn", minimum=0)
+        check_angles(joint_range, "joint_range")
         if arm is not None and arm not in ARMS:
             raise InputError(f"unknown arm {arm!r}, expected one of {list(ARMS)}")
         if session is not None and session not in SESSIONS:
@@ -186,8 +187,9 @@ class LiveRotationEnv(gym.Env):
         if len(self._seen) > self.max_moves:
             raise RuntimeError("the episode is over: call reset()")
         if self.continuous:
-            turn = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0],
-                                 -self.max_turn, self.max_turn))
+            turn = check_number(float(np.asarray(action, dtype=np.float64).reshape(-1)[0]),
+                                "action")
+            turn = float(np.clip(turn, -self.max_turn, self.max_turn))
         else:
             if not self.action_space.contains(action):
                 raise ValueError(f"invalid action {action!r}")

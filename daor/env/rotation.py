@@ -12,6 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from daor.checks import check_angles
 from daor.data.store import TrackStore, open_store
 from daor.env.actions import PAPER_ACTIONS
 from daor.env.allowed import or_all_where_none
@@ -45,8 +46,7 @@ class RotationEnv:
             raise InputError(f"unknown split {split!r}, expected one of {list(SPLITS)}")
         if arm is not None and arm not in ARMS:
             raise InputError(f"unknown arm {arm!r}, expected one of {list(ARMS)}")
-        if len(actions) == 0:
-            raise InputError("the action set is empty")
+        actions = check_angles(actions, "actions")
         store = open_store(store)
         a = store.arrays
         chosen = a.track_split == split

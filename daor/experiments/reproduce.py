@@ -6,11 +6,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from daor.checks import check_threads
 from daor.data.store import TrackStore
 from daor.errors import InputError
 from daor.experiments.directory import write_manifest, write_tables
 from daor.experiments.executors import run_all
 from daor.experiments.grid import GRID_POLICIES, RunSpec, grid
+from daor.folder_lock import folder_lock
+from daor.output_paths import check_output_folder
 from daor.vocabulary import ARMS, DAOR, SPLITS, VARIANT_NAMES
 
 
@@ -53,9 +56,19 @@ def reproduce(
     """
     arms = arms or list(ARMS)
     data = str(Path(data).resolve())
+    check_threads(threads)
     check_grid_inputs(data, seeds, arms)
-    out = Path(out_dir).resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_folder(out_dir).resolve()
+    with folder_lock(out):
+        return _reproduce(data, out, seeds, arms, preset_name, executor, ray_address,
+                          overrides, variants, policies, progress_factory, base_seed, threads)
+
+
+def _reproduce(data: str, out: Path, seeds: int, arms: list[str], preset_name: str,
+               executor: str, ray_address: str | None, overrides: dict[str, Any] | None,
+               variants: tuple[str, ...], policies: tuple[str, ...], progress_factory: Any,
+               base_seed: int, threads: int) -> tuple[list[dict[str, Any]], str]:
+    """`reproduce`, with the experiment folder's writer lock held."""
     specs: list[RunSpec] = grid(
         data, str(out), seeds, arms, preset_name, variants, base_seed, overrides, policies,
         threads,

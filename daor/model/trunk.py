@@ -19,6 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from daor.errors import InputError
+
 FEATURE_DIM = 256
 
 
@@ -121,6 +123,10 @@ def conv_output_size(image_size: int) -> int:
     return s - 3 + 1  # Conv3
 
 
+#: The smallest image side the three convolutions leave a map of at least 1×1 from.
+MIN_IMAGE_SIZE = next(s for s in range(1, 64) if conv_output_size(s) >= 1)
+
+
 def preprocess(images: torch.Tensor) -> torch.Tensor:
     """uint8 images (B, H, W, 3) → float (B, 3, H, W) centred on zero, in [-0.5, 0.5]."""
     return images.permute(0, 3, 1, 2).float().div_(255.0).sub_(0.5)
@@ -133,7 +139,8 @@ class VisualTrunk(nn.Module):
         super().__init__()
         side = conv_output_size(image_size)
         if side < 1:
-            raise ValueError(f"images of side {image_size} are too small for the network")
+            raise InputError(f"images of side {image_size} are too small for the network "
+                             f"(it needs at least {MIN_IMAGE_SIZE})")
         self.conv = nn.Sequential(
             _conv_block(3, 64, 7, stride=2, padding=1),  # Conv1: 64×30×30
             _conv_block(64, 128, 5, stride=2, padding=0),  # Conv2: 128×13×13

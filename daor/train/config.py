@@ -21,10 +21,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from daor.checks import check_angles, check_device, check_number
 from daor.env.actions import PAPER_ACTIONS
 from daor.errors import InputError
 from daor.options import from_values
@@ -131,23 +131,24 @@ class TrainConfig:
     def validate(self) -> None:
         """Raise InputError for impossible values: choices and minimums from the fields'
         metadata, then the checks that involve several fields."""
+        check_angles(self.actions, "actions")
         for f in dataclasses.fields(self):
             value, meta = getattr(self, f.name), f.metadata
             if "choices" in meta and value not in meta["choices"]:
-                raise InputError(f"unknown {f.name} {value!r} ({'|'.join(meta['choices'])})")
+                raise InputError(f"unknown `{f.name}` {value!r} ({'|'.join(meta['choices'])})")
             if "minimum" in meta and not value >= meta["minimum"]:
-                raise InputError(f"{f.name} must be at least {meta['minimum']:g}, got {value}")
+                raise InputError(f"`{f.name}` must be at least {meta['minimum']:g}, got {value}")
+        check_device(self.device, available=False)  # whether it exists: where it is used
+        for name in ("gamma", "lr", "trunk_lr", "head_lr", "alpha_lr", "momentum", "lr_decay",
+                     "epsilon_start", "epsilon_end", "dropout", "grad_clip"):
+            check_number(getattr(self, name), name)
         checks = [
-            (self.device == "cpu" or self.device.startswith("cuda"),
-             f"unknown device {self.device!r}"),
             (0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}"),
             (self.lr > 0 and self.trunk_lr > 0 and self.head_lr > 0,
              "learning rates must be positive"),
             (0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0,
              "need 0 <= epsilon_end <= epsilon_start <= 1"),
             (0.0 <= self.dropout < 1.0, f"dropout must be in [0, 1), got {self.dropout}"),
-            (len(self.actions) >= 1 and all(math.isfinite(a) for a in self.actions),
-             "actions must be at least one finite offset"),
             (self.recipe == ALGORITHM1 or self.alpha_fit != "online",
              "alpha_fit online needs recipe algorithm1: the two-phase recipe learns α in "
              "its value phase (validation) or leaves it at Naive Bayes (none)"),

@@ -20,12 +20,16 @@ from pathlib import Path
 import torch
 
 from daor.atomic import remove_stale_temporaries, write_text_atomic
+from daor.checks import check_device
+from daor.data.fingerprint import store_fingerprint
 from daor.data.folds import fold_kinds, frame_folds
 from daor.data.store import open_store
 from daor.data.validation import validation_tracks
 from daor.env.rotation import RotationEnv
 from daor.errors import InputError, RunError
+from daor.folder_lock import folder_lock
 from daor.model.network import DAORNetwork
+from daor.output_paths import check_output_folder
 from daor.train.algorithm import build_network, build_optimizer, run_algorithm1
 from daor.train.checkpoint import (
     load_checkpoint,
@@ -46,6 +50,7 @@ from daor.train.run_dir import (
     config_json,
     read_config,
     read_metrics,
+    run_parts,
 )
 from daor.train.trunk_phase import (
     TrunkSelection,
@@ -118,16 +123,22 @@ def train(
     `progress(done, total, metrics)` is called after every step of the trunk.
     """
     config.validate()
-    run_dir = Path(config.out)
-    device = torch.device(config.device)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise InputError("`device` cuda, but no CUDA device is available")
+    run_dir = check_output_folder(config.out)
+    device = torch.device(check_device(config.device))
     if config.threads:
         torch.set_num_threads(config.threads)
+    with folder_lock(run_dir):
+        return _train(config, run_dir, device, resume, progress, tensorboard)
+
+
+def _train(config: TrainConfig, run_dir: Path, device: torch.device, resume: bool,
+           progress: Progress | None, tensorboard: bool) -> Path:
+    """`train`, with the run directory's writer lock held."""
     if resume and (run_dir / CONFIG_NAME).exists():
         config = _check_resumable(run_dir, config)
-    elif run_dir.exists() and (run_dir / CHECKPOINT_NAME).exists():
-        raise RunError(f"{run_dir}: already holds a run; pass `resume` or another `out`")
+    elif parts := run_parts(run_dir):
+        raise RunError(f"{run_dir}: already holds a run ({parts[0]}); pass `resume` or "
+                       "another `out`")
 
     store = open_store(config.data, in_memory=True)
     held_out = validation_tracks(store.arrays, config.arm, config.validation_tracks, config.seed)
@@ -219,7 +230,7 @@ def train(
             finished["out_of_fold"].update(fold_kinds(store.arrays, frame_folds(
                 store.arrays, config.arm, config.folds, config.seed, held_out), config.folds))
             out_of_fold = (env.global_frame, table)
-        finished["folds_seconds"] = time.perf_counter() - folds_began
+            finished["folds_seconds"] = time.perf_counter() - folds_began
         values_began = time.perf_counter()
         if has_value_phase(config):
             fitted, out_of_fold = fit_values(net, config, store, held_out, device,
@@ -242,6 +253,7 @@ def train(
         "classes": env.class_names,
         "actions": list(env.actions),
         "image_shape": list(env.observations.shape[1:]),
+        "store": store_fingerprint(store),
         "seconds": {"trunk": trunk_seconds, "folds": finished.get("folds_seconds", 0.0),
                     "values": finished["value_phase_seconds"],
                     "total": time.perf_counter() - began},

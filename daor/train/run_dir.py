@@ -29,8 +29,9 @@ import struct
 from pathlib import Path
 from typing import Any
 
+from daor.data.fingerprint import fingerprint_difference
 from daor.data.store import TrackStore
-from daor.errors import InputError, RunError
+from daor.errors import InputError, RunError, StoreError
 from daor.train.config import TrainConfig
 from daor.vocabulary import BTS
 
@@ -53,6 +54,16 @@ BTS_EXAMPLES = "search.safetensors"
 BTS_WEIGHTS = "policy.safetensors"
 #: Key of the safetensors metadata that holds the network's constructor arguments (JSON).
 NETWORK_METADATA = "network"
+#: What a run folder may hold: any of them makes the folder a run that only `resume` writes to.
+RUN_PARTS = (CONFIG_NAME, SUMMARY_NAME, METRICS_NAME, CHECKPOINT_NAME, WEIGHTS_NAME,
+             OUT_OF_FOLD_NAME, TENSORBOARD_DIR, EVAL_DIR, POLICIES_DIR, TIMINGS_NAME)
+#: Keys summary.json must hold for the run to be read.
+SUMMARY_KEYS = ("classes", "actions", "image_shape")
+
+
+def run_parts(run_dir: str | Path) -> list[str]:
+    """The parts of a run that `run_dir` holds (empty for a new or empty folder)."""
+    return [name for name in RUN_PARTS if (Path(run_dir) / name).exists()]
 
 
 def require_run_dir(run_dir: str | Path) -> Path:
@@ -121,6 +132,7 @@ def read_config(run_dir: str | Path) -> TrainConfig:
     values = _read_object(path)
     try:
         config = TrainConfig.from_dict(values)
+        config.validate()
     except (ValueError, TypeError, InputError) as err:  # unknown keys, wrong kinds of value
         raise RunError(f"{path}: unreadable ({err})") from None
     config.data = resolve_store(config.data, run_dir)
@@ -133,7 +145,12 @@ def read_summary(run_dir: str | Path) -> dict[str, Any]:
     path = run_dir / SUMMARY_NAME
     if not path.exists():
         raise RunError(f"{run_dir}: no {SUMMARY_NAME}; is it a finished training run?")
-    return _read_object(path)
+    summary = _read_object(path)
+    for key in SUMMARY_KEYS:
+        if not isinstance(summary.get(key), list):
+            raise RunError(f"{path}: no list of {key.replace('_', ' ')}; is it a finished "
+                           "training run?")
+    return summary
 
 
 def read_metrics(run_dir: str | Path) -> list[dict[str, str]]:
@@ -182,13 +199,27 @@ def network_args(run_dir: str | Path) -> dict[str, Any]:
             a = store.arrays
             classes = store.num_classes
             shape = list((a.images if store.is_image_store else a.beliefs).shape[1:])
-    return {
+    args = {
         "num_classes": classes,
         "num_actions": len(config.actions),
         "encoding": config.encoding,
         "image_size": int(shape[0]) if len(shape) == 3 else None,
         "dropout": config.dropout,
     }
+    if config.head_iterations > 0 and config.head_members != 1:  # the value phase's heads
+        args["head_members"] = config.head_members
+    return args
+
+
+def check_store_fits(run_dir: str | Path, store: TrackStore) -> None:
+    """StoreError unless `store` is the one the run was trained on: its fingerprint
+    (`daor/data/fingerprint.py`), or, for a summary without one, its classes and shape."""
+    summary = read_summary(run_dir)
+    recorded = summary.get("store") or {"classes": summary["classes"],
+                                        "observation_shape": summary["image_shape"]}
+    why = fingerprint_difference(recorded, store)
+    if why is not None:
+        raise StoreError(f"{store.path}: not the store {run_dir} was trained on: {why}")
 
 
 def bts_dir(run_dir: str | Path) -> Path:
