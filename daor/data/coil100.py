@@ -6,7 +6,7 @@ the other views its test track. Both tracks are sorted by angle, with the turnta
 radians (0..355 degrees -> 0..6.196 rad, no wrap-around) as the joint angle, arm 'left' and
 session 'turntable'. Objects with no training or no test view are skipped with a warning.
 The default spacing of 60 degrees leaves a 1-nearest-neighbour on 32x32 pixels at 89.1 % on
-single test views (10-degree spacing: 99.97 %; table in docs/datasets.md). One view is then
+single test views (10-degree spacing: 99.97 %; docs/results.md, COIL-100). One view is then
 nearly enough for a CNN; `occlusion` paints a grey disc on a fraction of the frames
 (`daor.data.image_occluder`), the protocol under which views must be chosen.
 """
