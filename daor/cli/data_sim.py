@@ -70,16 +70,15 @@ def _sim_config(args: argparse.Namespace):
 
 
 def run_sim(args: argparse.Namespace) -> int:
+    from daor.checks import check_count
     from daor.data.sim import default_workers, simulate
     from daor.data.store import write_store
-    from daor.errors import InputError
     from daor.output_paths import check_output_file
 
     check_output_file(args.out)
     cfg = _sim_config(args)
     workers = default_workers() if args.workers is None else args.workers
-    if workers < 1:
-        raise InputError(f"--workers must be at least 1, got {workers}")
+    check_count(workers, "workers", minimum=1)
     begin = time.perf_counter()
     arrays = simulate(cfg, seed=args.seed, workers=workers, progress=not args.quiet,
                       preset=args.preset)

@@ -27,20 +27,14 @@ def register(commands: argparse._SubParsersAction) -> None:
     info.set_defaults(func=run_info)
 
 
-def _positive(name: str, value: int) -> None:
-    from daor.errors import InputError
-
-    if value < 1:
-        raise InputError(f"--{name} must be at least 1, got {value}")
-
-
 def run_toy(args: argparse.Namespace) -> int:
     from daor.output_paths import check_output_file
 
     check_output_file(args.out)
-    _positive("objects", args.objects)
-    _positive("frames", args.frames)
-    _positive("image-size", args.image_size)
+    from daor.checks import check_count
+
+    for name in ("objects", "frames", "image_size"):
+        check_count(getattr(args, name), name, minimum=1)
     path = write_store(
         args.out,
         make_toy(

@@ -52,14 +52,13 @@ def format_accuracy(result: dict) -> str:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    from daor.errors import InputError
+    from daor.checks import check_count
     from daor.evaluation.trained_run import TrainedRun
     from daor.folder_lock import folder_lock
 
-    if args.steps < 0:
-        raise InputError(f"--steps must be at least 0, got {args.steps}")
-    if args.episodes is not None and args.episodes < 1:
-        raise InputError(f"--episodes must be at least 1, got {args.episodes}")
+    check_count(args.steps, "steps", minimum=0)
+    if args.episodes is not None:
+        check_count(args.episodes, "episodes", minimum=1)
     run = TrainedRun.load(args.run, device=args.device, data=args.data)
     with folder_lock(run.path):  # it writes RUN/eval
         return _run_live(run, args) if args.live else _run_static(run, args)
