@@ -1,4 +1,4 @@
-"""`daor data coil100`, `daor data germs-frames` and `daor data germs-beliefs`: importers."""
+"""`daor data coil100`, `germs-frames`, `folder` and `germs-beliefs`: the importers."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from daor.checks import check_count
 from daor.data.store import TrackArrays, write_store
 from daor.output_paths import check_output_file
 from daor.vocabulary import ARMS
@@ -63,6 +64,42 @@ def register(commands: argparse._SubParsersAction) -> None:
                         help="seed of the paper's split when the manifest has no split column")
     frames.set_defaults(func=run_germs_frames)
 
+    folder = commands.add_parser(
+        "folder", help="import a folder of images described by one CSV (your own captures)")
+    folder.add_argument("dir", metavar="DIR",
+                        help="folder with frames.csv (path, label, track, arm, session, split, "
+                             "angle in radians) and the images")
+    _add_common(folder, images=True)
+    folder.add_argument("--csv", default="frames.csv", help="the CSV's name in DIR")
+    folder.add_argument("--duplicates", choices=("first", "error"), default="first",
+                        help="frames of a track at the same angle: keep the first (default) "
+                             "or stop with an error naming the track")
+    folder.set_defaults(func=run_folder)
+
+    bag = commands.add_parser("rosbag", help="import tracks from ROS 1 and ROS 2 bags "
+                              "(sqlite3, MCAP); needs the ros extra's rosbags")
+    bag.add_argument("bags", nargs="+", metavar="BAG", help="a .bag file or a ROS 2 bag folder")
+    _add_common(bag, images=True)
+    bag.add_argument("--image-topic", default="/camera/image_raw",
+                     help="sensor_msgs/Image topic (default /camera/image_raw)")
+    bag.add_argument("--joint-topic", default="/joint_states",
+                     help="sensor_msgs/JointState topic (default /joint_states)")
+    bag.add_argument("--joint", default=None,
+                     help="the wrist joint's name (needed where the states name several)")
+    bag.add_argument("--label", action="append", default=None,
+                     help="the object in a bag, once per bag in order")
+    bag.add_argument("--labels", default=None, metavar="CSV",
+                     help="bag, label[, arm, session, split] per row, instead of --label")
+    bag.add_argument("--arm", choices=ARMS, default=ARMS[0], help="arm, with --label")
+    bag.add_argument("--session", default="", help="session, with --label (default: bag name)")
+    bag.add_argument("--split", choices=("train", "test"), default="train",
+                     help="split, with --label (default train)")
+    bag.add_argument("--tolerance", type=float, default=0.05, metavar="SECONDS",
+                     help="largest time from an image to its joint state (default 0.05)")
+    bag.add_argument("--gap", type=float, default=None, metavar="SECONDS",
+                     help="start a new track where images are further apart than this")
+    bag.set_defaults(func=run_rosbag)
+
     beliefs = commands.add_parser(
         "germs-beliefs", help="import the GERMS baseline's per-frame belief pickles"
     )
@@ -111,6 +148,46 @@ def run_germs_frames(args: argparse.Namespace) -> int:
     arrays = import_germs_frames(args.dir, units_per_turn=args.units_per_turn, seed=args.seed,
                                  image_size=args.image_size, duplicates=args.duplicates,
                                  workers=args.workers, warn=_warn)
+    _report(write_store(args.out, arrays), arrays, time.perf_counter() - start)
+    return 0
+
+
+def run_folder(args: argparse.Namespace) -> int:
+    from daor.data.folder_import import import_folder
+
+    check_output_file(args.out)
+    check_count(args.image_size, "image_size", minimum=1)
+    start = time.perf_counter()
+    arrays = import_folder(args.dir, image_size=args.image_size, duplicates=args.duplicates,
+                           workers=args.workers, warn=_warn, csv_name=args.csv)
+    _report(write_store(args.out, arrays), arrays, time.perf_counter() - start)
+    return 0
+
+
+def run_rosbag(args: argparse.Namespace) -> int:
+    from daor.errors import InputError
+
+    try:
+        import rosbags  # noqa: F401
+
+        from daor.data.rosbag_import import BagLabel, import_rosbags, read_bag_labels
+    except ModuleNotFoundError:
+        raise InputError("`daor data rosbag` needs rosbags: pip install \"daor[ros]\"") from None
+    check_output_file(args.out)
+    check_count(args.image_size, "image_size", minimum=1)
+    if (args.label is None) == (args.labels is None):
+        raise InputError("give either --label (once per bag) or --labels CSV")
+    if args.labels is not None:
+        table = read_bag_labels(args.labels)
+        missing = [b for b in args.bags if Path(b).name not in table]
+        if missing:
+            raise InputError(f"{args.labels}: no row for bag {Path(missing[0]).name!r}")
+        labels = [table[Path(b).name] for b in args.bags]
+    else:
+        labels = [BagLabel(name, args.arm, args.session, args.split) for name in args.label]
+    start = time.perf_counter()
+    arrays = import_rosbags(args.bags, labels, args.image_topic, args.joint_topic, args.joint,
+                            args.image_size, args.tolerance, args.gap, warn=_warn)
     _report(write_store(args.out, arrays), arrays, time.perf_counter() - start)
     return 0
 

@@ -75,7 +75,7 @@ def safe_join(root: Path, relative: str, what: str, base: str = "") -> Path:
     return joined
 
 
-def _read_csv(path: Path, required: Sequence[str]) -> list[dict[str, str]]:
+def read_csv_rows(path: Path, required: Sequence[str]) -> list[dict[str, str]]:
     """Rows of a CSV file with stripped keys and values; InputError if unreadable or incomplete."""
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:
@@ -102,7 +102,7 @@ def read_manifest(folder: Path) -> list[ManifestRow]:
     if not folder.is_dir():
         raise InputError(f"{folder}: no such folder (expected a GERMS frames folder)")
     path = folder / MANIFEST
-    rows = _read_csv(path, _MANIFEST_COLUMNS)
+    rows = read_csv_rows(path, _MANIFEST_COLUMNS)
     has_split = "split" in rows[0]
     out, seen = [], set()
     for line, r in enumerate(rows, start=2):
@@ -156,7 +156,7 @@ def _read_track_frames(
     """Image paths and joint angles (radians) of one track, in frames.csv order."""
     track_dir = folder / row.track
     path = track_dir / FRAMES
-    rows = _read_csv(path, ("file", "joint"))
+    rows = read_csv_rows(path, ("file", "joint"))
     files, joints = [], []
     for line, r in enumerate(rows, start=2):
         where = f"{path} line {line}"

@@ -1,8 +1,12 @@
-"""Loading image files robustly: any mode to RGB, any size to a square, many files in parallel.
+"""Images as the network sees them: any file, mode or camera frame to size × size 8-bit RGB.
 
-Every failure (missing file, not an image, a truncated or corrupt PNG) becomes one
-`InputError` naming the file. Images are resized (not cropped) to ``size`` x ``size`` with
-Pillow's antialiased bilinear filter, so a non-square image is stretched.
+`network_input` is the one way an image becomes the network's input, for the importers
+(image files, ROS bags) and for a live camera (the ROS node): any Pillow mode to RGB, then
+resized (not cropped) to ``size`` x ``size`` with Pillow's antialiased bilinear filter, so a
+non-square image is stretched. `camera_image` reads a raw camera frame (``rgb8``, ``bgr8``,
+``mono8``, the layout of a ROS ``sensor_msgs/Image``). Every failure (missing file, not an
+image, a truncated or corrupt PNG, a frame of the wrong length) becomes one `InputError`
+naming it. Many files load in parallel.
 """
 
 from __future__ import annotations
@@ -32,15 +36,46 @@ def _to_rgb(img: Image.Image) -> Image.Image:
     return img if img.mode == "RGB" else img.convert("RGB")
 
 
+#: Camera encodings `camera_image` reads: channels per pixel, and whether they are BGR.
+CAMERA_ENCODINGS = {"rgb8": (3, False), "bgr8": (3, True), "mono8": (1, False)}
+
+
+def network_input(img: Image.Image, size: int) -> np.ndarray:
+    """Any Pillow image as the network's input: (size, size, 3) uint8 RGB."""
+    rgb = _to_rgb(img)
+    if rgb.size != (size, size):
+        rgb = rgb.resize((size, size), Image.Resampling.BILINEAR)
+    return np.asarray(rgb, dtype=np.uint8)
+
+
+def camera_image(data: bytes | np.ndarray, height: int, width: int, encoding: str, size: int,
+                 step: int | None = None) -> np.ndarray:
+    """A raw camera frame (rows of `step` bytes, `encoding` rgb8, bgr8 or mono8) as the
+    network's input; InputError for an encoding or a length it cannot read."""
+    if encoding not in CAMERA_ENCODINGS:
+        raise InputError(f"image encoding {encoding!r} not supported "
+                         f"({', '.join(CAMERA_ENCODINGS)})")
+    channels, bgr = CAMERA_ENCODINGS[encoding]
+    step = step or width * channels
+    raw = np.frombuffer(bytes(data), dtype=np.uint8) if not isinstance(data, np.ndarray) \
+        else data.reshape(-1).astype(np.uint8, copy=False)
+    if height < 1 or width < 1 or step < width * channels or raw.size < height * step:
+        raise InputError(f"a {width}×{height} {encoding} image needs {height * max(step, 1)} "
+                         f"bytes, got {raw.size}")
+    pixels = raw[: height * step].reshape(height, step)[:, : width * channels]
+    pixels = pixels.reshape(height, width, channels)
+    if bgr:
+        pixels = pixels[..., ::-1]
+    image = Image.fromarray(np.ascontiguousarray(pixels[..., 0] if channels == 1 else pixels))
+    return network_input(image, size)
+
+
 def load_image(path: str | os.PathLike[str], size: int) -> np.ndarray:
     """One image file as a (size, size, 3) uint8 array; InputError naming the file if unreadable."""
     try:
         with Image.open(path) as img:
             img.load()
-            rgb = _to_rgb(img)
-            if rgb.size != (size, size):
-                rgb = rgb.resize((size, size), Image.Resampling.BILINEAR)
-            return np.asarray(rgb, dtype=np.uint8)
+            return network_input(img, size)
     except FileNotFoundError:
         raise InputError(f"{path}: no such image file") from None
     except Exception as err:  # Pillow raises many kinds (OSError, SyntaxError, ValueError...)
