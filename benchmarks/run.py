@@ -263,14 +263,55 @@ def _decisions(store: Path, count: int, context: Callable[[], object]) -> tuple[
     return times[10:], qs
 
 
+def _onnx_decisions(store: Path, count: int) -> dict | None:
+    """Median and p99 latency (ms) of `count` decisions by onnxruntime on one thread, the
+    network `_decisions` uses exported (`daor/model/decision.py`); None without onnxruntime."""
+    try:
+        import onnxruntime
+    except ModuleNotFoundError:
+        return None
+    from daor.model.decision import (
+        action_weights,
+        export_onnx,
+        first_view_weights,
+        session_feeds,
+    )
+
+    s = train_setup(store, 1, "dirichlet")
+    net = s.net.eval()
+    env = RotationEnv(TrackStore(store, in_memory=True), "train", "left")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = str(Path(tmp) / "model.onnx")
+        export_onnx(net, path)
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads, options.inter_op_num_threads = 1, 1
+        session = onnxruntime.InferenceSession(path, options, providers=["CPUExecutionProvider"])
+    gen, times, h = torch.Generator().manual_seed(1), [], env.num_actions
+    for i in range(count + 10):
+        if i % 5 == 0:
+            env.reset(1, generator=gen)
+            state, weights = net.initial_state(1).numpy(), first_view_weights(h).numpy()
+        obs = env.observe().numpy()
+        began = time.perf_counter()
+        state, _, q = session.run(None, session_feeds(session, obs, state, weights))
+        times.append((time.perf_counter() - began) * 1e3)
+        action = int(np.where(env.allowed()[0].numpy(), q[0], -np.inf).argmax())
+        env.step(torch.tensor([action]))
+        weights = action_weights(action, h).numpy()
+    t = times[10:]
+    return {"median": float(np.median(t)), "p99": float(np.percentile(t, 99))}
+
+
 def bench_latency(store: Path, sizes: Sizes) -> dict:
-    """One robot decision on one thread, under no_grad and under inference_mode."""
+    """One robot decision on one thread: torch under no_grad and under inference_mode, and
+    the exported decision step under onnxruntime."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         results = {name: _decisions(store, sizes.decisions, ctx)
                    for name, ctx in (("no_grad", torch.no_grad),
                                      ("inference_mode", torch.inference_mode))}
+        onnx = _onnx_decisions(store, sizes.decisions)
     finally:
         torch.set_num_threads(threads)
     (_, q_a), (_, q_b) = results.values()
@@ -281,7 +322,7 @@ def bench_latency(store: Path, sizes: Sizes) -> dict:
     }
     best = min(summary, key=lambda k: summary[k]["median"]) if identical else "no_grad"
     return {**summary[best], "mode": best, "by_mode": summary, "identical_outputs": identical,
-            "decisions": sizes.decisions, "threads": 1}
+            "onnxruntime": onnx, "decisions": sizes.decisions, "threads": 1}
 
 
 # ---------------------------------------------------------------- 4. data
@@ -492,6 +533,9 @@ def table(results: dict) -> str:
     lines.append(row.format(f"decision latency ms, median ({lat['mode']})",
                             f"{lat['median']:.3f}", "< 3"))
     lines.append(row.format("decision latency ms, p99", f"{lat['p99']:.3f}", ""))
+    if lat.get("onnxruntime"):
+        lines.append(row.format("decision latency ms, median (onnxruntime)",
+                                f"{lat['onnxruntime']['median']:.3f}", "< 2"))
     lines.append(row.format("sim frames/s (1 process)", _fmt(h["sim"].get("frames_per_s")), ""))
     live = h["live"]
     lines.append(row.format("live env steps/s (1 process)", _fmt(live.get("steps_per_s")),

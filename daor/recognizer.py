@@ -7,7 +7,9 @@
     ... rotate the gripper by d.rotation radians, grab the next image, observe again ...
 
 It needs only the run directory (config.json, summary.json, model.safetensors), not the
-training data. The state is carried across calls; `reset()` starts again. In no-revisit
+training data. `backend="onnxruntime"` decides with the run's exported decision step
+(`daor export RUN`, RUN/model.onnx) instead of torch: the same actions and labels, beliefs
+within 1e-4 (tested). The state is carried across calls; `reset()` starts again. In no-revisit
 runs, with angles given, actions that would return to an angle already seen (within half
 the smallest rotation) are avoided, as in training; with `joint_range` given, a turn past
 the end of the range counts as reaching the end.
@@ -17,17 +19,43 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
-from daor.checks import check_device, check_number
+from daor.checks import check_count, check_device, check_number
 from daor.env.actions import unseen_turns
 from daor.env.allowed import best_allowed, default_revisit_tolerance
 from daor.errors import InputError
+from daor.model.decision import action_weights, first_view_weights, session_feeds
 from daor.model.network import DAORNetwork
 from daor.train.checkpoint import load_network
-from daor.train.run_dir import read_config, read_summary
+from daor.train.run_dir import ONNX_NAME, read_config, read_summary
+
+TORCH, ONNXRUNTIME = "torch", "onnxruntime"
+BACKENDS = (TORCH, ONNXRUNTIME)
+
+
+def onnx_session(path: Path, threads: int = 0) -> Any:
+    """An onnxruntime session of an exported decision step, on CPU."""
+    try:
+        import onnxruntime
+    except ModuleNotFoundError:
+        raise InputError("the onnxruntime backend needs onnxruntime: pip install "
+                         "\"daor[onnx]\"") from None
+    if not path.exists():
+        raise InputError(f"{path}: no exported decision step; run `daor export` first")
+    options = onnxruntime.SessionOptions()
+    options.log_severity_level = 3  # errors only: its warnings are not the user's business
+    if threads:
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+    try:
+        return onnxruntime.InferenceSession(str(path), options,
+                                            providers=["CPUExecutionProvider"])
+    except Exception as err:  # onnxruntime raises its own kinds on a damaged file
+        raise InputError(f"{path}: not a readable ONNX model ({type(err).__name__})") from None
 
 
 @dataclass
@@ -53,22 +81,45 @@ class ActiveRecognizer:
         no_revisit: bool,
         device: str = "cpu",
         joint_range: tuple[float, float] | None = None,
+        onnx_session: Any = None,
     ) -> None:
         self.net = net.to(device).eval()
         self.class_names, self.actions = class_names, torch.tensor(actions)
         self.no_revisit, self.device = no_revisit, torch.device(device)
         self.joint_range = joint_range
+        self.onnx_session = onnx_session
         self.reset()
 
     @classmethod
     def load(cls, run_dir: str | Path, device: str = "cpu",
-             joint_range: tuple[float, float] | None = None) -> ActiveRecognizer:
+             joint_range: tuple[float, float] | None = None, backend: str = "torch",
+             threads: int = 0) -> ActiveRecognizer:
         """The run's network, classes and actions; `joint_range` (radians) lets the
-        no-revisit rule see that a turn past the end of the range stays at the end."""
+        no-revisit rule see that a turn past the end of the range stays at the end.
+        `backend` torch, or onnxruntime (RUN/model.onnx, written by `daor export`; on CPU,
+        with `threads` threads, 0: its default)."""
+        if backend not in BACKENDS:
+            raise InputError(f"unknown `backend` {backend!r} ({'|'.join(BACKENDS)})")
         config, summary = read_config(run_dir), read_summary(run_dir)
         net = load_network(run_dir, check_device(device))
+        session = None
+        if backend == ONNXRUNTIME:
+            session = onnx_session(Path(run_dir) / ONNX_NAME, check_count(threads, "threads"))
         return cls(net, summary["classes"], summary["actions"], config.no_revisit, device,
-                   joint_range)
+                   joint_range, session)
+
+    def _step(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(next state, label log posterior (C,), Q (H,)) of one view, by the backend."""
+        if self.onnx_session is None:
+            out = self.net.step(obs, self.state, self.last_action)
+            return out.state, out.label_log_posterior[0], out.q[0]
+        h = self.net.num_actions
+        weights = first_view_weights(h) if self.last_action is None else \
+            action_weights(int(self.last_action[0]), h)
+        state, log_post, q = self.onnx_session.run(None, session_feeds(
+            self.onnx_session, obs.cpu().numpy(), self.state.cpu().numpy(), weights.numpy()))
+        return (torch.from_numpy(state).to(self.device), torch.from_numpy(log_post[0]),
+                torch.from_numpy(q[0]))
 
     def reset(self) -> None:
         """Forget the current object."""
@@ -97,18 +148,11 @@ class ActiveRecognizer:
                              f"{tuple(obs.shape[1:])}")
         if angle is not None:
             self.seen_angles.append(check_number(angle, "angle"))
-        out = self.net.step(obs, self.state, self.last_action)
-        self.state = out.state
-        allowed = self._allowed(angle).to(self.device)
-        action = int(best_allowed(out.q[0], allowed))
+        self.state, log_posterior, q = self._step(obs)
+        allowed = self._allowed(angle).to(q.device)
+        action = int(best_allowed(q, allowed))
         self.last_action = torch.tensor([action], device=self.device)
-        belief = out.label_log_posterior[0].exp().cpu().numpy()
+        belief = log_posterior.exp().cpu().numpy()
         label = int(belief.argmax())
-        return Decision(
-            belief,
-            label,
-            self.class_names[label],
-            action,
-            float(self.actions[action]),
-            out.q[0].cpu().numpy(),
-        )
+        return Decision(belief, label, self.class_names[label], action,
+                        float(self.actions[action]), q.cpu().numpy())

@@ -51,7 +51,7 @@ def _top_level_modules() -> list:
     """The command modules after `data`, in the order of the architecture."""
     import importlib
 
-    names = ["train", "plan", "evaluate", "experiments", "report"]
+    names = ["train", "plan", "evaluate", "export", "experiments", "report"]
     modules = []
     for name in names:
         try:

@@ -9,6 +9,7 @@
     RUN/out_of_fold.safetensors  with `folds`: every training frame's unscaled scores from
                              the fold trunk that did not train on it, and its store index
                              (daor/train/out_of_fold.py)
+    RUN/model.onnx           with `daor export`: one decision step for onnxruntime
     RUN/eval/NAME.json|csv   evaluations (daor/evaluation/results.py), NAME from `eval_name`
     RUN/timings.json         where `daor reproduce` spent a run's time: train, plan, each
                              policy's evaluation (seconds)
@@ -44,6 +45,7 @@ WEIGHTS_NAME = "model.safetensors"
 TIMINGS_NAME = "timings.json"
 OUT_OF_FOLD_NAME = "out_of_fold.safetensors"  # daor/train/out_of_fold.py
 OUT_OF_FOLD_FORMAT = "daor-out-of-fold"
+ONNX_NAME = "model.onnx"  # the decision step `daor export` writes (daor/model/decision.py)
 EVAL_DIR = "eval"
 POLICIES_DIR = "policies"
 BTS_DIR = BTS  # a planned policy lives in a folder named by its key
@@ -56,7 +58,7 @@ BTS_WEIGHTS = "policy.safetensors"
 NETWORK_METADATA = "network"
 #: What a run folder may hold: any of them makes the folder a run that only `resume` writes to.
 RUN_PARTS = (CONFIG_NAME, SUMMARY_NAME, METRICS_NAME, CHECKPOINT_NAME, WEIGHTS_NAME,
-             OUT_OF_FOLD_NAME, TENSORBOARD_DIR, EVAL_DIR, POLICIES_DIR, TIMINGS_NAME)
+             OUT_OF_FOLD_NAME, ONNX_NAME, TENSORBOARD_DIR, EVAL_DIR, POLICIES_DIR, TIMINGS_NAME)
 #: Keys summary.json must hold for the run to be read.
 SUMMARY_KEYS = ("classes", "actions", "image_shape")
 
