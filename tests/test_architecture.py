@@ -25,6 +25,7 @@ LAYERS = (
     ("daor.train",),
     ("daor.bts",),
     ("daor.evaluation", "daor.recognizer"),
+    ("daor.ros",),
     ("daor.experiments",),
     ("daor.report",),
     ("daor.cli",),

@@ -51,7 +51,7 @@ def _top_level_modules() -> list:
     """The command modules after `data`, in the order of the architecture."""
     import importlib
 
-    names = ["train", "plan", "evaluate", "export", "experiments", "report"]
+    names = ["train", "plan", "evaluate", "export", "experiments", "report", "ros"]
     modules = []
     for name in names:
         try:
@@ -77,13 +77,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit code.
 
     Warnings raised by libraries are held back while the command runs: shown one line each
-    after it succeeds, dropped where it fails, so that an error stays one line.
+    after it succeeds, dropped where it fails, so that an error stays one line (deprecation
+    warnings, which are for developers, never).
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args = argv[argv.index("--ros-args"):] if "--ros-args" in argv else None  # `daor ros`
+    args = parser.parse_args(argv if ros_args is None else argv[: argv.index("--ros-args")])
+    args.ros_args = ros_args
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("default")
+            for developers_only in (DeprecationWarning, PendingDeprecationWarning):
+                warnings.simplefilter("ignore", developers_only)
             code = args.func(args)
         _show(caught)
     except InputError as err:

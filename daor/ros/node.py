@@ -1,0 +1,214 @@
+"""`daor ros RUN`: a ROS 2 node that tells a robot's wrist where to turn next.
+
+It subscribes to a camera (`sensor_msgs/Image`: rgb8, bgr8 or mono8, any size) and to the
+joint states (`sensor_msgs/JointState`). Each image is paired with the wrist angle nearest in
+time (within `tolerance` seconds; the joint is `joint`, or the only one the states name),
+turned into the network's input by `daor.data.images.camera_image` (as the importers do),
+and fused by an `ActiveRecognizer`. After each view it publishes:
+
+- ``~/belief`` (`std_msgs/Float32MultiArray`): P(object | views so far), in the class order
+  its layout's first dimension names (comma-separated, also the ``classes`` parameter);
+- ``~/label`` (`std_msgs/String`): the most likely object;
+- ``~/rotation`` (`std_msgs/Float64`): the next turn, radians, relative;
+- with ``command_topic`` set, the absolute target (the view's angle plus the turn, clipped to
+  ``joint_range`` where given) as a `trajectory_msgs/JointTrajectory` for the joint.
+
+``~/reset`` (`std_srvs/Trigger`) starts a new object (and loads the run again, should it
+have failed). Every parameter is a ROS parameter whose default is the CLI flag. A run that
+cannot be loaded, an image that cannot be read or an unknown joint gets one log line, and
+the node stays up; nothing a message holds can crash it.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import deque
+from dataclasses import dataclass
+
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import Float32MultiArray, Float64, MultiArrayDimension, String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from daor.data.images import camera_image
+from daor.errors import DaorError
+from daor.recognizer import BACKENDS, TORCH, ActiveRecognizer
+
+JOINT_HISTORY = 256  # joint states kept for pairing
+
+
+@dataclass
+class NodeOptions:
+    """The node's parameters (ROS parameters of the same names; these are the defaults)."""
+
+    run: str = ""
+    image_topic: str = "/camera/image_raw"
+    joint_topic: str = "/joint_states"
+    joint: str = ""  # "" : the only joint the states name
+    tolerance: float = 0.05  # seconds from an image to its joint state
+    no_revisit: bool = False  # or the run's own rule, whichever forbids more
+    joint_range: tuple[float, float] | None = None
+    command_topic: str = ""  # "": publish no joint command
+    backend: str = TORCH
+    threads: int = 0
+
+
+def stamp_ns(msg) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+class RecognizerNode(Node):
+    """The ROS 2 node around an `ActiveRecognizer` (see the module's docstring)."""
+
+    def __init__(self, options: NodeOptions, name: str = "daor") -> None:
+        super().__init__(name)
+        self.opts = self._declare_options(options)
+        self.recognizer: ActiveRecognizer | None = None
+        self.joints: deque[tuple[int, float]] = deque(maxlen=JOINT_HISTORY)
+        self._warned: set[str] = set()
+        self.belief_pub = self.create_publisher(Float32MultiArray, "~/belief", 10)
+        self.label_pub = self.create_publisher(String, "~/label", 10)
+        self.rotation_pub = self.create_publisher(Float64, "~/rotation", 10)
+        self.command_pub = (self.create_publisher(JointTrajectory, self.opts.command_topic, 10)
+                            if self.opts.command_topic else None)
+        self.create_subscription(JointState, self.opts.joint_topic, self.on_joints, 50)
+        self.create_subscription(Image, self.opts.image_topic, self.on_image, 10)
+        self.create_service(Trigger, "~/reset", self.on_reset)
+        self.load()
+
+    def _declare_options(self, defaults: NodeOptions) -> NodeOptions:
+        """The options as ROS parameters, the CLI's values as their defaults."""
+        low, high = defaults.joint_range or (0.0, 0.0)
+        values = {
+            "run": defaults.run, "image_topic": defaults.image_topic,
+            "joint_topic": defaults.joint_topic, "joint": defaults.joint,
+            "tolerance": float(defaults.tolerance), "no_revisit": defaults.no_revisit,
+            "joint_range": [float(low), float(high)], "command_topic": defaults.command_topic,
+            "backend": defaults.backend, "threads": int(defaults.threads),
+        }
+        got = {k: self.declare_parameter(k, v).value for k, v in values.items()}
+        lo, hi = got.pop("joint_range")
+        return NodeOptions(**got, joint_range=(lo, hi) if lo < hi else None)
+
+    def _once(self, key: str, message: str) -> None:
+        """Log `message` as an error the first time `key` comes up (not at every image)."""
+        if key not in self._warned:
+            self._warned.add(key)
+            self.get_logger().error(message)
+
+    def load(self) -> bool:
+        """Load the run (again); log one line where it cannot be."""
+        try:
+            if self.opts.backend not in BACKENDS:
+                raise DaorError(f"unknown backend {self.opts.backend!r} ({'|'.join(BACKENDS)})")
+            self.recognizer = ActiveRecognizer.load(
+                self.opts.run, joint_range=self.opts.joint_range, backend=self.opts.backend,
+                threads=self.opts.threads)
+        except DaorError as err:
+            self.recognizer = None
+            self.get_logger().error(f"daor: cannot load the run: {err}")
+            return False
+        self.recognizer.no_revisit = self.recognizer.no_revisit or self.opts.no_revisit
+        self._warned.discard("run")
+        self.declare_or_set("classes", ",".join(self.recognizer.class_names))
+        self.get_logger().info(f"daor: ready, {len(self.recognizer.class_names)} classes, "
+                               f"run {self.opts.run}")
+        return True
+
+    def declare_or_set(self, name: str, value: str) -> None:
+        if self.has_parameter(name):
+            self.set_parameters([rclpy.parameter.Parameter(name, value=value)])
+        else:
+            self.declare_parameter(name, value)
+
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        ok = self.recognizer is not None or self.load()
+        if ok:
+            self.recognizer.reset()
+        response.success = ok
+        response.message = "a new object" if ok else "the run could not be loaded"
+        return response
+
+    def on_joints(self, msg: JointState) -> None:
+        names = list(msg.name)
+        if self.opts.joint:
+            if self.opts.joint not in names:
+                self._once("joint", f"daor: no joint {self.opts.joint!r} in the joint states "
+                           f"(they name {', '.join(names) or 'none'}); images wait for it")
+                return
+            index = names.index(self.opts.joint)
+        elif len(names) == 1:
+            index = 0
+        else:
+            self._once("joints", f"daor: the joint states name {len(names)} joints "
+                       f"({', '.join(names)}); set the joint parameter")
+            return
+        if index >= len(msg.position):
+            self._once("position", "daor: a joint state without a position; ignored")
+            return
+        self.joints.append((stamp_ns(msg), float(msg.position[index])))
+
+    def angle_at(self, ns: int) -> float | None:
+        """The paired joint angle: the state nearest to `ns`, within the tolerance."""
+        if not self.joints:
+            return None
+        times = [t for t, _ in self.joints]
+        i = bisect.bisect_left(times, ns)
+        near = min((j for j in (i - 1, i) if 0 <= j < len(times)),
+                   key=lambda j: abs(times[j] - ns))
+        if abs(times[near] - ns) > self.opts.tolerance * 1e9:
+            return None
+        return self.joints[near][1]
+
+    def on_image(self, msg: Image) -> None:
+        if self.recognizer is None:
+            self._once("run", "daor: no run loaded: images are ignored until ~/reset loads one")
+            return
+        angle = self.angle_at(stamp_ns(msg))
+        if angle is None:
+            self.get_logger().warning("daor: an image with no joint state within "
+                                      f"{self.opts.tolerance} s: skipped")
+            return
+        size = self.recognizer.net.constructor_args.get("image_size") or 64
+        try:
+            view = camera_image(msg.data, int(msg.height), int(msg.width), str(msg.encoding),
+                                size, int(msg.step))
+            decision = self.recognizer.observe(view, angle=angle)
+        except DaorError as err:
+            self.get_logger().warning(f"daor: image skipped: {err}")
+            return
+        self.publish(decision, angle)
+
+    def publish(self, decision, angle: float) -> None:
+        names = self.recognizer.class_names
+        belief = Float32MultiArray()
+        belief.layout.dim = [MultiArrayDimension(label=",".join(names), size=len(names),
+                                                 stride=len(names))]
+        belief.data = [float(p) for p in decision.belief]
+        self.belief_pub.publish(belief)
+        self.label_pub.publish(String(data=decision.label_name))
+        self.rotation_pub.publish(Float64(data=float(decision.rotation)))
+        if self.command_pub is not None:
+            target = angle + decision.rotation
+            if self.opts.joint_range is not None:
+                target = min(max(target, self.opts.joint_range[0]), self.opts.joint_range[1])
+            command = JointTrajectory(joint_names=[self.opts.joint or "wrist"])
+            command.header.stamp = self.get_clock().now().to_msg()
+            command.points = [JointTrajectoryPoint(positions=[float(target)])]
+            self.command_pub.publish(command)
+
+
+def spin(options: NodeOptions, args: list[str] | None = None) -> None:
+    """Run the node until Ctrl-C (`args`: ROS arguments, e.g. --ros-args -p joint:=wrist)."""
+    rclpy.init(args=args)
+    node = RecognizerNode(options)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()

@@ -1,0 +1,104 @@
+"""`daor ros sim`: `daor/LiveRotation-v0` as a ROS 2 camera and wrist, a robot without a robot.
+
+It renders the held object (pybullet), publishes the view as a `sensor_msgs/Image` (rgb8) and
+the wrist angle as a `sensor_msgs/JointState` with the same stamp, and turns the object when
+a `trajectory_msgs/JointTrajectory` on the command topic asks for an absolute angle of the
+joint (clipped to the joint range). ``~/next_object`` (`std_srvs/Trigger`) puts the next
+object of the seeded sequence in the gripper and publishes its first view; an episode ends
+after `max_moves` turns, and later commands wait for the next object. The label of the held
+object is published on ``~/truth`` (`std_msgs/String`), for scoring.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from daor.env.live import LiveRotationEnv
+
+
+@dataclass
+class SimOptions:
+    """The simulated robot's parameters (ROS parameters of the same names)."""
+
+    preset: str = "small"
+    seed: int = 0
+    image_topic: str = "/camera/image_raw"
+    joint_topic: str = "/joint_states"
+    command_topic: str = "/daor/command"
+    joint: str = "wrist"
+    max_moves: int = 5
+
+
+class SimulatedRobot(Node):
+    """The simulator behind a camera topic and a wrist joint (see the module docstring)."""
+
+    def __init__(self, options: SimOptions, name: str = "daor_sim") -> None:
+        super().__init__(name)
+        got = {k: self.declare_parameter(k, v).value for k, v in vars(options).items()}
+        self.opts = SimOptions(**got)
+        self.env = LiveRotationEnv(self.opts.preset, seed=self.opts.seed, continuous=True,
+                                   max_turn=2 * math.pi, max_moves=self.opts.max_moves)
+        self.image_pub = self.create_publisher(Image, self.opts.image_topic, 10)
+        self.joint_pub = self.create_publisher(JointState, self.opts.joint_topic, 10)
+        self.truth_pub = self.create_publisher(String, "~/truth", 10)
+        self.create_subscription(JointTrajectory, self.opts.command_topic, self.on_command, 10)
+        self.create_service(Trigger, "~/next_object", self.on_next)
+        self.moves, self.info = 0, None
+
+    def on_next(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        view, self.info = self.env.reset()
+        self.moves = 0
+        self.truth_pub.publish(String(data=self.info["name"]))
+        self.publish(view)
+        response.success, response.message = True, self.info["name"]
+        return response
+
+    def on_command(self, msg: JointTrajectory) -> None:
+        if self.info is None or self.moves >= self.opts.max_moves:
+            self.get_logger().warning("daor sim: a command with no object to turn; call "
+                                      "~/next_object")
+            return
+        if self.opts.joint not in msg.joint_names or not msg.points:
+            self.get_logger().warning(f"daor sim: a command without the joint {self.opts.joint}")
+            return
+        target = float(msg.points[0].positions[list(msg.joint_names).index(self.opts.joint)])
+        if not math.isfinite(target):
+            self.get_logger().warning("daor sim: a command to a non-finite angle, ignored")
+            return
+        view, _, _, _, self.info = self.env.step(np.array([target - self.env.angle]))
+        self.moves += 1
+        self.publish(view)
+
+    def publish(self, view: np.ndarray) -> None:
+        stamp = self.get_clock().now().to_msg()
+        joint = JointState(name=[self.opts.joint], position=[float(self.env.angle)])
+        joint.header.stamp = stamp
+        self.joint_pub.publish(joint)
+        height, width = view.shape[:2]
+        image = Image(height=height, width=width, encoding="rgb8", is_bigendian=0,
+                      step=width * 3, data=np.ascontiguousarray(view).tobytes())
+        image.header.stamp, image.header.frame_id = stamp, "camera"
+        self.image_pub.publish(image)
+
+
+def spin(options: SimOptions, args: list[str] | None = None) -> None:
+    """Run the simulated robot until Ctrl-C."""
+    rclpy.init(args=args)
+    node = SimulatedRobot(options)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
