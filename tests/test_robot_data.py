@@ -105,9 +105,11 @@ def _types(ros1: bool):
 
 def write_bag(path: Path, kind: str, frames: int = 4, encoding: str = "rgb8",
               joints: tuple[str, ...] = ("wrist", "elbow"), skew_ns: int = 1_000_000,
-              gap_after: int | None = None, image_topic: str = "/camera/image_raw") -> Path:
-    """A bag of `frames` images (frame k: all pixels 20·k + 5) and joint states (the wrist at
-    0.1·k rad), the states `skew_ns` before each image; `gap_after`: a 10 s pause there."""
+              gap_after: int | None = None, image_topic: str = "/camera/image_raw",
+              base: int = 5) -> Path:
+    """A bag of `frames` images (frame k: all pixels 20·k + `base`) and joint states (the
+    wrist at 0.1·k rad), the states `skew_ns` before each image; `gap_after`: a 10 s pause
+    there."""
     ros1 = kind == "ros1"
     ts = _types(ros1)
     image_t, joint_t = ts.types["sensor_msgs/msg/Image"], ts.types["sensor_msgs/msg/JointState"]
@@ -141,7 +143,7 @@ def write_bag(path: Path, kind: str, frames: int = 4, encoding: str = "rgb8",
                             position=np.array([0.1 * k] + [9.0] * (len(joints) - 1)),
                             velocity=np.array([], np.float64), effort=np.array([], np.float64))
             w.write(js, t - skew_ns, serialize(state, joint_t.__msgtype__))
-            data = np.full(6 * 5 * channels, 20 * k + 5, np.uint8)
+            data = np.full(6 * 5 * channels, (20 * k + base) % 256, np.uint8)
             image = image_t(header=header(t, k), height=6, width=5, encoding=encoding,
                             is_bigendian=0, step=5 * channels, data=data)
             w.write(cam, t, serialize(image, image_t.__msgtype__))
