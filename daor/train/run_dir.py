@@ -91,9 +91,8 @@ def store_reference(store: str | Path, folder: str | Path, home: str | Path | No
 def resolve_store(reference: str, run_dir: str | Path) -> str:
     """The store a run's recorded reference points to, as an absolute path.
 
-    A relative reference is relative to the run. Runs written before references were
-    relative recorded the path as given to `daor train`, relative to its working directory;
-    such a path is used when nothing lies at the run-relative one.
+    A relative reference is relative to the run; where nothing lies there, a path relative to
+    the working directory is used (a config written by hand may hold one).
     """
     if not reference or Path(reference).is_absolute():
         return reference
@@ -181,7 +180,7 @@ def weights_metadata(run_dir: str | Path) -> dict[str, str]:
 
 def network_args(run_dir: str | Path) -> dict[str, Any]:
     """The network's constructor arguments: saved with its weights, or, for weights without
-    them (written before they were saved, or converted by another tool), rebuilt from the
+    them (rewritten by another tool), rebuilt from the
     config and the summary, or from the config and the store."""
     meta = weights_metadata(run_dir)
     if NETWORK_METADATA in meta:
