@@ -180,3 +180,21 @@ def test_killed_in_the_value_phase_resumes_to_the_same_run(toy_path: Path, tmp_p
     again = train(config, resume=True, tensorboard=False)  # a finished run: nothing changes
     assert_same_weights(weights(full), weights(again))
     assert (full / "metrics.csv").read_text() == (resumed / "metrics.csv").read_text()
+
+
+def test_short_epochs_get_more_of_them(toy_path: Path) -> None:
+    """With `trunk_epochs` 0 the trunk phase runs 4 epochs, or as many as give 12 steps per
+    class, the milestones scaled; a given `trunk_epochs` is used as it is."""
+    from daor.train.config import TrainConfig
+    from daor.train.trunk_phase import trunk_schedule
+
+    env = RotationEnv(str(toy_path), "train", "left")  # 4 classes, 192 frames
+    big = TrainConfig(trunk_batch=8)  # 24 steps per epoch: 4 epochs give 96 ≥ 48
+    assert trunk_schedule(big, env, 4) == trunk_schedule(big, env, 4).__class__(4, (2, 3))
+    short = TrainConfig(trunk_batch=64)  # 3 steps per epoch: 48 steps need 16 epochs
+    schedule = trunk_schedule(short, env, 4)
+    assert (schedule.epochs, schedule.milestones) == (16, (8, 12))
+    assert [schedule.lr_at(short, e) for e in (7, 8, 11, 12)] == [1e-3, 5e-4, 5e-4, 2.5e-4]
+    given = TrainConfig(trunk_batch=64, trunk_epochs=3)
+    assert (trunk_schedule(given, env, 4).epochs, trunk_schedule(given, env, 4).milestones) == (
+        3, (2, 3))

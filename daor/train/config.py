@@ -100,11 +100,13 @@ class TrainConfig:
     checkpoint_every: int = _opt(100, ALGORITHM1_GROUP, "iterations between checkpoints",
                                  minimum=1)
 
-    trunk_epochs: int = _opt(4, TRUNK_GROUP, "passes over the training frames", minimum=1)
+    trunk_epochs: int = _opt(0, TRUNK_GROUP, "passes over the training frames (0: 4, or more "
+                             "where 4 give under 12 steps per class)", minimum=0)
     trunk_batch: int = _opt(16, TRUNK_GROUP, "images per step", minimum=1)
     trunk_lr: float = _opt(1e-3, TRUNK_GROUP, "Adam learning rate of the trunk")
     trunk_lr_milestones: tuple[int, ...] = _opt((2, 3), TRUNK_GROUP,
-                                                "epochs after which trunk_lr is halved")
+                                                "epochs after which trunk_lr is halved (of 4; "
+                                                "scaled with the epochs where trunk_epochs is 0)")
     folds: int = _opt(0, TRUNK_GROUP, "fold trunks, each trained on all folds of the training "
                       "tracks but one and scoring that one, for out-of-fold beliefs (0: none)",
                       minimum=0)
@@ -197,9 +199,10 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
 
     `paper`: Algorithm 1 with the protocol of Section 5.1 (SGD, lr 0.1, 4000 iterations of 128
     episodes, dropout 0.5), no value phase. `quick`: the two-phase recipe, TrainConfig's
-    defaults: the trunk for 4 epochs of Adam on C_CL (batches of 16, lr 1e-3 halved after
-    epochs 2 and 3, augmented, no dropout), the epoch with the best validation NLL (at its
-    best temperature) kept; then the
+    defaults: the trunk for 4 epochs of Adam on C_CL (more where they are short: at least
+    12 steps per class; batches of 16, lr 1e-3 halved after half and three quarters of the
+    epochs, augmented, no dropout), the epoch with the best validation NLL (at its best
+    temperature) kept; then the
     temperature and α on the validation tracks and 5 action heads trained together for 150
     iterations of 256 episodes each on the cached outputs of all training tracks.
     docs/paper-mapping.md says why each departs from the paper.

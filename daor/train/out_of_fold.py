@@ -32,6 +32,7 @@ from daor.train.trunk_phase import (
     build_trunk_optimizer,
     steps_per_epoch,
     train_trunk,
+    trunk_schedule,
 )
 
 
@@ -48,9 +49,13 @@ def check_folds(fold: torch.Tensor, folds: int) -> None:
                          f"(frames per fold: {counts.tolist()})")
 
 
-def fold_steps(config: TrainConfig, env: Frames, fold: torch.Tensor) -> int:
+def _fold_steps(config: TrainConfig, frames: Frames, num_classes: int) -> int:
+    return trunk_schedule(config, frames, num_classes).epochs * steps_per_epoch(frames, config)
+
+
+def fold_steps(config: TrainConfig, env: Frames, fold: torch.Tensor, num_classes: int) -> int:
     """Trunk steps of all fold trunks together (for progress)."""
-    return sum(config.trunk_epochs * steps_per_epoch(FrameSubset.of(env, fold != f), config)
+    return sum(_fold_steps(config, FrameSubset.of(env, fold != f), num_classes)
                for f in range(config.folds))
 
 
@@ -99,7 +104,7 @@ def train_fold_trunks(
     for f in range(config.folds):
         held = fold == f
         frames = FrameSubset.of(env, ~held)
-        per_fold = config.trunk_epochs * steps_per_epoch(frames, config)
+        per_fold = _fold_steps(config, frames, int(env.frame_label.max()) + 1)
         if f in state["scores"]:
             steps_before += per_fold
             continue

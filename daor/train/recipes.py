@@ -57,6 +57,7 @@ from daor.train.trunk_phase import (
     build_trunk_optimizer,
     steps_per_epoch,
     train_trunk,
+    trunk_schedule,
 )
 from daor.train.value_phase import fit_values
 
@@ -107,7 +108,7 @@ def progress_total(config: TrainConfig, env: RotationEnv) -> int:
     """Steps the progress callback counts: iterations, or trunk steps over all epochs."""
     if config.recipe == ALGORITHM1:
         return config.iterations
-    return config.trunk_epochs * steps_per_epoch(env, config)
+    return trunk_schedule(config, env, env.num_classes).epochs * steps_per_epoch(env, config)
 
 
 def train(
@@ -181,7 +182,7 @@ def _train(config: TrainConfig, run_dir: Path, device: torch.device, resume: boo
     log = MetricsLog(run_dir, ALGORITHM1_METRICS if algorithm1 else TRUNK_METRICS,
                      resume_from=start, tensorboard=tensorboard)
     trunk_steps = progress_total(config, env)
-    total = trunk_steps + (0 if fold is None else fold_steps(config, env, fold))
+    total = trunk_steps + (0 if fold is None else fold_steps(config, env, fold, env.num_classes))
     began = time.perf_counter()
     trunk: dict | None = None
     try:
@@ -217,7 +218,7 @@ def _train(config: TrainConfig, run_dir: Path, device: torch.device, resume: boo
         out_of_fold = None
         if fold is not None:
             def save_folds(state: dict) -> None:
-                _checkpoint(run_dir, net, optimizer, rng, _steps_done(config), selection,
+                _checkpoint(run_dir, net, optimizer, rng, _steps_done(config, env), selection,
                             folds=state)
 
             def on_fold_step(done: int, loss: float) -> None:
@@ -242,7 +243,7 @@ def _train(config: TrainConfig, run_dir: Path, device: torch.device, resume: boo
                               {"global_frame": out_of_fold[0].cpu(),
                                "scores": out_of_fold[1].cpu().contiguous()},
                               {"format": OUT_OF_FOLD_FORMAT, "folds": str(config.folds)})
-        _checkpoint(run_dir, net, optimizer, rng, _steps_done(config),
+        _checkpoint(run_dir, net, optimizer, rng, _steps_done(config, env),
                     finished=json.dumps(finished))
     else:
         finished = json.loads(finished_json)
@@ -262,6 +263,8 @@ def _train(config: TrainConfig, run_dir: Path, device: torch.device, resume: boo
     return run_dir
 
 
-def _steps_done(config: TrainConfig) -> int:
-    """The recipe's step count once the trunk is trained."""
-    return config.iterations if config.recipe == ALGORITHM1 else config.trunk_epochs
+def _steps_done(config: TrainConfig, env: RotationEnv) -> int:
+    """The recipe's step count once the trunk is trained (iterations, or trunk epochs)."""
+    if config.recipe == ALGORITHM1:
+        return config.iterations
+    return trunk_schedule(config, env, env.num_classes).epochs

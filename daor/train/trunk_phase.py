@@ -110,10 +110,36 @@ class TrunkSelection:
         return cls(int(state["epoch"]), float(state["nll"]), weights, outputs)
 
 
-def trunk_lr_at(config: TrainConfig, epoch: int) -> float:
-    """The trunk's learning rate in epoch `epoch` (0-based): halved after each milestone."""
-    passed = sum(1 for m in config.trunk_lr_milestones if epoch >= m)
-    return config.trunk_lr * 0.5**passed
+#: With `trunk_epochs` 0, the trunk phase runs DEFAULT_EPOCHS epochs, or more where those
+#: would give fewer than STEPS_PER_CLASS steps per class: a store with few frames per class
+#: (a turntable: 6 views of each of 100 objects) has short epochs, and a trunk that takes 150
+#: steps on it reads 2% of its test views (COIL-100; 1200 steps: 92%, docs/results.md).
+DEFAULT_EPOCHS = 4
+STEPS_PER_CLASS = 12
+
+
+@dataclass(frozen=True)
+class TrunkSchedule:
+    """How many epochs the trunk phase runs, and after which the learning rate is halved."""
+
+    epochs: int
+    milestones: tuple[int, ...]
+
+    def lr_at(self, config: TrainConfig, epoch: int) -> float:
+        """The trunk's learning rate in epoch `epoch` (0-based): halved after each milestone."""
+        passed = sum(1 for m in self.milestones if epoch >= m)
+        return config.trunk_lr * 0.5**passed
+
+
+def trunk_schedule(config: TrainConfig, frames: Frames, num_classes: int) -> TrunkSchedule:
+    """The config's epochs and milestones, or, with `trunk_epochs` 0, DEFAULT_EPOCHS or the
+    epochs that give `num_classes` × STEPS_PER_CLASS steps, with the milestones scaled."""
+    if config.trunk_epochs:
+        return TrunkSchedule(config.trunk_epochs, tuple(config.trunk_lr_milestones))
+    per_epoch = steps_per_epoch(frames, config)
+    epochs = max(DEFAULT_EPOCHS, -(-STEPS_PER_CLASS * num_classes // per_epoch))
+    return TrunkSchedule(epochs, tuple(round(m * epochs / DEFAULT_EPOCHS)
+                                       for m in config.trunk_lr_milestones))
 
 
 def build_trunk_optimizer(config: TrainConfig, net: DAORNetwork) -> torch.optim.Optimizer:
@@ -180,17 +206,18 @@ def train_trunk(
     end_of_epoch: Callable[[int, dict[str, float], TrunkSelection], None],
     on_step: Callable[[int, float], None] | None = None,
 ) -> dict:
-    """Epochs `start_epoch` … `trunk_epochs` − 1, then the selected epoch's weights loaded.
+    """Epochs `start_epoch` … of `trunk_schedule`, then the selected epoch's weights loaded.
 
     `end_of_epoch(epochs done, metrics, selection)` logs and checkpoints each epoch;
     `on_step(step of the whole phase, loss)` reports progress. Returns what was selected.
     """
     began = time.perf_counter()
     per_epoch = steps_per_epoch(env, config)
+    schedule = trunk_schedule(config, env, net.num_classes)
     net.trunk.fuse_backward(True)
     try:
-        for epoch in range(start_epoch, config.trunk_epochs):
-            lr = trunk_lr_at(config, epoch)
+        for epoch in range(start_epoch, schedule.epochs):
+            lr = schedule.lr_at(config, epoch)
             for group in optimizer.param_groups:
                 group["lr"] = lr
             report = None if on_step is None else (
@@ -210,7 +237,8 @@ def train_trunk(
         net.trunk.fuse_backward(False)
     net.trunk.load_state_dict(selection.weights)
     return {
-        "epochs": config.trunk_epochs,
+        "epochs": schedule.epochs,
+        "lr_milestones": list(schedule.milestones),
         "selected_epoch": selection.epoch,
         "selected_by": "validation NLL" if val_env is not None else
                        "last epoch (no validation tracks)",
