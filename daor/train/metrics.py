@@ -31,16 +31,24 @@ The trunk phase (one row per epoch):
 ``summary.json`` holds what each phase did (every key always of the same shape):
 
 - ``recipe``              ``two-phase`` or ``algorithm1``
-- ``trunk``               the trunk phase: ``epochs``, ``selected_epoch``, ``selected_by``,
-                          ``validation_nll`` of the kept epoch, ``train_frames``,
-                          ``validation_frames``, ``validation_frames_scored``,
-                          ``seconds_this_session``
+- ``trunk``               the trunk phase: ``epochs`` and ``lr_milestones`` it ran,
+                          ``selected_epoch``, ``selected_by``, ``validation_nll`` of the kept
+                          epoch, ``train_frames``, ``validation_frames``,
+                          ``validation_frames_scored``, ``seconds_this_session``
                           (two-phase only)
+- ``out_of_fold``         with ``folds``: ``folds``, ``per_fold`` (each fold trunk's
+                          ``train_frames``, ``scored_frames``, ``selected_epoch``, ``accuracy``
+                          on its fold, ``seconds_this_session``), ``accuracy`` of the table
+                          outside the validation tracks, ``objects_by_tracks`` /
+                          ``objects_by_arcs`` (how the objects were split); and beside it
+                          ``out_of_fold_accuracy`` / ``in_fold_accuracy``: the table's and the
+                          final trunk's accuracy on every training frame, and ``folds_seconds``
 - ``validation_tracks``   the held-out training tracks (store track ids)
-- ``calibration``         on the validation frames: ``accuracy`` of the single-frame beliefs,
+- ``calibration``         on the held-out beliefs (the validation frames, else the
+                          out-of-fold table): ``accuracy`` of the single-frame beliefs,
                           ``ece_before`` / ``ece`` (expected calibration error, 15 bins) at
                           T = 1 and at the fitted ``temperature``
-- ``alpha_fit``           mean Dirichlet NLL (eq. 9) of the validation episodes' beliefs at the
+- ``alpha_fit``           mean Dirichlet NLL (eq. 9) of the held-out episodes' beliefs at the
                           Naive Bayes start (``nll_before``) and after the fit (``nll``)
 - ``head``                the action heads: ``members``, ``iterations``, ``episodes`` (all
                           members), the first and last iteration's ``head/rl`` (C_RL, mean over
@@ -48,7 +56,11 @@ The trunk phase (one row per epoch):
                           and ``seconds``
 - ``fitted``              what each fitted part was fitted on, or why it was not
 - ``seconds``             wall time of this session's phases: ``trunk`` (the trunk phase or
-                          Algorithm 1), ``values`` (the value phase), ``total``
+                          Algorithm 1), ``folds`` (the fold trunks; 0 without), ``values``
+                          (the value phase), ``total``
+- ``classes``, ``actions``, ``image_shape``  what the network reads and decides
+- ``store``               the store's fingerprint (daor/data/fingerprint.py): ``classes``,
+                          ``observation_shape``, ``frames``, ``tracks``, ``digest``
 """
 
 from __future__ import annotations
