@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import bisect
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import rclpy
@@ -200,10 +201,11 @@ class RecognizerNode(Node):
             self.command_pub.publish(command)
 
 
-def spin(options: NodeOptions, args: list[str] | None = None) -> None:
-    """Run the node until Ctrl-C (`args`: ROS arguments, e.g. --ros-args -p joint:=wrist)."""
+def spin_node(make: Callable[[], Node], args: list[str] | None = None) -> None:
+    """Start ROS (`args`: ROS arguments, e.g. --ros-args -p joint:=wrist), run the node
+    `make` builds until Ctrl-C or shutdown, and stop cleanly."""
     rclpy.init(args=args)
-    node = RecognizerNode(options)
+    node = make()
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
@@ -212,3 +214,8 @@ def spin(options: NodeOptions, args: list[str] | None = None) -> None:
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+
+
+def spin(options: NodeOptions, args: list[str] | None = None) -> None:
+    """Run the recogniser node until Ctrl-C."""
+    spin_node(lambda: RecognizerNode(options), args)

@@ -15,7 +15,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import String
@@ -23,6 +22,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from daor.env.live import LiveRotationEnv
+from daor.ros.node import spin_node
 
 
 @dataclass
@@ -92,13 +92,4 @@ class SimulatedRobot(Node):
 
 def spin(options: SimOptions, args: list[str] | None = None) -> None:
     """Run the simulated robot until Ctrl-C."""
-    rclpy.init(args=args)
-    node = SimulatedRobot(options)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    spin_node(lambda: SimulatedRobot(options), args)
