@@ -52,6 +52,8 @@ class PolicyName:
 
 
 DAOR, RANDOM, SEQUENTIAL, INFOGAIN, ORACLE = "daor", "random", "sequential", "infogain", "oracle"
+#: The program's name, and the ROS 2 node's (its topics are /daor/belief, /daor/label, ...).
+PROGRAM = DAOR
 BTS = "bts"
 #: Every policy, in the order of the tables: Table 3's two first, then the extra baselines.
 POLICIES: dict[str, PolicyName] = {

@@ -44,7 +44,9 @@ def run_ros(args: argparse.Namespace) -> int:
         raise InputError("`daor ros` needs ROS 2's rclpy: pip install \"daor[ros]\"") from None
     check_number(args.tolerance, "tolerance", minimum=0)
     check_count(args.threads, "threads")
-    ros_args = None if args.ros_args is None else ["daor", *args.ros_args]
+    from daor.vocabulary import PROGRAM
+
+    ros_args = None if args.ros_args is None else [PROGRAM, *args.ros_args]
     if args.run == "sim":
         from daor.ros.sim_robot import SimOptions, spin
 

@@ -36,6 +36,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from daor.data.images import camera_image
 from daor.errors import DaorError
 from daor.recognizer import BACKENDS, TORCH, ActiveRecognizer
+from daor.vocabulary import PROGRAM
 
 JOINT_HISTORY = 256  # joint states kept for pairing
 
@@ -63,7 +64,7 @@ def stamp_ns(msg) -> int:
 class RecognizerNode(Node):
     """The ROS 2 node around an `ActiveRecognizer` (see the module's docstring)."""
 
-    def __init__(self, options: NodeOptions, name: str = "daor") -> None:
+    def __init__(self, options: NodeOptions, name: str = PROGRAM) -> None:
         super().__init__(name)
         self.opts = self._declare_options(options)
         self.recognizer: ActiveRecognizer | None = None

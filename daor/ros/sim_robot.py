@@ -23,6 +23,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from daor.env.live import LiveRotationEnv
 from daor.ros.node import spin_node
+from daor.vocabulary import PROGRAM
 
 
 @dataclass
@@ -41,7 +42,7 @@ class SimOptions:
 class SimulatedRobot(Node):
     """The simulator behind a camera topic and a wrist joint (see the module docstring)."""
 
-    def __init__(self, options: SimOptions, name: str = "daor_sim") -> None:
+    def __init__(self, options: SimOptions, name: str = f"{PROGRAM}_sim") -> None:
         super().__init__(name)
         got = {k: self.declare_parameter(k, v).value for k, v in vars(options).items()}
         self.opts = SimOptions(**got)
