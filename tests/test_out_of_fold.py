@@ -101,7 +101,11 @@ def test_table_rows_come_from_the_trunk_that_never_saw_them(toy_path: Path, tmp_
     torch.testing.assert_close(table["scores"], expected, rtol=1e-4, atol=1e-4)
 
 
-def test_killed_in_the_fold_loop_resumes_to_the_same_run(toy_path: Path, tmp_path: Path) -> None:
+def test_killed_in_the_fold_loop_resumes_to_the_same_run(toy_path: Path, tmp_path: Path,
+                                                          monkeypatch) -> None:
+    from daor.train import trunk_phase
+
+    monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", 0.0)  # every epoch: resume mid-fold
     full = train(quick(toy_path, tmp_path / "full"), tensorboard=False)
 
     def stop_in_fold_1(done: int, total: int, metrics: dict) -> None:
@@ -113,6 +117,9 @@ def test_killed_in_the_fold_loop_resumes_to_the_same_run(toy_path: Path, tmp_pat
     with pytest.raises(KeyboardInterrupt):
         train(config, progress=stop_in_fold_1, tensorboard=False)
     assert not (tmp_path / "cut" / "out_of_fold.safetensors").exists()
+    state = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)["folds"]
+    assert list(state["scores"]) == [0] and (state["current"]["fold"],
+                                             state["current"]["epoch"]) == (1, 1)
     resumed = train(config, resume=True, tensorboard=False)
     for name in ("model.safetensors", "out_of_fold.safetensors"):
         a, b = (load_file(str(r / name)) for r in (full, resumed))

@@ -18,6 +18,7 @@ from daor.model import DAORNetwork
 from daor.model.action_head import ActionEnsemble
 from daor.train import preset, train
 from daor.train.cached_q import train_heads
+from daor.train.checkpoint import load_checkpoint
 from daor.train.random_state import RandomState
 
 REFERENCE = Path(__file__).resolve().parent / "data" / "paper_reference.json"
@@ -142,8 +143,11 @@ def test_trunk_phase_keeps_the_validation_best_epoch(toy_path: Path, tmp_path: P
     assert not all(torch.equal(kept[k], seen[3][k]) for k in kept)
 
 
-def test_killed_in_the_trunk_phase_resumes_to_the_same_run(toy_path: Path,
-                                                           tmp_path: Path) -> None:
+def test_killed_in_the_trunk_phase_resumes_to_the_same_run(toy_path: Path, tmp_path: Path,
+                                                           monkeypatch) -> None:
+    from daor.train import trunk_phase
+
+    monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", 0.0)  # a checkpoint every epoch
     full = train(quick(toy_path, tmp_path / "full"), tensorboard=False)
 
     def stop_in_epoch_2(done: int, total: int, metrics: dict) -> None:
@@ -154,9 +158,25 @@ def test_killed_in_the_trunk_phase_resumes_to_the_same_run(toy_path: Path,
     with pytest.raises(KeyboardInterrupt):
         train(config, progress=stop_in_epoch_2, tensorboard=False)
     assert not (tmp_path / "cut" / "model.safetensors").exists()
+    assert load_checkpoint(tmp_path / "cut")["iteration"] == 1
     resumed = train(config, resume=True, tensorboard=False)
     assert_same_weights(weights(full), weights(resumed))
     assert (full / "metrics.csv").read_text() == (resumed / "metrics.csv").read_text()
+
+
+def test_checkpoints_are_spaced_in_time(toy_path: Path, tmp_path: Path, monkeypatch) -> None:
+    """Short epochs are checkpointed once the clock says so, and the last one always."""
+    from daor.train import trunk_phase
+
+    monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", 3600.0)
+    saved: list[int] = []
+    import daor.train.recipes as recipes
+
+    real = recipes._checkpoint
+    monkeypatch.setattr(recipes, "_checkpoint", lambda *a, **k: (saved.append(a[4]),
+                                                                 real(*a, **k)))
+    train(quick(toy_path, tmp_path / "r"), tensorboard=False)
+    assert saved == [3, 3]  # the trunk phase's last epoch, then the finished run
 
 
 def test_killed_in_the_value_phase_resumes_to_the_same_run(toy_path: Path, tmp_path: Path,

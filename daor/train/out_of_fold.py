@@ -11,7 +11,8 @@ alone: it shares no weights and no random stream with the run's final trunk, whi
 trained first on every fold and is the trunk the run deploys. The table only stands in for
 what the final trunk's beliefs will look like on tracks it has not seen; the value phase and
 the tree search learn from it (`head_beliefs`, `daor plan --beliefs`). Each fold's training
-state is checkpointed after every epoch, so a run killed in the loop resumes within it.
+state is checkpointed as the trunk phase's is (`CheckpointClock`), and again when its fold is
+scored, so a run killed in the loop resumes within it.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from daor.model.network import DAORNetwork
 from daor.train.config import TrainConfig
 from daor.train.random_state import FOLD_SEED_OFFSET, RandomState
 from daor.train.trunk_phase import (
+    CheckpointClock,
     Frames,
     FrameSubset,
     TrunkSelection,
@@ -97,7 +99,8 @@ def train_fold_trunks(
 ) -> tuple[torch.Tensor, dict]:
     """(unscaled scores (N, C) of `env`'s frames, each by the trunk of the other folds, and
     what was done). `fold` (N,) is each frame's fold; `state` is what `save` last received
-    (None: nothing done yet); `save(state)` checkpoints it after every epoch and fold."""
+    (None: nothing done yet); `save(state)` checkpoints it (`CheckpointClock`, and after
+    each fold)."""
     check_folds(fold, config.folds)
     state = state if state is not None else {"scores": {}, "folds": [], "current": None}
     steps_before = 0
@@ -112,9 +115,13 @@ def train_fold_trunks(
         net, optimizer, rng, selection, start = _fold_trunk(make_network, config, f,
                                                             state["current"])
 
-        def end_of_epoch(done: int, metrics: dict, kept: TrunkSelection, f: int = f,
-                         net: DAORNetwork = net, optimizer=optimizer, rng=rng) -> None:
-            save(_fold_checkpoint(state, f, done, net, optimizer, rng, kept))
+        clock = CheckpointClock()
+
+        def end_of_epoch(done: int, metrics: dict, kept: TrunkSelection, last: bool,
+                         f: int = f, net: DAORNetwork = net, optimizer=optimizer, rng=rng,
+                         clock: CheckpointClock = clock) -> None:
+            if clock.due(last):
+                save(_fold_checkpoint(state, f, done, net, optimizer, rng, kept))
 
         report = None if on_step is None else (
             lambda s, loss, b=steps_before: on_step(b + s, loss))

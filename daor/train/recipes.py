@@ -3,10 +3,11 @@
 The recipe (`TrainConfig.recipe`) trains the trunk: Algorithm 1 (`daor/train/algorithm.py`,
 the paper's joint training) or the trunk phase (`daor/train/trunk_phase.py`, C_CL alone with
 model selection). The value phase (`daor/train/value_phase.py`) then fits what the config asks
-for on the trunk's cached outputs. A checkpoint after every checkpointed step holds the
-model, the optimiser, every generator and the step; one more after the value phase marks the
-run finished. So a run interrupted anywhere resumes to the same weights and metrics as an
-uninterrupted one (on CPU).
+for on the trunk's cached outputs. A checkpoint holds the model, the optimiser, every
+generator and the step: every `checkpoint_every` iterations of Algorithm 1, after the trunk
+phase's last epoch and every 30 s of it, and in the fold loop; one more after the value
+phase marks the run finished. So a run interrupted anywhere resumes to the same weights and
+metrics as an uninterrupted one (on CPU).
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ from daor.train.run_dir import (
     run_parts,
 )
 from daor.train.trunk_phase import (
+    CheckpointClock,
     TrunkSelection,
     build_trunk_optimizer,
     steps_per_epoch,
@@ -196,10 +198,13 @@ def _train(config: TrainConfig, run_dir: Path, device: torch.device, resume: boo
 
             run_algorithm1(net, env, optimizer, config, rng, start, end_of_iteration)
         elif net.trunk is not None and finished_json is None:
+            clock = CheckpointClock()
+
             def end_of_epoch(done: int, metrics: dict[str, float],
-                             kept: TrunkSelection) -> None:
+                             kept: TrunkSelection, last: bool) -> None:
                 log.log(done, metrics)
-                _checkpoint(run_dir, net, optimizer, rng, done, kept)
+                if clock.due(last):
+                    _checkpoint(run_dir, net, optimizer, rng, done, kept)
 
             def on_step(done: int, loss: float) -> None:
                 if progress is not None:

@@ -30,6 +30,27 @@ from daor.train.augment import augment_images
 from daor.train.config import TrainConfig
 from daor.train.random_state import RandomState
 
+#: A run checkpoints the trunk phase after its last epoch, and after any epoch once this many
+#: seconds have passed since its last checkpoint: a checkpoint holds the network and Adam's
+#: state (over 100 MB), and epochs of a few hundred frames take a second or two.
+CHECKPOINT_SECONDS = 30.0
+
+
+class CheckpointClock:
+    """Whether an epoch's end is a checkpoint: the last epoch, or CHECKPOINT_SECONDS since the
+    last checkpoint. Which epochs are checkpointed does not change the result: a run resumed
+    from any of them ends as an uninterrupted one."""
+
+    def __init__(self) -> None:
+        self.last = time.monotonic()
+
+    def due(self, last_epoch: bool) -> bool:
+        if last_epoch or time.monotonic() - self.last >= CHECKPOINT_SECONDS:
+            self.last = time.monotonic()
+            return True
+        return False
+
+
 #: The trunk phase scores every other validation frame after each epoch: neighbouring frames
 #: of a track are near copies, and half the frames halve the cost of the selection.
 VALIDATION_STRIDE = 2
@@ -203,12 +224,13 @@ def train_trunk(
     rng: RandomState,
     start_epoch: int,
     selection: TrunkSelection,
-    end_of_epoch: Callable[[int, dict[str, float], TrunkSelection], None],
+    end_of_epoch: Callable[[int, dict[str, float], TrunkSelection, bool], None],
     on_step: Callable[[int, float], None] | None = None,
 ) -> dict:
     """Epochs `start_epoch` … of `trunk_schedule`, then the selected epoch's weights loaded.
 
-    `end_of_epoch(epochs done, metrics, selection)` logs and checkpoints each epoch;
+    `end_of_epoch(epochs done, metrics, selection, last)` logs each epoch and checkpoints
+    (`CheckpointClock`);
     `on_step(step of the whole phase, loss)` reports progress. Returns what was selected.
     """
     began = time.perf_counter()
@@ -232,7 +254,7 @@ def train_trunk(
             selection.offer(epoch + 1, nll, net.trunk, outputs, latest=val_env is None)
             metrics.update({"trunk/val_nll": nll, "trunk/val_accuracy": accuracy,
                             "schedule/lr": lr})
-            end_of_epoch(epoch + 1, metrics, selection)
+            end_of_epoch(epoch + 1, metrics, selection, epoch + 1 == schedule.epochs)
     finally:
         net.trunk.fuse_backward(False)
     net.trunk.load_state_dict(selection.weights)
