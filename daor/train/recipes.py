@@ -155,12 +155,12 @@ def _train(config: TrainConfig, run_dir: Path, device: torch.device, resume: boo
                               device, only_tracks=held_out)
     rng = RandomState.from_seed(config.seed)
     net = build_network(config, env).to(device)
-    fold = None
+    fold = store_fold = None
     if config.folds:
         if net.trunk is None:
             raise InputError("`folds` needs an image store: a belief store has no trunk")
-        fold = torch.as_tensor(frame_folds(store.arrays, config.arm, config.folds, config.seed,
-                                           held_out), device=device)[env.global_frame]
+        store_fold = frame_folds(store.arrays, config.arm, config.folds, config.seed, held_out)
+        fold = torch.as_tensor(store_fold, device=device)[env.global_frame]
     algorithm1 = config.recipe == ALGORITHM1
     optimizer = build_optimizer(config, net) if algorithm1 else (
         build_trunk_optimizer(config, net) if net.trunk is not None else None)
@@ -233,8 +233,7 @@ def _train(config: TrainConfig, run_dir: Path, device: torch.device, resume: boo
             table, finished["out_of_fold"] = train_fold_trunks(
                 lambda: build_network(config, env).to(device), env, val_env, fold, config,
                 fold_state, save_folds, on_fold_step)
-            finished["out_of_fold"].update(fold_kinds(store.arrays, frame_folds(
-                store.arrays, config.arm, config.folds, config.seed, held_out), config.folds))
+            finished["out_of_fold"].update(fold_kinds(store.arrays, store_fold, config.folds))
             out_of_fold = (env.global_frame, table)
             finished["folds_seconds"] = time.perf_counter() - folds_began
         values_began = time.perf_counter()
