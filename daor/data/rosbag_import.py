@@ -65,14 +65,16 @@ def _stamp(msg, received: int) -> int:
     return ns if ns else int(received)
 
 
-def _joint_index(names: list[str], joint: str | None, bag: Path) -> int:
-    if joint is None:
+def joint_index(names: list[str], joint: str | None) -> int:
+    """Where the wrist is in a joint state's names: `joint`, or the only joint named
+    (`joint` None or empty); InputError naming the joints otherwise."""
+    if not joint:
         if len(names) != 1:
-            raise InputError(f"{bag}: the joint states name {len(names)} joints "
+            raise InputError(f"the joint states name {len(names)} joints "
                              f"({', '.join(names) or 'none'}); choose one with `joint`")
         return 0
     if joint not in names:
-        raise InputError(f"{bag}: no joint {joint!r} in the joint states "
+        raise InputError(f"no joint {joint!r} in the joint states "
                          f"(they name {', '.join(names) or 'none'})")
     return names.index(joint)
 
@@ -97,7 +99,10 @@ def read_bag(bag: Path, image_topic: str, joint_topic: str, joint: str | None,
                 msg = reader.deserialize(raw, connection.msgtype)
                 if connection.topic == joint_topic:
                     if index is None:
-                        index = _joint_index(list(msg.name), joint, bag)
+                        try:
+                            index = joint_index(list(msg.name), joint)
+                        except InputError as err:
+                            raise InputError(f"{bag}: {err}") from None
                     joint_times.append(_stamp(msg, received))
                     angles.append(float(msg.position[index]))
                 else:

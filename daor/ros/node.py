@@ -34,6 +34,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from daor.data.images import camera_image
+from daor.data.rosbag_import import joint_index
 from daor.errors import DaorError
 from daor.recognizer import BACKENDS, TORCH, ActiveRecognizer
 from daor.vocabulary import PROGRAM
@@ -134,18 +135,10 @@ class RecognizerNode(Node):
         return response
 
     def on_joints(self, msg: JointState) -> None:
-        names = list(msg.name)
-        if self.opts.joint:
-            if self.opts.joint not in names:
-                self._once("joint", f"daor: no joint {self.opts.joint!r} in the joint states "
-                           f"(they name {', '.join(names) or 'none'}); images wait for it")
-                return
-            index = names.index(self.opts.joint)
-        elif len(names) == 1:
-            index = 0
-        else:
-            self._once("joints", f"daor: the joint states name {len(names)} joints "
-                       f"({', '.join(names)}); set the joint parameter")
+        try:
+            index = joint_index(list(msg.name), self.opts.joint)
+        except DaorError as err:
+            self._once("joint", f"daor: {err}; images wait for the wrist's angle")
             return
         if index >= len(msg.position):
             self._once("position", "daor: a joint state without a position; ignored")
