@@ -92,18 +92,21 @@ class Probe:
         return future.result()
 
     def send(self, image: np.ndarray, angle: float, stamp_ns: int, encoding: str = "rgb8",
-             joints: tuple[str, ...] = ("elbow", "wrist"), data: bytes | None = None) -> None:
+             joints: tuple[str, ...] = ("elbow", "wrist"), data: bytes | None = None,
+             image_first: bool = False) -> None:
+        """One view and its joint state, with the same stamp; the state first, or the image."""
         stamp = rclpy.time.Time(nanoseconds=stamp_ns).to_msg()
         state = JointState(name=list(joints), position=[0.3, angle][: len(joints)])
         state.header.stamp = stamp
-        self.joint_pub.publish(state)
         pixels = image[..., ::-1] if encoding == "bgr8" else image
         msg = Image(height=image.shape[0], width=image.shape[1], encoding=encoding,
                     is_bigendian=0, step=image.shape[1] * 3,
                     data=data if data is not None else np.ascontiguousarray(pixels).tobytes())
         msg.header.stamp = stamp
-        time.sleep(0.05)  # the joint state first
-        self.image_pub.publish(msg)
+        first, then = ((self.image_pub, msg), (self.joint_pub, state))[:: 1 if image_first else -1]
+        first[0].publish(first[1])
+        time.sleep(0.05)
+        then[0].publish(then[1])
 
     def close(self) -> None:
         self.node.destroy_node()
@@ -137,7 +140,9 @@ def test_the_node_decides_as_the_recognizer_does(run: Path, toy_path: Path) -> N
                     image, angle = store.images(np.array([frame]))[0], float(a.frame_angle[frame])
                     stamp += 200_000_000
                     before = len(probe.rotations)
-                    probe.send(image, angle, stamp, encoding="bgr8" if n else "rgb8")
+                    # the second track's images come before their joint states
+                    probe.send(image, angle, stamp, encoding="bgr8" if n else "rgb8",
+                               image_first=bool(n))
                     probe.spin_until(lambda b=before: len(probe.rotations) > b and
                                      len(probe.beliefs) > b)
                     expected = offline.observe(image, angle)
@@ -191,10 +196,17 @@ def test_the_simulated_robot_closes_the_loop(run: Path) -> None:
     probe.node.create_subscription(JointState, "/joint_states", on_joint, 50)
     next_object = probe.node.create_client(Trigger, "/daor_sim/next_object")
     try:
+        graph = probe.node
         probe.spin_until(lambda: next_object.service_is_ready() and
                          probe.reset_client.service_is_ready() and
-                         probe.node.count_subscribers("/daor/command") > 0 and
-                         probe.node.count_publishers("/daor/command") > 0)
+                         graph.count_subscribers("/daor/command") > 0 and
+                         graph.count_publishers("/daor/command") > 0 and
+                         graph.count_publishers("/camera/image_raw") > 0 and
+                         graph.count_subscribers("/camera/image_raw") > 1 and  # node, probe
+                         graph.count_publishers("/joint_states") > 0 and
+                         graph.count_subscribers("/joint_states") > 1 and
+                         graph.count_publishers("/daor/rotation") > 0)
+        probe.spin_for(1.0)  # the far ends of each match, which this graph cannot see
         offline = ActiveRecognizer.load(run)
         for _ in range(2):  # two objects
             first = len(views)
@@ -212,5 +224,4 @@ def test_the_simulated_robot_closes_the_loop(run: Path) -> None:
                         np.clip(angles[stamp] + expected.rotation, -np.pi, np.pi), abs=1e-6)
     finally:
         probe.close()
-        stop(node)
-        stop(sim)
+        print("node:", stop(node), "sim:", stop(sim), sep="\n")  # shown should it fail

@@ -2,7 +2,8 @@
 
 It subscribes to a camera (`sensor_msgs/Image`: rgb8, bgr8 or mono8, any size) and to the
 joint states (`sensor_msgs/JointState`). Each image is paired with the wrist angle nearest in
-time (within `tolerance` seconds; the joint is `joint`, or the only one the states name),
+time (within `tolerance` seconds; the joint is `joint`, or the only one the states name; an
+image that comes before its state waits for it, in order, up to `WAITING_IMAGES` of them),
 turned into the network's input by `daor.data.images.camera_image` (as the importers do),
 and fused by an `ActiveRecognizer`. After each view it publishes:
 
@@ -40,6 +41,9 @@ from daor.recognizer import BACKENDS, TORCH, ActiveRecognizer
 from daor.vocabulary import PROGRAM
 
 JOINT_HISTORY = 256  # joint states kept for pairing
+#: Images kept, in order, while their joint state is on its way: two topics are not
+#: delivered in order, so a view may come before the state stamped with it.
+WAITING_IMAGES = 8
 
 
 @dataclass
@@ -70,6 +74,7 @@ class RecognizerNode(Node):
         self.opts = self._declare_options(options)
         self.recognizer: ActiveRecognizer | None = None
         self.joints: deque[tuple[int, float]] = deque(maxlen=JOINT_HISTORY)
+        self.waiting: deque[Image] = deque()
         self._warned: set[str] = set()
         self.belief_pub = self.create_publisher(Float32MultiArray, "~/belief", 10)
         self.label_pub = self.create_publisher(String, "~/label", 10)
@@ -128,6 +133,8 @@ class RecognizerNode(Node):
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         ok = self.recognizer is not None or self.load()
+        while self.waiting:  # views of the last object
+            self._skip(self.waiting.popleft())
         if ok:
             self.recognizer.reset()
         response.success = ok
@@ -144,6 +151,7 @@ class RecognizerNode(Node):
             self._once("position", "daor: a joint state without a position; ignored")
             return
         self.joints.append((stamp_ns(msg), float(msg.position[index])))
+        self.fuse_waiting()
 
     def angle_at(self, ns: int) -> float | None:
         """The paired joint angle: the state nearest to `ns`, within the tolerance."""
@@ -161,11 +169,32 @@ class RecognizerNode(Node):
         if self.recognizer is None:
             self._once("run", "daor: no run loaded: images are ignored until ~/reset loads one")
             return
-        angle = self.angle_at(stamp_ns(msg))
-        if angle is None:
-            self.get_logger().warning("daor: an image with no joint state within "
-                                      f"{self.opts.tolerance} s: skipped")
-            return
+        self.waiting.append(msg)
+        self.fuse_waiting()
+
+    def fuse_waiting(self) -> None:
+        """Fuse the waiting images in order, each once a joint state lies within the
+        tolerance; skip one whose state can no longer come (a later state is already past
+        it) or that is pushed out of the queue."""
+        while self.waiting:
+            msg = self.waiting[0]
+            ns = stamp_ns(msg)
+            angle = self.angle_at(ns)
+            if angle is None:
+                passed = bool(self.joints) and self.joints[-1][0] > ns + self.opts.tolerance * 1e9
+                if not passed and len(self.waiting) <= WAITING_IMAGES:
+                    return
+                self._skip(self.waiting.popleft())
+                continue
+            self.waiting.popleft()
+            self.fuse(msg, angle)
+
+    def _skip(self, msg: Image) -> None:
+        self.get_logger().warning(f"daor: an image (stamp {stamp_ns(msg) / 1e9:.3f} s) with no "
+                                  f"joint state within {self.opts.tolerance} s: skipped")
+
+    def fuse(self, msg: Image, angle: float) -> None:
+        """One view into the recogniser, and its decision out."""
         size = self.recognizer.net.constructor_args.get("image_size") or 64
         try:
             view = camera_image(msg.data, int(msg.height), int(msg.width), str(msg.encoding),
