@@ -19,6 +19,7 @@ from daor.model.action_head import ActionEnsemble
 from daor.train import preset, train
 from daor.train.cached_q import train_heads
 from daor.train.checkpoint import load_checkpoint
+from daor.train.metrics import read_metrics
 from daor.train.random_state import RandomState
 
 REFERENCE = Path(__file__).resolve().parent / "data" / "paper_reference.json"
@@ -218,3 +219,41 @@ def test_short_epochs_get_more_of_them(toy_path: Path) -> None:
     given = TrainConfig(trunk_batch=64, trunk_epochs=3)
     assert (trunk_schedule(given, env, 4).epochs, trunk_schedule(given, env, 4).milestones) == (
         3, (2, 3))
+
+
+def test_warm_up_raises_the_rate_linearly_then_keeps_the_schedule() -> None:
+    from daor.train.config import TrainConfig
+    from daor.train.trunk_phase import TrunkSchedule
+
+    schedule = TrunkSchedule(16, (8, 12))
+    warm = TrainConfig(trunk_warmup=10)
+    assert [schedule.lr_at(warm, 0, s) for s in (0, 4, 9, 30)] == pytest.approx(
+        [1e-4, 5e-4, 1e-3, 1e-3])
+    assert schedule.lr_at(warm, 8, 200) == 5e-4  # past the warm-up: the milestones alone
+    cold = TrainConfig()
+    assert [schedule.lr_at(cold, e, s) for e, s in ((0, 0), (8, 3), (12, 9))] == [
+        1e-3, 5e-4, 2.5e-4]
+
+
+def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path, tmp_path: Path,
+                                                           monkeypatch) -> None:
+    """Five warm-up steps over 3-step epochs: epoch 1 ends at 3/5 of the rate, epoch 2 past
+    it; a run killed in epoch 2 resumes to the same weights."""
+    from daor.train import trunk_phase
+
+    monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", 0.0)
+    full = train(quick(toy_path, tmp_path / "full", trunk_warmup=5), tensorboard=False)
+    rates = [float(r["schedule/lr"]) for r in read_metrics(full)][:3]
+    assert rates == pytest.approx([0.6e-3, 1e-3, 5e-4])  # then the milestone at 2
+    cold = train(quick(toy_path, tmp_path / "cold"), tensorboard=False)
+    warm, plain = weights(full), weights(cold)
+    assert not all(torch.equal(warm[k], plain[k]) for k in warm)
+
+    def stop_in_epoch_2(done: int, total: int, metrics: dict) -> None:
+        if done == 5:
+            raise KeyboardInterrupt
+
+    config = quick(toy_path, tmp_path / "cut", trunk_warmup=5)
+    with pytest.raises(KeyboardInterrupt):
+        train(config, progress=stop_in_epoch_2, tensorboard=False)
+    assert_same_weights(weights(full), weights(train(config, resume=True, tensorboard=False)))

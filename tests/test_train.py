@@ -11,16 +11,20 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
+from daor.data.store import write_store
+from daor.data.toy import make_toy
 from daor.errors import InputError
 from daor.evaluation.accuracy import evaluate
 from daor.evaluation.trained_run import TrainedRun
 from daor.model import DAORNetwork
+from daor.model.dirichlet import init_alpha
 from daor.recognizer import ActiveRecognizer
 from daor.train import preset, train
 from daor.train.algorithm import epsilon_greedy, lr_at
 from daor.train.checkpoint import load_checkpoint
 from daor.train.config import TrainConfig, epsilon_at
 from daor.train.metrics import read_metrics
+from daor.train.value_phase import ALPHA_PARAMETERS_PER_BELIEF
 
 
 def tiny(toy_path: Path, out: Path, **kw) -> object:
@@ -279,3 +283,23 @@ def test_a_run_without_validation_tracks_says_what_it_skipped(toy_path: Path, tm
     messages = [r.getMessage() for r in caplog.records]
     assert sum("temperature not fitted" in m for m in messages) == 1
     assert sum("alpha not fitted" in m for m in messages) == 1
+
+
+def test_alpha_with_too_few_held_out_beliefs_stays_naive_bayes(tmp_path: Path, caplog) -> None:
+    """Twelve objects, one 8-frame validation track each: 96 beliefs for 12·H·12 α parameters,
+    more than ten per belief. α stays at the Naive Bayes point, and the run says why."""
+    store = write_store(tmp_path / "many.h5", make_toy(seed=2, num_objects=12, frames_per_track=8))
+    with caplog.at_level("WARNING", logger="daor"):
+        run = train(tiny(store, tmp_path / "r", validation_tracks=1), tensorboard=False)
+    summary = json.loads((run / "summary.json").read_text())
+    net = TrainedRun.load(run).net
+    beliefs, parameters = 12 * 8, net.fusion.log_alpha.numel()
+    assert parameters > ALPHA_PARAMETERS_PER_BELIEF * beliefs
+    assert summary["fitted"]["alpha"] == (
+        f"not fitted: {beliefs:,} held-out beliefs for {parameters:,} parameters, fewer than "
+        f"one per {ALPHA_PARAMETERS_PER_BELIEF} (set to the Naive Bayes point)")
+    assert summary["fitted"]["temperature"] == "validation tracks"  # one number: still fitted
+    assert "alpha_fit" not in summary
+    naive = init_alpha(net.num_classes, net.num_actions)
+    assert torch.allclose(net.fusion.log_alpha.exp(), naive, rtol=1e-6)
+    assert sum("alpha not fitted" in r.getMessage() for r in caplog.records) == 1

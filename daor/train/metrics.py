@@ -26,7 +26,7 @@ The trunk phase (one row per epoch):
                       temperature that minimises it (NaN without validation tracks): the
                       model selection's criterion
 - ``trunk/val_accuracy``  fraction of validation frames classified right after the epoch
-- ``schedule/lr``      the trunk's learning rate in the epoch
+- ``schedule/lr``      the trunk's learning rate at the epoch's last step
 
 ``summary.json`` holds what each phase did (every key always of the same shape):
 
@@ -41,8 +41,11 @@ The trunk phase (one row per epoch):
                           on its fold, ``seconds_this_session``), ``accuracy`` of the table
                           outside the validation tracks, ``objects_by_tracks`` /
                           ``objects_by_arcs`` (how the objects were split); and beside it
-                          ``out_of_fold_accuracy`` / ``in_fold_accuracy``: the table's and the
-                          final trunk's accuracy on every training frame, and ``folds_seconds``
+                          ``out_of_fold_accuracy``: the table's accuracy on every training
+                          frame, and ``folds_seconds``
+- ``in_fold_accuracy``    the final trunk's accuracy on every training frame of the arm
+                          (validation tracks included); a warning where it is under twice
+                          chance (`value_phase.LEARNED_OVER_CHANCE`)
 - ``validation_tracks``   the held-out training tracks (store track ids)
 - ``calibration``         on the held-out beliefs (the validation frames, else the
                           out-of-fold table): ``accuracy`` of the single-frame beliefs,

@@ -146,10 +146,13 @@ class TrunkSchedule:
     epochs: int
     milestones: tuple[int, ...]
 
-    def lr_at(self, config: TrainConfig, epoch: int) -> float:
-        """The trunk's learning rate in epoch `epoch` (0-based): halved after each milestone."""
+    def lr_at(self, config: TrainConfig, epoch: int, step: int = 0) -> float:
+        """The trunk's learning rate at step `step` (0-based, of the whole phase) in epoch
+        `epoch` (0-based): halved after each milestone, and raised linearly over the first
+        `trunk_warmup` steps."""
         passed = sum(1 for m in self.milestones if epoch >= m)
-        return config.trunk_lr * 0.5**passed
+        warm = min(1.0, (step + 1) / config.trunk_warmup) if config.trunk_warmup else 1.0
+        return config.trunk_lr * 0.5**passed * warm
 
 
 def trunk_schedule(config: TrainConfig, frames: Frames, num_classes: int) -> TrunkSchedule:
@@ -185,13 +188,18 @@ def validation_scores(net: DAORNetwork, images: torch.Tensor, labels: torch.Tens
 
 def train_epoch(net: DAORNetwork, env: Frames, optimizer: torch.optim.Optimizer,
                 config: TrainConfig, rng: RandomState,
-                on_step: Callable[[int, float], None] | None = None) -> dict[str, float]:
-    """One pass over `env`'s frames in a random order; mean C_CL and accuracy."""
+                on_step: Callable[[int, float], None] | None = None,
+                lr_at_step: Callable[[int], float] | None = None) -> dict[str, float]:
+    """One pass over `env`'s frames in a random order; mean C_CL and accuracy.
+    `lr_at_step(step of the epoch)`, where given, sets the learning rate of each step."""
     order = torch.randperm(env.num_frames, generator=rng.episodes).to(env.device)
     params = net.visual_parameters()
     net.train()
     loss_sum = correct = 0.0
     for step, lo in enumerate(range(0, env.num_frames, config.trunk_batch)):
+        if lr_at_step is not None:
+            for group in optimizer.param_groups:
+                group["lr"] = lr_at_step(step)
         pick = order[lo : lo + config.trunk_batch]
         images = env.observations[pick]
         if config.augment:
@@ -239,12 +247,16 @@ def train_trunk(
     net.trunk.fuse_backward(True)
     try:
         for epoch in range(start_epoch, schedule.epochs):
-            lr = schedule.lr_at(config, epoch)
+            lr = schedule.lr_at(config, epoch, epoch * per_epoch)
             for group in optimizer.param_groups:
                 group["lr"] = lr
             report = None if on_step is None else (
                 lambda s, loss, e=epoch: on_step(e * per_epoch + s, loss))
-            metrics = train_epoch(net, env, optimizer, config, rng, report)
+            warming = config.trunk_warmup > epoch * per_epoch
+            metrics = train_epoch(net, env, optimizer, config, rng, report, (
+                lambda s, e=epoch: schedule.lr_at(config, e, e * per_epoch + s))
+                if warming else None)
+            lr = optimizer.param_groups[0]["lr"]  # the epoch's last step's
             nll = accuracy = float("nan")
             outputs = None
             if val_env is not None:

@@ -5,7 +5,8 @@ it once; then, each step switched by the config and seeded from it alone:
 
 1. the belief temperature, on held-out beliefs (`daor/train/calibrate.py`);
 2. the Dirichlet α (eq. 9), on held-out beliefs of random episodes, from the Naive Bayes
-   point (`alpha_fit` validation), or set to that point (`alpha_fit` none);
+   point (`alpha_fit` validation), or set to that point (`alpha_fit` none, or where the
+   held-out beliefs are too few for α's parameters: `ALPHA_PARAMETERS_PER_BELIEF`);
 3. `head_members` action heads from fresh weights, trained together by Q-learning on all
    training tracks, the validation tracks among them (`daor/train/cached_q.py`); Q is their
    mean. They learn on the final trunk's beliefs of those tracks (`head_beliefs` in_fold) or
@@ -46,6 +47,18 @@ from daor.vocabulary import DIRICHLET_ENCODING
 
 log = logging.getLogger(__name__)
 
+#: α (C·H·C parameters) is fitted only where there is at least one held-out belief per
+#: this many of them; else it stays at the Naive Bayes point. A guard between two
+#: measurements (docs/results.md): 1,360 beliefs for 4,000 parameters (the simulator's 20
+#: classes) where the fit helps DAOR, 600 for 100,000 (COIL-100) where it breaks the fusion.
+ALPHA_PARAMETERS_PER_BELIEF = 10
+
+#: A trunk that reads its own training frames less than this many times as often as chance
+#: has learned (next to) nothing: on COIL-100 with occluders, Adam's first steps at full
+#: learning rate left every Conv3 unit silent on every frame, and the run went on to fit
+#: heads on constant features (docs/results.md). It is said, not hidden.
+LEARNED_OVER_CHANCE = 2.0
+
 
 def local_frames(env: RotationEnv, global_frame: torch.Tensor) -> torch.Tensor:
     """Indices into `env`'s frames of the store frames `global_frame` (all in `env`)."""
@@ -58,6 +71,19 @@ def local_frames(env: RotationEnv, global_frame: torch.Tensor) -> torch.Tensor:
 def _skip(fitted: dict, part: str, why: str) -> None:
     fitted[part] = f"not fitted: {why}"
     log.warning("daor: %s %s", part, fitted[part])
+
+
+def check_trunk_learned(accuracy: float, num_classes: int) -> bool:
+    """Whether the trunk's accuracy on its own training frames is well above chance; one
+    warning line where it is not."""
+    chance = 1.0 / num_classes
+    if accuracy >= LEARNED_OVER_CHANCE * chance:
+        return True
+    log.warning("daor: the trunk reads %.1f%% of its own training frames (chance %.1f%%): it "
+                "has learned next to nothing, and so will the rest of the run; a learning-rate "
+                "warm-up (--set trunk_warmup=300) or more trunk steps may help",
+                100 * accuracy, 100 * chance)
+    return False
 
 
 def frame_outputs(net: DAORNetwork, env: RotationEnv, known: torch.Tensor | None,
@@ -102,13 +128,14 @@ def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
         val = local_frames(env, val_env.global_frame)
     known = None if val is None else val[::VALIDATION_STRIDE]
     scores, features = frame_outputs(net, env, known, validation_outputs)
+    out["in_fold_accuracy"] = float((scores.argmax(-1) == env.frame_label).float().mean())
+    check_trunk_learned(out["in_fold_accuracy"], net.num_classes)
     oof_scores = None
     if out_of_fold is not None:  # the validation frames keep the final trunk's: it never saw them
         oof_scores = scores.clone()
         oof_scores[local_frames(env, out_of_fold[0])] = out_of_fold[1].to(device)
         out["out_of_fold_accuracy"] = float(
             (oof_scores.argmax(-1) == env.frame_label).float().mean())
-        out["in_fold_accuracy"] = float((scores.argmax(-1) == env.frame_label).float().mean())
 
     if val is not None:  # measured on the validation tracks; fitted where the config says
         out["calibration"] = calibrate_temperature(net, scores[val], val_env.frame_label,
@@ -151,6 +178,15 @@ def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
         return
     if config.alpha_fit != "validation":
         fitted["alpha"] = "training tracks, online (Algorithm 1)"
+        return
+    held_out = len(val) if val is not None else (
+        len(oof_log_beliefs) if oof_log_beliefs is not None else 0)
+    parameters = net.fusion.log_alpha.numel()
+    if held_out and parameters > ALPHA_PARAMETERS_PER_BELIEF * held_out:
+        with torch.no_grad():
+            net.fusion.log_alpha.copy_(init_alpha(net.num_classes, net.num_actions).log())
+        _skip(fitted, "alpha", f"{held_out:,} held-out beliefs for {parameters:,} parameters, "
+              f"fewer than one per {ALPHA_PARAMETERS_PER_BELIEF} (set to the Naive Bayes point)")
         return
     generator = torch.Generator().manual_seed(config.seed + ALPHA_FIT_SEED_OFFSET)
     if val is not None:
