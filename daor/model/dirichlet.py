@@ -58,6 +58,11 @@ class DirichletFusion(nn.Module):
         self.num_classes, self.num_actions, self.floor = num_classes, num_actions, floor
         self.log_alpha = nn.Parameter(init_alpha(num_classes, num_actions).log())
 
+    @torch.no_grad()
+    def reset_to_naive_bayes(self) -> None:
+        """α back to `init_alpha`'s point, at which this fusion is Naive Bayes."""
+        self.log_alpha.copy_(init_alpha(self.num_classes, self.num_actions).log())
+
     @property
     def alpha(self) -> torch.Tensor:
         """The Dirichlet parameters α_{o,a} (C, H, C), all positive and finite.

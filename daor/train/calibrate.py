@@ -20,7 +20,6 @@ import torch
 from daor.env.allowed import random_allowed
 from daor.env.rotation import RotationEnv
 from daor.model.calibration import expected_calibration_error, fit_temperature
-from daor.model.dirichlet import init_alpha
 from daor.model.network import DAORNetwork
 
 ALPHA_FIT_LR = 0.05
@@ -84,8 +83,8 @@ def fit_alpha(
             [fusion.negative_log_likelihood(b, y, a) for b, y, a in samples]
         ).mean()
 
+    fusion.reset_to_naive_bayes()
     with torch.no_grad():
-        fusion.log_alpha.copy_(init_alpha(fusion.num_classes, fusion.num_actions).log())
         before = float(nll())
     optimizer = torch.optim.Adam([fusion.log_alpha], lr=ALPHA_FIT_LR)
     for _ in range(steps):

@@ -188,18 +188,17 @@ def validation_scores(net: DAORNetwork, images: torch.Tensor, labels: torch.Tens
 
 def train_epoch(net: DAORNetwork, env: Frames, optimizer: torch.optim.Optimizer,
                 config: TrainConfig, rng: RandomState,
-                on_step: Callable[[int, float], None] | None = None,
-                lr_at_step: Callable[[int], float] | None = None) -> dict[str, float]:
+                lr_at_step: Callable[[int], float],
+                on_step: Callable[[int, float], None] | None = None) -> dict[str, float]:
     """One pass over `env`'s frames in a random order; mean C_CL and accuracy.
-    `lr_at_step(step of the epoch)`, where given, sets the learning rate of each step."""
+    `lr_at_step(step of the epoch)` sets the learning rate of each step."""
     order = torch.randperm(env.num_frames, generator=rng.episodes).to(env.device)
     params = net.visual_parameters()
     net.train()
     loss_sum = correct = 0.0
     for step, lo in enumerate(range(0, env.num_frames, config.trunk_batch)):
-        if lr_at_step is not None:
-            for group in optimizer.param_groups:
-                group["lr"] = lr_at_step(step)
+        for group in optimizer.param_groups:
+            group["lr"] = lr_at_step(step)
         pick = order[lo : lo + config.trunk_batch]
         images = env.observations[pick]
         if config.augment:
@@ -247,15 +246,11 @@ def train_trunk(
     net.trunk.fuse_backward(True)
     try:
         for epoch in range(start_epoch, schedule.epochs):
-            lr = schedule.lr_at(config, epoch, epoch * per_epoch)
-            for group in optimizer.param_groups:
-                group["lr"] = lr
             report = None if on_step is None else (
                 lambda s, loss, e=epoch: on_step(e * per_epoch + s, loss))
-            warming = config.trunk_warmup > epoch * per_epoch
-            metrics = train_epoch(net, env, optimizer, config, rng, report, (
-                lambda s, e=epoch: schedule.lr_at(config, e, e * per_epoch + s))
-                if warming else None)
+            metrics = train_epoch(net, env, optimizer, config, rng,
+                                  lambda s, e=epoch: schedule.lr_at(config, e, e * per_epoch + s),
+                                  report)
             lr = optimizer.param_groups[0]["lr"]  # the epoch's last step's
             nll = accuracy = float("nan")
             outputs = None

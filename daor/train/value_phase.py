@@ -31,7 +31,6 @@ import torch
 
 from daor.data.store import TrackStore
 from daor.env.rotation import RotationEnv
-from daor.model.dirichlet import init_alpha
 from daor.model.network import DAORNetwork
 from daor.train.cached_q import train_heads
 from daor.train.calibrate import calibrate_temperature, fit_alpha
@@ -172,8 +171,7 @@ def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
                out: dict, fitted: dict[str, str]) -> None:
     """α as `alpha_fit` says: on the validation tracks, else on the out-of-fold table."""
     if config.alpha_fit == "none":
-        with torch.no_grad():  # Dirichlet fusion of the beliefs is then Naive Bayes
-            net.fusion.log_alpha.copy_(init_alpha(net.num_classes, net.num_actions).log())
+        net.fusion.reset_to_naive_bayes()
         fitted["alpha"] = "the Naive Bayes point"
         return
     if config.alpha_fit != "validation":
@@ -183,8 +181,7 @@ def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
         len(oof_log_beliefs) if oof_log_beliefs is not None else 0)
     parameters = net.fusion.log_alpha.numel()
     if held_out and parameters > ALPHA_PARAMETERS_PER_BELIEF * held_out:
-        with torch.no_grad():
-            net.fusion.log_alpha.copy_(init_alpha(net.num_classes, net.num_actions).log())
+        net.fusion.reset_to_naive_bayes()
         _skip(fitted, "alpha", f"{held_out:,} held-out beliefs for {parameters:,} parameters, "
               f"fewer than one per {ALPHA_PARAMETERS_PER_BELIEF} (set to the Naive Bayes point)")
         return
