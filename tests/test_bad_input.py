@@ -459,6 +459,7 @@ OPTION_CASES: dict[str, tuple[Callable[[Workspace], list[str]], tuple[str, ...]]
                    str(w.root / "c.h5"), "--train-every", "0"],
         ("--train-every",),
     ),
+    "ros-sim-negative-repeat": (lambda w: ["ros", "sim", "--repeat", "-1"], ("repeat",)),
     "output-is-a-folder": (
         lambda w: ["data", "coil100", str(_coil_folder(w.root / "coil")), str(w.root)],
         ("is a folder",),

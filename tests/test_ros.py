@@ -18,9 +18,12 @@ rclpy = pytest.importorskip("rclpy", reason="the ros extra (rclpy) is not instal
 from sensor_msgs.msg import Image, JointState  # noqa: E402
 from std_msgs.msg import Float32MultiArray, Float64, String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
 from daor.data.store import TrackStore  # noqa: E402
 from daor.recognizer import ActiveRecognizer  # noqa: E402
+from daor.ros.node import NodeOptions, RecognizerNode  # noqa: E402
+from daor.ros.sim_robot import SimOptions, SimulatedRobot  # noqa: E402
 from daor.train import preset, train  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -59,10 +62,12 @@ class Probe:
         self.views: list[tuple[np.ndarray, float]] = []
         self.classes = ""
         node = self.node
-        node.create_subscription(Float32MultiArray, "/daor/belief", self._belief, 50)
-        node.create_subscription(Float64, "/daor/rotation",
-                                 lambda m: self.rotations.append(m.data), 50)
-        node.create_subscription(String, "/daor/label", lambda m: self.labels.append(m.data), 50)
+        self.outputs = [  # the node's topics, as this probe hears them
+            node.create_subscription(Float32MultiArray, "/daor/belief", self._belief, 50),
+            node.create_subscription(Float64, "/daor/rotation",
+                                     lambda m: self.rotations.append(m.data), 50),
+            node.create_subscription(String, "/daor/label",
+                                     lambda m: self.labels.append(m.data), 50)]
         self.reset_client = node.create_client(Trigger, "/daor/reset")
 
     def _belief(self, msg: Float32MultiArray) -> None:
@@ -81,9 +86,10 @@ class Probe:
             rclpy.spin_once(self.node, timeout_sec=0.05)
 
     def connected(self) -> None:
+        """Until every topic between this probe and the node has matched."""
         self.spin_until(lambda: self.image_pub.get_subscription_count() > 0 and
                         self.joint_pub.get_subscription_count() > 0 and
-                        self.node.count_publishers("/daor/rotation") > 0 and
+                        all(sub.get_publisher_count() > 0 for sub in self.outputs) and
                         self.reset_client.service_is_ready())
 
     def call(self, client) -> Trigger.Response:
@@ -150,6 +156,13 @@ def test_the_node_decides_as_the_recognizer_does(run: Path, toy_path: Path) -> N
                     assert probe.rotations[-1] == pytest.approx(expected.rotation)
             assert probe.classes.split(",") == offline.class_names
 
+            # the last view again (a repeat), and one older than it: neither is decided
+            count = len(probe.rotations)
+            probe.send(image, angle, stamp)
+            probe.send(image, angle, stamp - 100_000_000)
+            probe.spin_for(1.0)
+            assert len(probe.rotations) == count
+
             # a malformed image, then states without the wrist: the node logs, and stays up
             count = len(probe.rotations)
             probe.send(image, 0.0, stamp + 10**9, data=b"\x00" * 10)
@@ -163,6 +176,71 @@ def test_the_node_decides_as_the_recognizer_does(run: Path, toy_path: Path) -> N
         probe.close()
         log = stop(proc)
     assert "image skipped" in log and "no joint state within" in log
+    assert "older than the last view fused" in log
+
+
+@pytest.fixture
+def ros_context():
+    rclpy.init()
+    yield
+    rclpy.shutdown()
+
+
+def stamped(msg, ns: int):
+    msg.header.stamp = rclpy.time.Time(nanoseconds=ns).to_msg()
+    return msg
+
+
+def test_a_repeated_view_is_answered_by_the_same_command(run: Path, toy_path: Path,
+                                                         ros_context) -> None:
+    """In process, without DDS: a view is decided once; its repeat gets the same command
+    again, and a view older than the last one fused gets none."""
+    node = RecognizerNode(NodeOptions(str(run), joint="wrist", command_topic="/daor/command"))
+    sent: list[JointTrajectory] = []
+    node.command_pub.publish = sent.append
+    with TrackStore(toy_path, in_memory=True) as store:
+        frames = np.flatnonzero(store.arrays.frame_track == 0)[:2]
+        images, angles = store.images(frames), store.arrays.frame_angle[frames]
+
+    def view(k: int, ns: int) -> None:
+        node.on_joints(stamped(JointState(name=["wrist"], position=[float(angles[k])]), ns))
+        image = images[k]
+        node.on_image(stamped(Image(height=image.shape[0], width=image.shape[1],
+                                    encoding="rgb8", step=image.shape[1] * 3,
+                                    data=image.tobytes()), ns))
+
+    try:
+        view(0, 10**9)
+        view(1, 2 * 10**9)
+        assert len(sent) == 2 and len(node.recognizer.seen_angles) == 2
+        view(1, 2 * 10**9)  # a repeat
+        assert len(sent) == 3 and sent[2] is sent[1]
+        view(0, 10**9)  # older than the last view
+        assert len(sent) == 3 and len(node.recognizer.seen_angles) == 2
+    finally:
+        node.destroy_node()
+
+
+def test_the_sim_turns_once_per_command(ros_context) -> None:
+    """A command is obeyed once, however often it comes; an unstamped one always; the view
+    that waits for a command is kept for repeats until the episode's last turn."""
+    sim = SimulatedRobot(SimOptions(preset="tiny", max_moves=3, repeat=0))
+    try:
+        sim.on_next(Trigger.Request(), Trigger.Response())
+        assert sim.view is not None
+
+        def command(angle: float, ns: int) -> JointTrajectory:
+            return stamped(JointTrajectory(joint_names=["wrist"], points=[
+                JointTrajectoryPoint(positions=[angle])]), ns)
+
+        sim.on_command(command(0.5, 10**9))
+        sim.on_command(command(0.5, 10**9))  # the same command again
+        assert sim.moves == 1 and sim.env.angle == pytest.approx(0.5)
+        sim.on_command(command(0.5, 0))  # unstamped
+        sim.on_command(command(-0.5, 2 * 10**9))
+        assert sim.moves == 3 and sim.env.angle == pytest.approx(-0.5) and sim.view is None
+    finally:
+        sim.destroy_node()
 
 
 def test_a_bad_run_leaves_the_node_up_with_one_line(tmp_path: Path) -> None:
@@ -176,52 +254,56 @@ def test_a_bad_run_leaves_the_node_up_with_one_line(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_the_simulated_robot_closes_the_loop(run: Path) -> None:
-    """Two objects of `daor ros sim`, three turns each, commanded by the node: every decision
-    equals the recogniser's on the same rendered views and joint angles."""
-    sim = start("sim", "--preset", "tiny", "--max-moves", "3", "--seed", "4")
-    node = start(str(run), "--joint", "wrist", "--command-topic", "/daor/command")
+    """`daor ros sim` commanded by the node. The first object's first view is published before
+    the node runs, so only the sim's repeat of it can start the loop. On the two objects after
+    it, three turns each, every decision equals the recogniser's on the same rendered views
+    and joint angles, and the sim turns where the node says."""
+    sim = start("sim", "--preset", "tiny", "--max-moves", "3", "--seed", "4", "--repeat", "0.5")
     probe = Probe()
-    views: list[tuple[int, np.ndarray]] = []
+    views: list[tuple[int, np.ndarray]] = []  # one per stamp: the sim repeats a waiting view
     angles: dict[int, float] = {}
 
     def on_image(msg: Image) -> None:
         stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        views.append((stamp, np.frombuffer(bytes(msg.data), np.uint8).reshape(
-            msg.height, msg.width, 3).copy()))
+        if not views or views[-1][0] != stamp:
+            views.append((stamp, np.frombuffer(bytes(msg.data), np.uint8).reshape(
+                msg.height, msg.width, 3).copy()))
 
     def on_joint(msg: JointState) -> None:
         angles[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = msg.position[0]
 
-    probe.node.create_subscription(Image, "/camera/image_raw", on_image, 50)
-    probe.node.create_subscription(JointState, "/joint_states", on_joint, 50)
+    subs = [probe.node.create_subscription(Image, "/camera/image_raw", on_image, 50),
+            probe.node.create_subscription(JointState, "/joint_states", on_joint, 50)]
     next_object = probe.node.create_client(Trigger, "/daor_sim/next_object")
+    node = None
     try:
-        graph = probe.node
         probe.spin_until(lambda: next_object.service_is_ready() and
-                         probe.reset_client.service_is_ready() and
-                         graph.count_subscribers("/daor/command") > 0 and
-                         graph.count_publishers("/daor/command") > 0 and
-                         graph.count_publishers("/camera/image_raw") > 0 and
-                         graph.count_subscribers("/camera/image_raw") > 1 and  # node, probe
-                         graph.count_publishers("/joint_states") > 0 and
-                         graph.count_subscribers("/joint_states") > 1 and
-                         graph.count_publishers("/daor/rotation") > 0)
-        probe.spin_for(1.0)  # the far ends of each match, which this graph cannot see
+                         all(sub.get_publisher_count() > 0 for sub in subs))
+        assert probe.call(next_object).success  # no node yet: this view reaches none
+        node = start(str(run), "--joint", "wrist", "--command-topic", "/daor/command")
+        probe.spin_until(lambda: len(views) >= 4, timeout=2 * WAIT)  # the loop closed
+        probe.spin_until(lambda: probe.reset_client.service_is_ready() and
+                         all(sub.get_publisher_count() > 0 for sub in probe.outputs))
+        probe.spin_for(1.0)  # the node's answer to the last view, before ~/reset
         offline = ActiveRecognizer.load(run)
         for _ in range(2):  # two objects
-            first = len(views)
+            first, decided = len(views), len(probe.rotations)
             assert probe.call(probe.reset_client).success
             assert probe.call(next_object).success
-            probe.spin_until(lambda f=first: len(views) >= f + 4 and len(probe.rotations) >= f + 4)
+            probe.spin_until(lambda f=first, d=decided: len(views) >= f + 4 and
+                             len(probe.rotations) >= d + 4)
             offline.reset()
             for k, (stamp, image) in enumerate(views[first:first + 4]):
                 expected = offline.observe(image, angles[stamp])
-                np.testing.assert_allclose(probe.beliefs[first + k], expected.belief, atol=1e-5)
-                assert probe.rotations[first + k] == pytest.approx(expected.rotation)
+                np.testing.assert_allclose(probe.beliefs[decided + k], expected.belief,
+                                           atol=1e-5)
+                assert probe.rotations[decided + k] == pytest.approx(expected.rotation)
                 if k < 3:  # the sim turned where the node said
                     following = views[first + k + 1][0]
                     assert angles[following] == pytest.approx(
                         np.clip(angles[stamp] + expected.rotation, -np.pi, np.pi), abs=1e-6)
+            assert len(views) == first + 4  # the sim turned once per decision
     finally:
         probe.close()
-        print("node:", stop(node), "sim:", stop(sim), sep="\n")  # shown should it fail
+        logs = [stop(proc) for proc in (node, sim) if proc is not None]
+        print(*logs, sep="\nnext process:\n")  # shown should it fail

@@ -31,6 +31,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--preset", default="small", help="with sim: the simulator's preset")
     p.add_argument("--seed", type=int, default=0, help="with sim: the objects' sequence")
     p.add_argument("--max-moves", type=int, default=5, help="with sim: turns per object")
+    p.add_argument("--repeat", type=float, default=1.0,
+                   help="with sim: seconds between repeats of a view that waits for its "
+                        "command (default 1; 0: never)")
     p.set_defaults(func=run_ros)
 
 
@@ -38,22 +41,23 @@ def run_ros(args: argparse.Namespace) -> int:
     from daor.checks import check_count, check_number
     from daor.errors import InputError
 
+    check_number(args.tolerance, "tolerance", minimum=0)
+    check_count(args.threads, "threads")
+    check_count(args.max_moves, "max_moves", minimum=1)
+    check_number(args.repeat, "repeat", minimum=0)
     try:
         import rclpy  # noqa: F401
     except ModuleNotFoundError:
         raise InputError("`daor ros` needs ROS 2's rclpy: pip install \"daor[ros]\"") from None
-    check_number(args.tolerance, "tolerance", minimum=0)
-    check_count(args.threads, "threads")
     from daor.vocabulary import PROGRAM
 
     ros_args = None if args.ros_args is None else [PROGRAM, *args.ros_args]
     if args.run == "sim":
         from daor.ros.sim_robot import SimOptions, spin
 
-        check_count(args.max_moves, "max_moves", minimum=1)
         spin(SimOptions(args.preset, args.seed, args.image_topic, args.joint_topic,
                         args.command_topic or "/daor/command", args.joint or "wrist",
-                        args.max_moves), ros_args)
+                        args.max_moves, args.repeat), ros_args)
         return 0
     from daor.ros.node import NodeOptions, spin
 

@@ -45,7 +45,7 @@ def network_input(img: Image.Image, size: int) -> np.ndarray:
     rgb = _to_rgb(img)
     if rgb.size != (size, size):
         rgb = rgb.resize((size, size), Image.Resampling.BILINEAR)
-    return np.asarray(rgb, dtype=np.uint8)
+    return np.array(rgb, dtype=np.uint8)  # writable, as torch.as_tensor wants
 
 
 def camera_image(data: bytes | np.ndarray, height: int, width: int, encoding: str, size: int,

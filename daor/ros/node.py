@@ -5,7 +5,10 @@ joint states (`sensor_msgs/JointState`). Each image is paired with the wrist ang
 time (within `tolerance` seconds; the joint is `joint`, or the only one the states name; an
 image that comes before its state waits for it, in order, up to `WAITING_IMAGES` of them),
 turned into the network's input by `daor.data.images.camera_image` (as the importers do),
-and fused by an `ActiveRecognizer`. After each view it publishes:
+and fused by an `ActiveRecognizer`. A view is fused once: an image with the stamp of the last
+view fused is a repeat (a view published again, as `daor ros sim` does while it waits), and
+gets the last joint command again rather than a second decision; one older than it is
+skipped. After each view it publishes:
 
 - ``~/belief`` (`std_msgs/Float32MultiArray`): P(object | views so far), in the class order
   its layout's first dimension names (comma-separated, also the ``classes`` parameter);
@@ -75,6 +78,8 @@ class RecognizerNode(Node):
         self.recognizer: ActiveRecognizer | None = None
         self.joints: deque[tuple[int, float]] = deque(maxlen=JOINT_HISTORY)
         self.waiting: deque[Image] = deque()
+        self.fused_ns = -1  # the stamp of the last view fused since ~/reset
+        self.command: JointTrajectory | None = None  # the last one published
         self._warned: set[str] = set()
         self.belief_pub = self.create_publisher(Float32MultiArray, "~/belief", 10)
         self.label_pub = self.create_publisher(String, "~/label", 10)
@@ -135,6 +140,7 @@ class RecognizerNode(Node):
         ok = self.recognizer is not None or self.load()
         while self.waiting:  # views of the last object
             self._skip(self.waiting.popleft())
+        self.fused_ns, self.command = -1, None
         if ok:
             self.recognizer.reset()
         response.success = ok
@@ -150,7 +156,11 @@ class RecognizerNode(Node):
         if index >= len(msg.position):
             self._once("position", "daor: a joint state without a position; ignored")
             return
-        self.joints.append((stamp_ns(msg), float(msg.position[index])))
+        state = (stamp_ns(msg), float(msg.position[index]))
+        if len(self.joints) == self.joints.maxlen:
+            self.joints.popleft()
+        # kept in time order, for `angle_at`'s search, should one come late
+        self.joints.insert(bisect.bisect_right([t for t, _ in self.joints], state[0]), state)
         self.fuse_waiting()
 
     def angle_at(self, ns: int) -> float | None:
@@ -179,6 +189,10 @@ class RecognizerNode(Node):
         while self.waiting:
             msg = self.waiting[0]
             ns = stamp_ns(msg)
+            if ns <= self.fused_ns:
+                self.waiting.popleft()
+                self.repeated(ns)
+                continue
             angle = self.angle_at(ns)
             if angle is None:
                 passed = bool(self.joints) and self.joints[-1][0] > ns + self.opts.tolerance * 1e9
@@ -187,7 +201,17 @@ class RecognizerNode(Node):
                 self._skip(self.waiting.popleft())
                 continue
             self.waiting.popleft()
+            self.fused_ns = ns
             self.fuse(msg, angle)
+
+    def repeated(self, ns: int) -> None:
+        """A view not newer than the last one fused: the last command again for a repeat
+        (should the first have been lost), a log line for an older view."""
+        if ns < self.fused_ns:
+            self.get_logger().warning(f"daor: an image (stamp {ns / 1e9:.3f} s) older than the "
+                                      "last view fused: skipped")
+        elif self.command is not None:
+            self.command_pub.publish(self.command)
 
     def _skip(self, msg: Image) -> None:
         self.get_logger().warning(f"daor: an image (stamp {stamp_ns(msg) / 1e9:.3f} s) with no "
@@ -221,6 +245,7 @@ class RecognizerNode(Node):
             command = JointTrajectory(joint_names=[self.opts.joint or "wrist"])
             command.header.stamp = self.get_clock().now().to_msg()
             command.points = [JointTrajectoryPoint(positions=[float(target)])]
+            self.command = command
             self.command_pub.publish(command)
 
 

@@ -7,6 +7,14 @@ joint (clipped to the joint range). ``~/next_object`` (`std_srvs/Trigger`) puts 
 object of the seeded sequence in the gripper and publishes its first view; an episode ends
 after `max_moves` turns, and later commands wait for the next object. The label of the held
 object is published on ``~/truth`` (`std_msgs/String`), for scoring.
+
+While a view waits for its command, the sim publishes it again, with the same stamp, every
+`repeat` seconds, as a camera keeps streaming a still scene. A message sent before two
+processes' endpoints have matched is lost (the topics are volatile), so without the repeats
+one lost view or command would stall the loop for good. The node fuses a view once, and
+answers a repeat with its last command again; a command that is not newer than the last
+one the sim obeyed is ignored, so a repeated command never turns the object twice (an
+unstamped one, as `ros2 topic pub` sends, is always obeyed).
 """
 
 from __future__ import annotations
@@ -22,7 +30,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from daor.env.live import LiveRotationEnv
-from daor.ros.node import spin_node
+from daor.ros.node import spin_node, stamp_ns
 from daor.vocabulary import PROGRAM
 
 
@@ -37,6 +45,7 @@ class SimOptions:
     command_topic: str = "/daor/command"
     joint: str = "wrist"
     max_moves: int = 5
+    repeat: float = 1.0  # seconds between repeats of a view that waits; 0: never
 
 
 class SimulatedRobot(Node):
@@ -54,6 +63,10 @@ class SimulatedRobot(Node):
         self.create_subscription(JointTrajectory, self.opts.command_topic, self.on_command, 10)
         self.create_service(Trigger, "~/next_object", self.on_next)
         self.moves, self.info = 0, None
+        self.view: tuple[JointState, Image] | None = None  # the view that waits
+        self.obeyed_ns = -1  # the stamp of the last command obeyed
+        if self.opts.repeat > 0:
+            self.create_timer(self.opts.repeat, self.publish_again)
 
     def on_next(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         view, self.info = self.env.reset()
@@ -75,20 +88,32 @@ class SimulatedRobot(Node):
         if not math.isfinite(target):
             self.get_logger().warning("daor sim: a command to a non-finite angle, ignored")
             return
+        stamp = stamp_ns(msg)
+        if 0 < stamp <= self.obeyed_ns:
+            return  # a repeat of a command already obeyed (0: unstamped, always obeyed)
+        self.obeyed_ns = max(stamp, self.obeyed_ns)
         view, _, _, _, self.info = self.env.step(np.array([target - self.env.angle]))
         self.moves += 1
         self.publish(view)
 
     def publish(self, view: np.ndarray) -> None:
+        """The view and the wrist's angle, with one stamp; it waits (and repeats) while the
+        episode has turns left."""
         stamp = self.get_clock().now().to_msg()
         joint = JointState(name=[self.opts.joint], position=[float(self.env.angle)])
         joint.header.stamp = stamp
-        self.joint_pub.publish(joint)
         height, width = view.shape[:2]
         image = Image(height=height, width=width, encoding="rgb8", is_bigendian=0,
                       step=width * 3, data=np.ascontiguousarray(view).tobytes())
         image.header.stamp, image.header.frame_id = stamp, "camera"
+        self.view = (joint, image) if self.moves < self.opts.max_moves else None
+        self.joint_pub.publish(joint)
         self.image_pub.publish(image)
+
+    def publish_again(self) -> None:
+        if self.view is not None:
+            self.joint_pub.publish(self.view[0])
+            self.image_pub.publish(self.view[1])
 
 
 def spin(options: SimOptions, args: list[str] | None = None) -> None:
