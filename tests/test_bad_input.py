@@ -460,6 +460,7 @@ OPTION_CASES: dict[str, tuple[Callable[[Workspace], list[str]], tuple[str, ...]]
         ("--train-every",),
     ),
     "ros-sim-negative-repeat": (lambda w: ["ros", "sim", "--repeat", "-1"], ("repeat",)),
+    "ros-negative-settle": (lambda w: ["ros", str(w.out), "--settle", "-1"], ("settle",)),
     "output-is-a-folder": (
         lambda w: ["data", "coil100", str(_coil_folder(w.root / "coil")), str(w.root)],
         ("is a folder",),

@@ -221,6 +221,50 @@ def test_a_repeated_view_is_answered_by_the_same_command(run: Path, toy_path: Pa
         node.destroy_node()
 
 
+@pytest.mark.parametrize(("latency", "joint_range", "views"), [
+    (50, None, 8), (300, None, 6),  # an arm that starts 50 or 300 ms after its command
+    (50, (-0.005, 0.005), 15)])  # a joint that cannot move: the turns end where they start
+def test_a_streaming_camera_gives_one_view_per_pose(
+        latency: int, joint_range: tuple[float, float] | None, views: int, run: Path,
+        toy_path: Path, ros_context) -> None:
+    """In process: a 20 Hz camera and 100 Hz joint states, and an arm that takes 0.3 s to
+    reach each commanded angle. With `settle` 0.2 s, each pose the wrist reaches is one view,
+    no frame taken while it moves or before it starts is one, and a turn that cannot move the
+    wrist does not stall the node."""
+    node = RecognizerNode(NodeOptions(str(run), joint="wrist", command_topic="/daor/command",
+                                      settle=0.2, joint_range=joint_range))
+    sent: list[JointTrajectory] = []
+    node.command_pub.publish = sent.append
+    with TrackStore(toy_path, in_memory=True) as store:
+        image = store.images(np.array([0]))[0]
+    frame = Image(height=image.shape[0], width=image.shape[1], encoding="rgb8",
+                  step=image.shape[1] * 3, data=image.tobytes())
+    poses, move = [0.0], None  # the angles reached; (start ms, from, to) of the move under way
+    try:
+        for ms in range(0, 6000, 10):
+            if len(sent) > len(poses) - 1 and move is None:  # a new command: move 50 ms later
+                move = (ms + latency, poses[-1], sent[-1].points[0].positions[0])
+            angle = poses[-1]
+            if move is not None and ms >= move[0]:
+                done = min(1.0, (ms - move[0]) / 300)
+                angle = move[1] + done * (move[2] - move[1])
+                if done == 1.0:
+                    poses.append(move[2])
+                    move = None
+            ns = 10**9 + ms * 10**6
+            node.on_joints(stamped(JointState(name=["wrist"], position=[angle]), ns))
+            if ms % 50 == 0:
+                node.on_image(stamped(frame, ns))
+        seen = node.recognizer.seen_angles
+        assert len(seen) >= views and len(sent) == len(seen)
+        if joint_range is None:
+            np.testing.assert_allclose(seen, poses[: len(seen)], atol=1e-9)  # one per pose
+        else:  # views every settle seconds, or so, where the wrist stays
+            assert np.all(np.abs(seen) <= 0.005)
+    finally:
+        node.destroy_node()
+
+
 def test_the_sim_turns_once_per_command(ros_context) -> None:
     """A command is obeyed once, however often it comes; an unstamped one always; the view
     that waits for a command is kept for repeats until the episode's last turn."""

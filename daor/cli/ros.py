@@ -26,6 +26,10 @@ def register(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--command-topic", default="",
                    help="publish the absolute target as a JointTrajectory here (default: "
                         "none; the simulated robot listens on /daor/command)")
+    p.add_argument("--settle", type=float, default=0.0,
+                   help="for a camera that streams: take an image as a view only once the "
+                        "wrist has been still this many seconds, at a new angle (default 0: "
+                        "every image is a view)")
     p.add_argument("--backend", choices=("torch", "onnxruntime"), default="torch")
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--preset", default="small", help="with sim: the simulator's preset")
@@ -45,6 +49,7 @@ def run_ros(args: argparse.Namespace) -> int:
     check_count(args.threads, "threads")
     check_count(args.max_moves, "max_moves", minimum=1)
     check_number(args.repeat, "repeat", minimum=0)
+    check_number(args.settle, "settle", minimum=0)
     try:
         import rclpy  # noqa: F401
     except ModuleNotFoundError:
@@ -63,5 +68,5 @@ def run_ros(args: argparse.Namespace) -> int:
 
     spin(NodeOptions(args.run, args.image_topic, args.joint_topic, args.joint, args.tolerance,
                      args.no_revisit, tuple(args.joint_range) if args.joint_range else None,
-                     args.command_topic, args.backend, args.threads), ros_args)
+                     args.command_topic, args.backend, args.threads, args.settle), ros_args)
     return 0

@@ -8,7 +8,10 @@ turned into the network's input by `daor.data.images.camera_image` (as the impor
 and fused by an `ActiveRecognizer`. A view is fused once: an image with the stamp of the last
 view fused is a repeat (a view published again, as `daor ros sim` does while it waits), and
 gets the last joint command again rather than a second decision; one older than it is
-skipped. After each view it publishes:
+skipped. Every image is a view unless `settle` > 0: then, for a camera that streams, an
+image is a view only once the wrist has been still (within `STILL` radians) for `settle`
+seconds after the last view, and has moved from that view's angle, unless the last decision
+asked for no move (a turn clipped at the joint's end). After each view it publishes:
 
 - ``~/belief`` (`std_msgs/Float32MultiArray`): P(object | views so far), in the class order
   its layout's first dimension names (comma-separated, also the ``classes`` parameter);
@@ -47,6 +50,7 @@ JOINT_HISTORY = 256  # joint states kept for pairing
 #: Images kept, in order, while their joint state is on its way: two topics are not
 #: delivered in order, so a view may come before the state stamped with it.
 WAITING_IMAGES = 8
+STILL = 0.01  # radians: a wrist that moves less than this over `settle` seconds is still
 
 
 @dataclass
@@ -63,6 +67,7 @@ class NodeOptions:
     command_topic: str = ""  # "": publish no joint command
     backend: str = TORCH
     threads: int = 0
+    settle: float = 0.0  # seconds the wrist is still before a view; 0: every image is a view
 
 
 def stamp_ns(msg) -> int:
@@ -79,6 +84,8 @@ class RecognizerNode(Node):
         self.joints: deque[tuple[int, float]] = deque(maxlen=JOINT_HISTORY)
         self.waiting: deque[Image] = deque()
         self.fused_ns = -1  # the stamp of the last view fused since ~/reset
+        self.fused_angle = 0.0  # and its wrist angle
+        self.target: float | None = None  # the angle the last decision turns to
         self.command: JointTrajectory | None = None  # the last one published
         self._warned: set[str] = set()
         self.belief_pub = self.create_publisher(Float32MultiArray, "~/belief", 10)
@@ -100,6 +107,7 @@ class RecognizerNode(Node):
             "tolerance": float(defaults.tolerance), "no_revisit": defaults.no_revisit,
             "joint_range": [float(low), float(high)], "command_topic": defaults.command_topic,
             "backend": defaults.backend, "threads": int(defaults.threads),
+            "settle": float(defaults.settle),
         }
         got = {k: self.declare_parameter(k, v).value for k, v in values.items()}
         lo, hi = got.pop("joint_range")
@@ -140,7 +148,7 @@ class RecognizerNode(Node):
         ok = self.recognizer is not None or self.load()
         while self.waiting:  # views of the last object
             self._skip(self.waiting.popleft())
-        self.fused_ns, self.command = -1, None
+        self.fused_ns, self.target, self.command = -1, None, None
         if ok:
             self.recognizer.reset()
         response.success = ok
@@ -201,8 +209,27 @@ class RecognizerNode(Node):
                 self._skip(self.waiting.popleft())
                 continue
             self.waiting.popleft()
-            self.fused_ns = ns
+            if self.opts.settle > 0 and not self.settled(ns, angle):
+                continue  # a frame of a stream while the wrist moves, or again at the last view
+            self.fused_ns, self.fused_angle = ns, angle
             self.fuse(msg, angle)
+
+    def settled(self, ns: int, angle: float) -> bool:
+        """Whether an image at `ns` is the next view of a stream: the wrist still for `settle`
+        seconds, all after the last view, at a new angle unless no move was asked for."""
+        start = ns - int(self.opts.settle * 1e9)
+        times = [t for t, _ in self.joints]
+        first = bisect.bisect_right(times, start) - 1  # the state in force at `start`
+        if first < 0 and len(self.joints) == self.joints.maxlen:
+            self._once("settle", f"daor: settle {self.opts.settle} s is longer than the "
+                       f"{JOINT_HISTORY} joint states kept; no image can be a view")
+        if start <= self.fused_ns or first < 0:
+            return False
+        window = [a for _, a in list(self.joints)[first:bisect.bisect_right(times, ns)]]
+        if max(window) - min(window) > STILL:
+            return False
+        stay = self.target is None or abs(self.target - self.fused_angle) <= STILL
+        return self.fused_ns < 0 or stay or abs(angle - self.fused_angle) > STILL
 
     def repeated(self, ns: int) -> None:
         """A view not newer than the last one fused: the last command again for a repeat
@@ -230,6 +257,11 @@ class RecognizerNode(Node):
         self.publish(decision, angle)
 
     def publish(self, decision, angle: float) -> None:
+        """The decision out; the turn's target kept, for `settled`."""
+        target = angle + decision.rotation
+        if self.opts.joint_range is not None:
+            target = min(max(target, self.opts.joint_range[0]), self.opts.joint_range[1])
+        self.target = target
         names = self.recognizer.class_names
         belief = Float32MultiArray()
         belief.layout.dim = [MultiArrayDimension(label=",".join(names), size=len(names),
@@ -239,9 +271,6 @@ class RecognizerNode(Node):
         self.label_pub.publish(String(data=decision.label_name))
         self.rotation_pub.publish(Float64(data=float(decision.rotation)))
         if self.command_pub is not None:
-            target = angle + decision.rotation
-            if self.opts.joint_range is not None:
-                target = min(max(target, self.opts.joint_range[0]), self.opts.joint_range[1])
             command = JointTrajectory(joint_names=[self.opts.joint or "wrist"])
             command.header.stamp = self.get_clock().now().to_msg()
             command.points = [JointTrajectoryPoint(positions=[float(target)])]
