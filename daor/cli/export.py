@@ -29,9 +29,10 @@ def run_export(args: argparse.Namespace) -> int:
     from daor.train.run_dir import ONNX_NAME, require_run_dir
 
     try:
-        import onnx  # noqa: F401  (torch's exporter needs it)
-    except ModuleNotFoundError:
-        raise InputError("`daor export` needs onnx: pip install \"daor[onnx]\"") from None
+        import onnx  # noqa: F401  (torch's exporter needs both)
+        import onnxscript  # noqa: F401
+    except ModuleNotFoundError as err:
+        raise InputError(f"`daor export` needs {err.name}: pip install \"daor[onnx]\"") from None
     run = require_run_dir(args.run)
     net = load_network(run)
     target = check_output_file(args.onnx or run / ONNX_NAME, "onnx")

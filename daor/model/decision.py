@@ -12,6 +12,7 @@ elementwise operations that ONNX has.
 
 from __future__ import annotations
 
+import logging
 import math
 import warnings
 from typing import Any
@@ -79,16 +80,25 @@ def action_weights(action: int, num_actions: int) -> torch.Tensor:
     return out
 
 
-def export_onnx(net: DAORNetwork, path: str, opset: int = 17) -> None:
-    """Write the decision step of `net` to `path` (ONNX, batch of one)."""
+def export_onnx(net: DAORNetwork, path: str, opset: int = 18) -> None:
+    """Write the decision step of `net` to `path`: ONNX, batch of one, weights inside the one
+    file (so that it can be written to a temporary name and renamed). torch.export's
+    exporter (onnxscript), whose own opset is 18."""
     step = DecisionStep(net)
     c, h = net.num_classes, net.num_actions
     size = net.constructor_args.get("image_size")
     observation = (torch.zeros(1, size, size, 3, dtype=torch.uint8) if size is not None
                    else torch.full((1, c), 1.0 / c))
     state = net.initial_state(1)
-    with torch.no_grad(), warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the tracer's notes on constants it folds
-        torch.onnx.export(step, (observation, state, first_view_weights(h)), path,
-                          input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES),
-                          opset_version=opset, dynamo=False)
+    exporter_log = logging.getLogger("torch.onnx")  # its notes on what it skips and folds
+    level = exporter_log.level
+    exporter_log.setLevel(logging.ERROR)
+    try:
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(step, (observation, state, first_view_weights(h)), path,
+                              input_names=list(INPUT_NAMES), output_names=list(OUTPUT_NAMES),
+                              opset_version=opset, dynamo=True, external_data=False,
+                              verbose=False)
+    finally:
+        exporter_log.setLevel(level)

@@ -80,7 +80,8 @@ def check_trunk_learned(accuracy: float, num_classes: int) -> bool:
         return True
     log.warning("daor: the trunk reads %.1f%% of its own training frames (chance %.1f%%): it "
                 "has learned next to nothing, and so will the rest of the run; a learning-rate "
-                "warm-up (--set trunk_warmup=300) or more trunk steps may help",
+                "warm-up (--trunk-warmup 300; --set trunk_warmup=300 for reproduce) or more "
+                "trunk steps may help",
                 100 * accuracy, 100 * chance)
     return False
 
