@@ -9,7 +9,8 @@ after `max_moves` turns, and later commands wait for the next object. The label 
 object is published on ``~/truth`` (`std_msgs/String`), for scoring.
 
 While a view waits for its command, the sim publishes it again, with the same stamp, every
-`repeat` seconds, as a camera keeps streaming a still scene. A message sent before two
+`repeat` seconds (otherwise it publishes only when the wrist turns, as a camera triggered
+once per pose does, with joint states to match). A message sent before two
 processes' endpoints have matched is lost (the topics are volatile), so without the repeats
 one lost view or command would stall the loop for good. The node fuses a view once, and
 answers a repeat with its last command again; a command that is not newer than the last
@@ -111,6 +112,7 @@ class SimulatedRobot(Node):
         self.image_pub.publish(image)
 
     def publish_again(self) -> None:
+        """The view that waits, again (a timer's), should its first messages have been lost."""
         if self.view is not None:
             self.joint_pub.publish(self.view[0])
             self.image_pub.publish(self.view[1])
