@@ -48,6 +48,14 @@ def start(*argv: str) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
+def image_message(image: np.ndarray, encoding: str = "rgb8", data: bytes | None = None) -> Image:
+    """An RGB image as a `sensor_msgs/Image` of `encoding` rgb8 or bgr8 (or of raw `data`)."""
+    pixels = image[..., ::-1] if encoding == "bgr8" else image
+    return Image(height=image.shape[0], width=image.shape[1], encoding=encoding,
+                 is_bigendian=0, step=image.shape[1] * 3,
+                 data=data if data is not None else np.ascontiguousarray(pixels).tobytes())
+
+
 class Probe:
     """The test's side of the conversation: publishes views, records what daor says."""
 
@@ -104,10 +112,7 @@ class Probe:
         stamp = rclpy.time.Time(nanoseconds=stamp_ns).to_msg()
         state = JointState(name=list(joints), position=[0.3, angle][: len(joints)])
         state.header.stamp = stamp
-        pixels = image[..., ::-1] if encoding == "bgr8" else image
-        msg = Image(height=image.shape[0], width=image.shape[1], encoding=encoding,
-                    is_bigendian=0, step=image.shape[1] * 3,
-                    data=data if data is not None else np.ascontiguousarray(pixels).tobytes())
+        msg = image_message(image, encoding, data)
         msg.header.stamp = stamp
         first, then = ((self.image_pub, msg), (self.joint_pub, state))[:: 1 if image_first else -1]
         first[0].publish(first[1])
@@ -204,10 +209,7 @@ def test_a_repeated_view_is_answered_by_the_same_command(run: Path, toy_path: Pa
 
     def view(k: int, ns: int) -> None:
         node.on_joints(stamped(JointState(name=["wrist"], position=[float(angles[k])]), ns))
-        image = images[k]
-        node.on_image(stamped(Image(height=image.shape[0], width=image.shape[1],
-                                    encoding="rgb8", step=image.shape[1] * 3,
-                                    data=image.tobytes()), ns))
+        node.on_image(stamped(image_message(images[k]), ns))
 
     try:
         view(0, 10**9)
@@ -237,8 +239,7 @@ def test_a_streaming_camera_gives_one_view_per_pose(
     node.command_pub.publish = sent.append
     with TrackStore(toy_path, in_memory=True) as store:
         image = store.images(np.array([0]))[0]
-    frame = Image(height=image.shape[0], width=image.shape[1], encoding="rgb8",
-                  step=image.shape[1] * 3, data=image.tobytes())
+    frame = image_message(image)
     poses, move = [0.0], None  # the angles reached; (start ms, from, to) of the move under way
     try:
         for ms in range(0, 6000, 10):

@@ -165,10 +165,12 @@ class RecognizerNode(Node):
             self._once("position", "daor: a joint state without a position; ignored")
             return
         state = (stamp_ns(msg), float(msg.position[index]))
-        if len(self.joints) == self.joints.maxlen:
-            self.joints.popleft()
-        # kept in time order, for `angle_at`'s search, should one come late
-        self.joints.insert(bisect.bisect_right([t for t, _ in self.joints], state[0]), state)
+        if not self.joints or state[0] >= self.joints[-1][0]:
+            self.joints.append(state)
+        else:  # a state that comes late goes to its place: `angle_at` searches by time
+            if len(self.joints) == self.joints.maxlen:
+                self.joints.popleft()
+            self.joints.insert(bisect.bisect_right([t for t, _ in self.joints], state[0]), state)
         self.fuse_waiting()
 
     def angle_at(self, ns: int) -> float | None:
@@ -229,7 +231,7 @@ class RecognizerNode(Node):
         if max(window) - min(window) > STILL:
             return False
         stay = self.target is None or abs(self.target - self.fused_angle) <= STILL
-        return self.fused_ns < 0 or stay or abs(angle - self.fused_angle) > STILL
+        return stay or abs(angle - self.fused_angle) > STILL
 
     def repeated(self, ns: int) -> None:
         """A view not newer than the last one fused: the last command again for a repeat
