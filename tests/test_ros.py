@@ -83,10 +83,16 @@ class Probe:
         self.classes = msg.layout.dim[0].label
 
     def spin_until(self, done, timeout: float = WAIT) -> None:
-        end = time.time() + timeout
+        assert self.wait(done, timeout), "no answer from the daor node in time"
+
+    def wait(self, done, seconds: float) -> bool:
+        """Spin until `done()` or for `seconds`; whether it is done."""
+        end = time.time() + seconds
         while not done():
-            assert time.time() < end, "no answer from the daor node in time"
+            if time.time() >= end:
+                return False
             rclpy.spin_once(self.node, timeout_sec=0.05)
+        return True
 
     def spin_for(self, seconds: float) -> None:
         end = time.time() + seconds
@@ -100,10 +106,16 @@ class Probe:
                         all(sub.get_publisher_count() > 0 for sub in self.outputs) and
                         self.reset_client.service_is_ready())
 
-    def call(self, client) -> Trigger.Response:
-        future = client.call_async(Trigger.Request())
-        self.spin_until(future.done)
-        return future.result()
+    def call(self, client, every: float = 5.0) -> Trigger.Response:
+        """The answer of a service that may be asked twice (~/reset), asked again every
+        `every` seconds: a server whose reply path to a new client has not matched yet
+        drops the reply ("failed to send response"), as it drops any early message."""
+        end = time.time() + WAIT
+        while True:
+            future = client.call_async(Trigger.Request())
+            if self.wait(future.done, min(every, end - time.time())):
+                return future.result()
+            assert time.time() < end, "no answer from the daor node in time"
 
     def send(self, image: np.ndarray, angle: float, stamp_ns: int, encoding: str = "rgb8",
              joints: tuple[str, ...] = ("elbow", "wrist"), data: bytes | None = None,
@@ -324,7 +336,9 @@ def test_the_simulated_robot_closes_the_loop(run: Path) -> None:
     try:
         probe.spin_until(lambda: next_object.service_is_ready() and
                          all(sub.get_publisher_count() > 0 for sub in subs))
-        assert probe.call(next_object).success  # no node yet: this view reaches none
+        # no node yet: this view reaches none. ~/next_object may not be asked twice, so its
+        # effect, the views, is awaited rather than its reply, which may be lost (`call`)
+        next_object.call_async(Trigger.Request())
         node = start(str(run), "--joint", "wrist", "--command-topic", "/daor/command")
         probe.spin_until(lambda: len(views) >= 4, timeout=2 * WAIT)  # the loop closed
         probe.spin_until(lambda: probe.reset_client.service_is_ready() and
@@ -334,7 +348,7 @@ def test_the_simulated_robot_closes_the_loop(run: Path) -> None:
         for _ in range(2):  # two objects
             first, decided = len(views), len(probe.rotations)
             assert probe.call(probe.reset_client).success
-            assert probe.call(next_object).success
+            next_object.call_async(Trigger.Request())
             probe.spin_until(lambda f=first, d=decided: len(views) >= f + 4 and
                              len(probe.rotations) >= d + 4)
             offline.reset()
