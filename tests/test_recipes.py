@@ -203,36 +203,39 @@ def test_killed_in_the_value_phase_resumes_to_the_same_run(toy_path: Path, tmp_p
     assert (full / "metrics.csv").read_text() == (resumed / "metrics.csv").read_text()
 
 
-def test_short_epochs_get_more_of_them(toy_path: Path) -> None:
+def test_short_epochs_get_more_of_them_and_long_ones_stop_early(toy_path: Path) -> None:
     """With `trunk_epochs` 0 the trunk phase runs 4 epochs, or as many as give 12 steps per
-    class, the milestones scaled; a given `trunk_epochs` is used as it is."""
+    class, or stops after 32 steps per class, the milestones at the same fractions of the
+    phase; a given `trunk_epochs` is used as it is."""
     from daor.train.config import TrainConfig
-    from daor.train.trunk_phase import trunk_schedule
+    from daor.train.trunk_phase import TrunkSchedule, trunk_schedule
 
     env = RotationEnv(str(toy_path), "train", "left")  # 4 classes, 192 frames
-    big = TrainConfig(trunk_batch=8)  # 24 steps per epoch: 4 epochs give 96 ≥ 48
-    assert trunk_schedule(big, env, 4) == trunk_schedule(big, env, 4).__class__(4, (2, 3))
+    big = TrainConfig(trunk_batch=8)  # 24 steps per epoch: 4 epochs give 96 ≥ 48, ≤ 128
+    assert trunk_schedule(big, env, 4) == TrunkSchedule(4, 96, (48, 72))
     short = TrainConfig(trunk_batch=64)  # 3 steps per epoch: 48 steps need 16 epochs
     schedule = trunk_schedule(short, env, 4)
-    assert (schedule.epochs, schedule.milestones) == (16, (8, 12))
-    assert [schedule.lr_at(short, e) for e in (7, 8, 11, 12)] == [1e-3, 5e-4, 5e-4, 2.5e-4]
+    assert schedule == TrunkSchedule(16, 48, (24, 36))
+    assert [schedule.lr_at(short, s) for s in (23, 24, 35, 36)] == [1e-3, 5e-4, 5e-4, 2.5e-4]
+    long = TrainConfig(trunk_batch=4)  # 48 steps per epoch: 4 epochs would be 192 > 128
+    cut = trunk_schedule(long, env, 4)
+    assert cut == TrunkSchedule(3, 128, (64, 96))
+    assert [cut.steps_in_epoch(e, 48) for e in range(4)] == [48, 48, 32, 0]
     given = TrainConfig(trunk_batch=64, trunk_epochs=3)
-    assert (trunk_schedule(given, env, 4).epochs, trunk_schedule(given, env, 4).milestones) == (
-        3, (2, 3))
+    assert trunk_schedule(given, env, 4) == TrunkSchedule(3, 9, (6, 9))
 
 
 def test_warm_up_raises_the_rate_linearly_then_keeps_the_schedule() -> None:
     from daor.train.config import TrainConfig
     from daor.train.trunk_phase import TrunkSchedule
 
-    schedule = TrunkSchedule(16, (8, 12))
+    schedule = TrunkSchedule(16, 48, (24, 36))
     warm = TrainConfig(trunk_warmup=10)
-    assert [schedule.lr_at(warm, 0, s) for s in (0, 4, 9, 30)] == pytest.approx(
+    assert [schedule.lr_at(warm, s) for s in (0, 4, 9, 20)] == pytest.approx(
         [1e-4, 5e-4, 1e-3, 1e-3])
-    assert schedule.lr_at(warm, 8, 200) == 5e-4  # past the warm-up: the milestones alone
+    assert schedule.lr_at(warm, 30) == 5e-4  # past the warm-up: the milestones alone
     cold = TrainConfig()
-    assert [schedule.lr_at(cold, e, s) for e, s in ((0, 0), (8, 3), (12, 9))] == [
-        1e-3, 5e-4, 2.5e-4]
+    assert [schedule.lr_at(cold, s) for s in (0, 27, 45)] == [1e-3, 5e-4, 2.5e-4]
 
 
 def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path, tmp_path: Path,

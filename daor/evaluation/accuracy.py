@@ -184,8 +184,9 @@ def evaluate(
 ) -> tuple[list[Evaluation], RotationEnv]:
     """Evaluate `policies` on `split` of the run's arm; the trunk runs once per frame.
 
-    `cache` (split → per-frame log beliefs and features) lets several calls on one run share
-    the trunk's outputs.
+    The trunk's outputs are read from the run's kept outputs, and those it lacks are added
+    there (`daor/train/frame_cache.py`); `cache` (split → per-frame log beliefs and features)
+    lets several calls in one process skip reading them again.
     """
     if steps < 0:
         raise ValueError("steps must be non-negative")
@@ -198,7 +199,7 @@ def evaluate(
 
     def outputs(e: RotationEnv) -> tuple[torch.Tensor, torch.Tensor]:
         if e.split not in cache:
-            cache[e.split] = per_frame_outputs(run.net, e)
+            cache[e.split] = per_frame_outputs(run.net, e, run.path)
         return cache[e.split]
 
     log_b, feat = outputs(env)

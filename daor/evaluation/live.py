@@ -68,7 +68,7 @@ def _make_policy(name: str, run: TrainedRun, low: float, high: float) -> Policy:
         return ready
     if name == INFOGAIN:
         train_env = RotationEnv(run.config.data, "train", run.config.arm, run.config.actions)
-        beliefs, _ = per_frame_outputs(run.net, train_env)
+        beliefs, _ = per_frame_outputs(run.net, train_env, run.path)
         conf = confusion_by_view(
             beliefs.argmax(-1), train_env.frame_label,
             angle_bins(train_env.frame_angle, low, high, INFOGAIN_BINS), run.net.num_classes,

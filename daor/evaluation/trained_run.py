@@ -13,6 +13,7 @@ from daor.env.rotation import RotationEnv
 from daor.model.network import FORWARD_BATCH, DAORNetwork
 from daor.train.checkpoint import load_network
 from daor.train.config import TrainConfig
+from daor.train.frame_cache import frame_outputs
 from daor.train.run_dir import check_store_fits, read_config
 
 
@@ -46,11 +47,13 @@ class TrainedRun:
 
 @torch.no_grad()
 def per_frame_outputs(
-    net: DAORNetwork, env: RotationEnv, batch: int = FORWARD_BATCH
+    net: DAORNetwork, env: RotationEnv, run_dir: str | Path | None = None,
+    batch: int = FORWARD_BATCH,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(log beliefs (N, C), features (N, F)) of every frame of `env`, computed once.
+    """(log beliefs (N, C), features (N, F)) of every frame of `env`, each through the trunk
+    once: read from `run_dir`'s kept outputs where they are there, else computed (and kept).
 
     The visual part depends only on the frame, so every policy and step can reuse these.
     """
-    log_beliefs, _, features = net.perceive_frames(env.observations, batch)
-    return log_beliefs, features
+    scores, features = frame_outputs(net, env, run_dir, batch=batch)
+    return net.log_beliefs(scores), features

@@ -4,6 +4,9 @@
     EXP/results.csv       one row per run, policy and number of actions
     EXP/table.md          the analogue of Table 3 (daor/evaluation/table.py)
     EXP/runs/NAME/        one run directory per model (daor/train/run_dir.py), NAME a RunName
+    EXP/trunks/ARM-sSEED/ the trunk the models of one arm and seed share (two-phase recipe):
+                          a run of `trunk_run_config`, with the trunk outputs of every frame
+                          of its arm and its timings.json (daor/experiments/grid.py)
 
 Torch-free: the report reads experiments through this module.
 """
@@ -23,6 +26,7 @@ MANIFEST_NAME = "experiment.json"
 RESULTS_NAME = "results.csv"
 TABLE_NAME = "table.md"
 RUNS_DIR = "runs"
+TRUNKS_DIR = "trunks"
 
 
 def run_path(root: str | Path, name: str) -> Path:

@@ -7,7 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 from daor.errors import InputError
-from daor.experiments.grid import RunSpec, is_finished, run_one
+from daor.experiments.grid import RunSpec, TrunkSpec, is_finished, run_one, run_trunk
 
 EXECUTORS = ("local", "ray")
 
@@ -31,11 +31,21 @@ def run_local(
     return out
 
 
-def _ray_task(spec_dict: dict[str, Any]) -> dict[str, Any]:
+def _spec_fields(spec_dict: dict[str, Any]) -> dict[str, Any]:
     spec_dict = dict(spec_dict)
     spec_dict["overrides"] = tuple(tuple(x) for x in spec_dict["overrides"])
-    spec_dict["policies"] = tuple(spec_dict["policies"])
-    return run_one(RunSpec(**spec_dict))
+    if "policies" in spec_dict:
+        spec_dict["policies"] = tuple(spec_dict["policies"])
+    return spec_dict
+
+
+def _ray_trunk_task(spec_dict: dict[str, Any]) -> str:
+    return str(run_trunk(TrunkSpec(**_spec_fields(spec_dict))))
+
+
+def _ray_task(spec_dict: dict[str, Any], _trunk: str | None = None) -> dict[str, Any]:
+    """One model; `_trunk` is the shared trunk's task, which Ray finishes first."""
+    return run_one(RunSpec(**_spec_fields(spec_dict)))
 
 
 def run_ray(
@@ -63,8 +73,17 @@ def run_ray(
             raise InputError(f"cannot reach the Ray cluster at {address}: {err}") from None
     try:
         task = ray.remote(num_cpus=cpus_per_run)(_ray_task)
+        trunk_task = ray.remote(num_cpus=cpus_per_run)(_ray_trunk_task)
+        threads = {s: s.threads or cpus_per_run for s in specs}
+        trunks = {}  # each shared trunk one task, which its models' tasks wait for
+        for s in specs:
+            t = s.trunk
+            if t is not None and t not in trunks:
+                trunks[t] = trunk_task.remote({**t.to_dict(), "threads": threads[s]})
         pending = {
-            task.remote({**s.to_dict(), "threads": s.threads or cpus_per_run}): s for s in specs
+            task.remote({**s.to_dict(), "threads": threads[s]},
+                        None if s.trunk is None else trunks[s.trunk]): s
+            for s in specs
         }
         out = []
         while pending:

@@ -4,6 +4,12 @@ Models: NB (Naive Bayes), DR (Dirichlet, repeats allowed), DN (Dirichlet, no rev
 model is evaluated on the test tracks of its arm with the learned policy (DAOR), random
 actions (Rnd, the paper's baseline) and the extra baselines, all under the model's own
 revisit rule: the paper's DN-RND is also forced to visit novel poses.
+
+The two-phase recipe's trunk reads neither the encoding nor the revisit rule, so the models
+of one arm and seed share one trunk: it is trained once, into EXP/trunks/ARM-sSEED (with
+the trunk outputs of every frame of the arm, `daor/train/frame_cache.py`), and each model
+takes a copy of it and fits its own value phase (`train(..., trunk_from=...)`). Algorithm 1
+trains each model whole.
 """
 
 from __future__ import annotations
@@ -18,19 +24,72 @@ import torch
 
 from daor.atomic import remove_stale_temporaries, write_text_atomic
 from daor.bts.plan import PlanConfig
+from daor.env.rotation import RotationEnv
 from daor.evaluation.accuracy import evaluate
 from daor.evaluation.results import read_evaluation, write_evaluation
 from daor.evaluation.trained_run import TrainedRun
-from daor.experiments.directory import run_path
+from daor.experiments.directory import TRUNKS_DIR, run_path
 from daor.experiments.planning import plan_run
-from daor.train.config import preset
-from daor.train.recipes import train
+from daor.train.config import TWO_PHASE, TrainConfig, preset
+from daor.train.frame_cache import frame_outputs
+from daor.train.recipes import train, trunk_run_config
 from daor.train.run_dir import EVAL_DIR, SUMMARY_NAME, TIMINGS_NAME, eval_path, planned
 from daor.vocabulary import BTS, DAOR, POLICY_KEYS, VARIANT_NAMES, VARIANTS, RunName
 
 #: The policies of Table 3 first, then the extra baselines.
 GRID_POLICIES = POLICY_KEYS
 VISUALISED_SPLITS = ("train",)  # the DAOR policy is also run on training tracks (Fig. 7)
+
+
+@dataclass(frozen=True)
+class TrunkSpec:
+    """The trunk that the models of one arm and seed share (two-phase recipe)."""
+
+    arm: str
+    seed: int
+    data: str
+    out_dir: str
+    preset: str = "quick"
+    overrides: tuple[tuple[str, Any], ...] = ()
+    threads: int = 0
+
+    @property
+    def name(self) -> str:
+        return f"{self.arm}-s{self.seed}"
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.out_dir) / TRUNKS_DIR / self.name
+
+    def config(self) -> TrainConfig:
+        return trunk_run_config(preset(self.preset, data=self.data, arm=self.arm,
+                                       seed=self.seed, **dict(self.overrides)), self.run_dir)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def trunk_finished(spec: TrunkSpec) -> bool:
+    """Whether the shared trunk is trained and its frames scored (its timings are last)."""
+    return (spec.run_dir / TIMINGS_NAME).exists()
+
+
+def run_trunk(spec: TrunkSpec, progress: Any = None) -> Path:
+    """Train (or resume) the shared trunk, then keep the trunk outputs of its arm's test
+    frames beside its training frames', so that no model sharing it runs its trunk again."""
+    if trunk_finished(spec):
+        return spec.run_dir
+    if spec.threads:
+        torch.set_num_threads(spec.threads)
+    began = time.perf_counter()
+    config = spec.config()
+    train(config, resume=True, progress=progress)
+    trained = time.perf_counter() - began
+    run = TrainedRun.load(spec.run_dir)
+    frame_outputs(run.net, RotationEnv(config.data, "test", config.arm), spec.run_dir)
+    timings = {"trunk": trained, "test_frames": time.perf_counter() - began - trained}
+    write_text_atomic(spec.run_dir / TIMINGS_NAME, json.dumps(timings, indent=2))
+    return spec.run_dir
 
 
 @dataclass(frozen=True)
@@ -55,6 +114,16 @@ class RunSpec:
     @property
     def run_dir(self) -> Path:
         return run_path(self.out_dir, self.name)
+
+    @property
+    def trunk(self) -> TrunkSpec | None:
+        """The trunk this model shares with the others of its arm and seed (None for
+        Algorithm 1, which trains each model whole)."""
+        overrides = dict(self.overrides)
+        if overrides.get("recipe", preset(self.preset).recipe) != TWO_PHASE:
+            return None
+        return TrunkSpec(self.arm, self.seed, self.data, self.out_dir, self.preset,
+                         self.overrides, self.threads)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -91,7 +160,12 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
             **dict(spec.overrides),
         )
         if not (spec.run_dir / SUMMARY_NAME).exists():
-            train(config, resume=True, progress=progress)
+            trunk = spec.trunk
+            if trunk is not None:  # trained once for all models of this arm and seed
+                run_trunk(trunk, progress)
+                began = time.perf_counter()  # its time is the trunk's own (its timings)
+            train(config, resume=True, progress=progress,
+                  trunk_from=None if trunk is None else trunk.run_dir)
             timings["train"] = _lap(timings, began)
         cache: dict = {}  # the trunk runs once per frame of each split, the plan's included
         if BTS in spec.policies and not planned(spec.run_dir):

@@ -82,6 +82,7 @@ def _reproduce(data: str, out: Path, seeds: int, arms: list[str], preset_name: s
         "policies": list(policies),
         "overrides": overrides or {},
         "runs": [s.name for s in specs],
+        "trunks": sorted({s.trunk.name for s in specs if s.trunk is not None}),
     }
     write_manifest(out, manifest)
     count = {"done": 0}

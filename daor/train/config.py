@@ -180,6 +180,20 @@ class TrainConfig:
         return preset(name, **overrides)
 
 
+#: Fields of the run that the two-phase recipe's trunk (and its fold trunks) does not read:
+#: runs that differ only in these, and in the value phase's, can share one trunk.
+NOT_READ_BY_THE_TRUNK = ("out", "encoding", "no_revisit", "moves", "gamma")
+
+
+def trunk_options(config: TrainConfig) -> dict[str, Any]:
+    """The options that fix a two-phase run's trunk: the run's (but those in
+    NOT_READ_BY_THE_TRUNK) and the trunk phase's. The actions are among them: their number
+    sizes the head, whose initialisation draws from the generator that dropout then uses."""
+    keep = (RUN, TRUNK_GROUP)
+    return {f.name: getattr(config, f.name) for f in dataclasses.fields(config)
+            if f.metadata["group"] in keep and f.name not in NOT_READ_BY_THE_TRUNK}
+
+
 def field_group(name: str) -> str:
     """The group of TrainConfig field `name`."""
     return {f.name: f.metadata["group"] for f in dataclasses.fields(TrainConfig)}[name]

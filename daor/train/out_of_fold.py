@@ -32,7 +32,6 @@ from daor.train.trunk_phase import (
     FrameSubset,
     TrunkSelection,
     build_trunk_optimizer,
-    steps_per_epoch,
     train_trunk,
     trunk_schedule,
 )
@@ -52,7 +51,7 @@ def check_folds(fold: torch.Tensor, folds: int) -> None:
 
 
 def _fold_steps(config: TrainConfig, frames: Frames, num_classes: int) -> int:
-    return trunk_schedule(config, frames, num_classes).epochs * steps_per_epoch(frames, config)
+    return trunk_schedule(config, frames, num_classes).steps
 
 
 def fold_steps(config: TrainConfig, env: Frames, fold: torch.Tensor, num_classes: int) -> int:

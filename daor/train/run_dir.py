@@ -9,6 +9,9 @@
     RUN/out_of_fold.safetensors  with `folds`: every training frame's unscaled scores from
                              the fold trunk that did not train on it, and its store index
                              (daor/train/out_of_fold.py)
+    RUN/frame_outputs.safetensors  every frame of the arm the run's trunk has scored: its
+                             unscaled scores and features, with the trunk's digest
+                             (daor/train/frame_cache.py); shared by runs of one trunk
     RUN/model.onnx           with `daor export`: one decision step for onnxruntime
     RUN/eval/NAME.json|csv   evaluations (daor/evaluation/results.py), NAME from `eval_name`
     RUN/timings.json         where `daor reproduce` spent a run's time: train, plan, each
@@ -45,6 +48,7 @@ WEIGHTS_NAME = "model.safetensors"
 TIMINGS_NAME = "timings.json"
 OUT_OF_FOLD_NAME = "out_of_fold.safetensors"  # daor/train/out_of_fold.py
 OUT_OF_FOLD_FORMAT = "daor-out-of-fold"
+FRAME_OUTPUTS_NAME = "frame_outputs.safetensors"  # daor/train/frame_cache.py
 ONNX_NAME = "model.onnx"  # the decision step `daor export` writes (daor/model/decision.py)
 EVAL_DIR = "eval"
 POLICIES_DIR = "policies"
@@ -58,7 +62,8 @@ BTS_WEIGHTS = "policy.safetensors"
 NETWORK_METADATA = "network"
 #: What a run folder may hold: any of them makes the folder a run that only `resume` writes to.
 RUN_PARTS = (CONFIG_NAME, SUMMARY_NAME, METRICS_NAME, CHECKPOINT_NAME, WEIGHTS_NAME,
-             OUT_OF_FOLD_NAME, ONNX_NAME, TENSORBOARD_DIR, EVAL_DIR, POLICIES_DIR, TIMINGS_NAME)
+             OUT_OF_FOLD_NAME, FRAME_OUTPUTS_NAME, ONNX_NAME, TENSORBOARD_DIR, EVAL_DIR,
+             POLICIES_DIR, TIMINGS_NAME)
 #: Keys summary.json must hold for the run to be read.
 SUMMARY_KEYS = ("classes", "actions", "image_shape")
 

@@ -134,36 +134,52 @@ class TrunkSelection:
 #: With `trunk_epochs` 0, the trunk phase runs DEFAULT_EPOCHS epochs, or more where those
 #: would give fewer than STEPS_PER_CLASS steps per class: a store with few frames per class
 #: (a turntable: 6 views of each of 100 objects) has short epochs, and a trunk that takes 150
-#: steps on it reads 2% of its test views (COIL-100; 1200 steps: 92%, docs/results.md).
+#: steps on it reads 2% of its test views (COIL-100; 1200 steps: 92%, docs/results.md). It
+#: stops after MAX_STEPS_PER_CLASS steps per class where epochs are long: the frames of a
+#: track are near copies, and on the simulator's 136-object store single-view validation
+#: accuracy is on its plateau well before 4 epochs (docs/results.md, "trunk steps").
 DEFAULT_EPOCHS = 4
 STEPS_PER_CLASS = 12
+MAX_STEPS_PER_CLASS = 32
 
 
 @dataclass(frozen=True)
 class TrunkSchedule:
-    """How many epochs the trunk phase runs, and after which the learning rate is halved."""
+    """How many steps the trunk phase takes, in how many epochs (the last one may stop short
+    of a full pass), and after which steps the learning rate is halved."""
 
     epochs: int
-    milestones: tuple[int, ...]
+    steps: int
+    milestone_steps: tuple[int, ...]
 
-    def lr_at(self, config: TrainConfig, epoch: int, step: int = 0) -> float:
-        """The trunk's learning rate at step `step` (0-based, of the whole phase) in epoch
-        `epoch` (0-based): halved after each milestone, and raised linearly over the first
-        `trunk_warmup` steps."""
-        passed = sum(1 for m in self.milestones if epoch >= m)
+    def lr_at(self, config: TrainConfig, step: int) -> float:
+        """The trunk's learning rate at step `step` (0-based, of the whole phase): halved after
+        each milestone, and raised linearly over the first `trunk_warmup` steps."""
+        passed = sum(1 for m in self.milestone_steps if step >= m)
         warm = min(1.0, (step + 1) / config.trunk_warmup) if config.trunk_warmup else 1.0
         return config.trunk_lr * 0.5**passed * warm
 
+    def steps_in_epoch(self, epoch: int, per_epoch: int) -> int:
+        """Steps of epoch `epoch` (0-based): a full pass, or what is left of `steps`."""
+        return max(0, min(per_epoch, self.steps - epoch * per_epoch))
+
 
 def trunk_schedule(config: TrainConfig, frames: Frames, num_classes: int) -> TrunkSchedule:
-    """The config's epochs and milestones, or, with `trunk_epochs` 0, DEFAULT_EPOCHS or the
-    epochs that give `num_classes` × STEPS_PER_CLASS steps, with the milestones scaled."""
-    if config.trunk_epochs:
-        return TrunkSchedule(config.trunk_epochs, tuple(config.trunk_lr_milestones))
+    """The config's epochs and milestones (in epochs), or, with `trunk_epochs` 0,
+    DEFAULT_EPOCHS, raised to whole epochs that give `num_classes` × STEPS_PER_CLASS steps or
+    cut to `num_classes` × MAX_STEPS_PER_CLASS steps, with the milestones at the same
+    fractions of the phase."""
     per_epoch = steps_per_epoch(frames, config)
+    if config.trunk_epochs:
+        return TrunkSchedule(config.trunk_epochs, config.trunk_epochs * per_epoch,
+                             tuple(m * per_epoch for m in config.trunk_lr_milestones))
     epochs = max(DEFAULT_EPOCHS, -(-STEPS_PER_CLASS * num_classes // per_epoch))
-    return TrunkSchedule(epochs, tuple(round(m * epochs / DEFAULT_EPOCHS)
-                                       for m in config.trunk_lr_milestones))
+    most = MAX_STEPS_PER_CLASS * num_classes
+    if epochs == DEFAULT_EPOCHS and epochs * per_epoch > most:
+        return TrunkSchedule(-(-most // per_epoch), most, tuple(
+            round(m * most / DEFAULT_EPOCHS) for m in config.trunk_lr_milestones))
+    return TrunkSchedule(epochs, epochs * per_epoch, tuple(
+        round(m * epochs / DEFAULT_EPOCHS) * per_epoch for m in config.trunk_lr_milestones))
 
 
 def build_trunk_optimizer(config: TrainConfig, net: DAORNetwork) -> torch.optim.Optimizer:
@@ -189,14 +205,18 @@ def validation_scores(net: DAORNetwork, images: torch.Tensor, labels: torch.Tens
 def train_epoch(net: DAORNetwork, env: Frames, optimizer: torch.optim.Optimizer,
                 config: TrainConfig, rng: RandomState,
                 lr_at_step: Callable[[int], float],
-                on_step: Callable[[int, float], None] | None = None) -> dict[str, float]:
-    """One pass over `env`'s frames in a random order; mean C_CL and accuracy.
-    `lr_at_step(step of the epoch)` sets the learning rate of each step."""
+                on_step: Callable[[int, float], None] | None = None,
+                max_steps: int | None = None) -> dict[str, float]:
+    """One pass over `env`'s frames in a random order (its first `max_steps` batches where
+    given); mean C_CL and accuracy. `lr_at_step(step of the epoch)` sets the learning rate
+    of each step."""
     order = torch.randperm(env.num_frames, generator=rng.episodes).to(env.device)
+    if max_steps is not None:
+        order = order[: max_steps * config.trunk_batch]
     params = net.visual_parameters()
     net.train()
     loss_sum = correct = 0.0
-    for step, lo in enumerate(range(0, env.num_frames, config.trunk_batch)):
+    for step, lo in enumerate(range(0, len(order), config.trunk_batch)):
         for group in optimizer.param_groups:
             group["lr"] = lr_at_step(step)
         pick = order[lo : lo + config.trunk_batch]
@@ -215,7 +235,7 @@ def train_epoch(net: DAORNetwork, env: Frames, optimizer: torch.optim.Optimizer,
         correct += float((logits.detach().argmax(-1) == labels).sum())
         if on_step is not None:
             on_step(step + 1, float(loss.detach()))
-    return {"losses/cl": loss_sum / env.num_frames, "trunk/accuracy": correct / env.num_frames}
+    return {"losses/cl": loss_sum / len(order), "trunk/accuracy": correct / len(order)}
 
 
 def steps_per_epoch(env: Frames, config: TrainConfig) -> int:
@@ -249,8 +269,8 @@ def train_trunk(
             report = None if on_step is None else (
                 lambda s, loss, e=epoch: on_step(e * per_epoch + s, loss))
             metrics = train_epoch(net, env, optimizer, config, rng,
-                                  lambda s, e=epoch: schedule.lr_at(config, e, e * per_epoch + s),
-                                  report)
+                                  lambda s, e=epoch: schedule.lr_at(config, e * per_epoch + s),
+                                  report, schedule.steps_in_epoch(epoch, per_epoch))
             lr = optimizer.param_groups[0]["lr"]  # the epoch's last step's
             nll = accuracy = float("nan")
             outputs = None
@@ -267,7 +287,8 @@ def train_trunk(
     net.trunk.load_state_dict(selection.weights)
     return {
         "epochs": schedule.epochs,
-        "lr_milestones": list(schedule.milestones),
+        "steps": schedule.steps,
+        "lr_milestone_steps": list(schedule.milestone_steps),
         "selected_epoch": selection.epoch,
         "selected_by": "validation NLL" if val_env is not None else
                        "last epoch (no validation tracks)",

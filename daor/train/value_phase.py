@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -35,6 +36,7 @@ from daor.model.network import DAORNetwork
 from daor.train.cached_q import train_heads
 from daor.train.calibrate import calibrate_temperature, fit_alpha
 from daor.train.config import ALGORITHM1, OUT_OF_FOLD, TrainConfig
+from daor.train.frame_cache import frame_outputs
 from daor.train.random_state import (
     ALPHA_FIT_SEED_OFFSET,
     HEAD_EPISODES_SEED_OFFSET,
@@ -86,40 +88,14 @@ def check_trunk_learned(accuracy: float, num_classes: int) -> bool:
     return False
 
 
-def frame_outputs(net: DAORNetwork, env: RotationEnv, known: torch.Tensor | None,
-                  known_outputs: tuple[torch.Tensor, torch.Tensor] | None,
-                  ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(unscaled scores, features) of every frame of `env`; the frames `known` (indices)
-    take `known_outputs` (the trunk phase's of the kept epoch), the others go through the
-    trunk."""
-    if known is None or known_outputs is None:
-        _, scores, features = net.perceive_frames(env.observations)
-        return scores, features
-    rest = torch.ones(env.num_frames, dtype=torch.bool, device=env.device)
-    rest[known] = False
-    _, rest_scores, rest_features = net.perceive_frames(env.observations[rest])
-    scores = rest_scores.new_empty(env.num_frames, rest_scores.shape[1])
-    features = rest_features.new_empty(env.num_frames, rest_features.shape[1])
-    scores[rest], features[rest] = rest_scores, rest_features
-    scores[known], features[known] = known_outputs
-    return scores, features
-
-
-def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
-               held_out: np.ndarray, device: torch.device,
-               validation_outputs: tuple[torch.Tensor, torch.Tensor] | None = None,
-               out_of_fold: tuple[torch.Tensor, torch.Tensor] | None = None,
-               ) -> tuple[dict, tuple[torch.Tensor, torch.Tensor] | None]:
-    """Fit the temperature, α and the action heads of `net` after its trunk; (what was
-    done, the out-of-fold table of every training frame of the arm as (store frames, unscaled
-    scores), where there are folds).
-
-    `validation_outputs`: the trunk's unscaled scores and features of every
-    `VALIDATION_STRIDE`-th validation frame, where the trunk phase has them (they are not
-    computed again). `out_of_fold`: (store frames, their out-of-fold unscaled scores) of the
-    training frames outside the validation tracks, where the run has fold trunks."""
-    out: dict = {"validation_tracks": [int(t) for t in held_out]}
-    fitted: dict[str, str] = {}
+def training_frame_outputs(
+    net: DAORNetwork, config: TrainConfig, store: TrackStore, held_out: np.ndarray,
+    device: torch.device, validation_outputs: tuple[torch.Tensor, torch.Tensor] | None,
+    run_dir: Path | None,
+) -> tuple[RotationEnv, RotationEnv | None, torch.Tensor | None, torch.Tensor, torch.Tensor]:
+    """(every training track of the arm, its validation tracks, their frames' indices in the
+    first, unscaled scores and features of the first's frames), the trunk run only on frames
+    that neither `run_dir`'s kept outputs nor `validation_outputs` hold."""
     env = RotationEnv(store, "train", config.arm, config.actions, config.no_revisit, device)
     val_env = val = None
     if len(held_out):
@@ -127,7 +103,30 @@ def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
                               device, only_tracks=held_out)
         val = local_frames(env, val_env.global_frame)
     known = None if val is None else val[::VALIDATION_STRIDE]
-    scores, features = frame_outputs(net, env, known, validation_outputs)
+    scores, features = frame_outputs(net, env, run_dir, known, validation_outputs)
+    return env, val_env, val, scores, features
+
+
+def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
+               held_out: np.ndarray, device: torch.device,
+               validation_outputs: tuple[torch.Tensor, torch.Tensor] | None = None,
+               out_of_fold: tuple[torch.Tensor, torch.Tensor] | None = None,
+               run_dir: Path | None = None,
+               ) -> tuple[dict, tuple[torch.Tensor, torch.Tensor] | None]:
+    """Fit the temperature, α and the action heads of `net` after its trunk; (what was
+    done, the out-of-fold table of every training frame of the arm as (store frames, unscaled
+    scores), where there are folds).
+
+    The training frames' trunk outputs are read from, or added to, `run_dir`'s kept outputs
+    (`daor/train/frame_cache.py`). `validation_outputs`: the trunk's unscaled scores and
+    features of every `VALIDATION_STRIDE`-th validation frame, where the trunk phase has them
+    (they are not computed again). `out_of_fold`: (store frames, their out-of-fold unscaled
+    scores) of the training frames outside the validation tracks, where the run has fold
+    trunks."""
+    out: dict = {"validation_tracks": [int(t) for t in held_out]}
+    fitted: dict[str, str] = {}
+    env, val_env, val, scores, features = training_frame_outputs(
+        net, config, store, held_out, device, validation_outputs, run_dir)
     out["in_fold_accuracy"] = float((scores.argmax(-1) == env.frame_label).float().mean())
     check_trunk_learned(out["in_fold_accuracy"], net.num_classes)
     oof_scores = None

@@ -1,0 +1,72 @@
+"""Single-view validation accuracy against trunk steps: what the trunk schedule's cap rests on.
+
+For each budget of steps per class, a fresh trunk (the run's seed) is trained by the trunk
+phase of the `quick` recipe with that budget as its cap, the learning rate halved at half and
+three quarters of it; after each epoch and at its end it is scored on the validation tracks
+(every other frame, as the trunk phase does). Prints one JSON line per budget:
+
+    python benchmarks/trunk_steps.py STORE --arm left --budgets 8 16 32 56 --seeds 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import torch
+
+from daor.data.store import open_store
+from daor.data.validation import validation_tracks
+from daor.env.rotation import RotationEnv
+from daor.train import trunk_phase
+from daor.train.algorithm import build_network
+from daor.train.config import TrainConfig
+from daor.train.random_state import RandomState
+
+
+def probe(store_path: str, arm: str, budget: int, seed: int, store=None) -> dict:
+    """Train one trunk capped at `budget` steps per class; its validation scores."""
+    store = store or open_store(store_path, in_memory=True)
+    config = TrainConfig(data=store_path, arm=arm, seed=seed)
+    held = validation_tracks(store.arrays, arm, config.validation_tracks, seed)
+    env = RotationEnv(store, "train", arm, exclude_tracks=held)
+    val = RotationEnv(store, "train", arm, only_tracks=held)
+    trunk_phase.MAX_STEPS_PER_CLASS = budget
+    schedule = trunk_phase.trunk_schedule(config, env, env.num_classes)
+    rng = RandomState.from_seed(seed)
+    net = build_network(config, env)
+    optimizer = trunk_phase.build_trunk_optimizer(config, net)
+    epochs: list[dict] = []
+    began = time.perf_counter()
+
+    def end_of_epoch(done: int, metrics: dict, kept, last: bool) -> None:
+        epochs.append({"epoch": done, "seconds": time.perf_counter() - began,
+                       "val_accuracy": metrics["trunk/val_accuracy"],
+                       "val_nll": metrics["trunk/val_nll"]})
+
+    kept = trunk_phase.train_trunk(net, env, val, optimizer, config, rng, 0,
+                                   trunk_phase.TrunkSelection(), end_of_epoch)
+    return {"budget_steps_per_class": budget, "steps": schedule.steps, "seed": seed,
+            "train_frames": env.num_frames, "selected_epoch": kept["selected_epoch"],
+            "seconds": time.perf_counter() - began, "epochs": epochs}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("store")
+    p.add_argument("--arm", default="left")
+    p.add_argument("--budgets", type=int, nargs="+", default=[8, 16, 32, 56])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0])
+    p.add_argument("--threads", type=int, default=0)
+    args = p.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    store = open_store(args.store, in_memory=True)
+    for seed in args.seeds:
+        for budget in args.budgets:
+            print(json.dumps(probe(args.store, args.arm, budget, seed, store)), flush=True)
+
+
+if __name__ == "__main__":
+    main()

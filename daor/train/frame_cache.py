@@ -1,0 +1,163 @@
+"""Every frame through the trunk once: RUN/frame_outputs.safetensors.
+
+A frame's unscaled class scores and ReLU2 features depend on the frame and the trunk's
+weights alone, not on the temperature, α or the action heads. So a run keeps them, for every
+frame of its arm it has put through its trunk, in one file with a digest of the trunk's
+weights: the value phase writes its training frames' (temperature, α, heads), the first
+evaluation adds the test frames', and every later reader (each policy's evaluation, the BTS
+plan, InfoGain's class model, the live evaluation) reads them from there. A file whose digest
+is not the run's trunk's is not read: its frames are computed again and the file replaced.
+Runs that share a trunk (`daor reproduce`) share its file, linked where the file system
+allows it (the file is only ever replaced, never changed in place).
+
+Scores are kept unscaled, so `DAORNetwork.log_beliefs` (the run's temperature) turns them
+into the beliefs it fuses.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import torch
+
+from daor.model.network import FORWARD_BATCH, DAORNetwork
+from daor.train.checkpoint import read_safetensors, write_safetensors
+from daor.train.run_dir import FRAME_OUTPUTS_NAME
+
+FRAME_OUTPUTS_FORMAT = "daor-frame-outputs"
+
+
+def trunk_digest(net: DAORNetwork) -> str:
+    """SHA-256 of the trunk's weights (names, dtypes, shapes and bytes, in name order)."""
+    h = hashlib.sha256()
+    if net.trunk is None:
+        return ""
+    for name, value in sorted(net.trunk.state_dict().items()):
+        t = value.detach().cpu().contiguous()
+        h.update(f"{name}:{t.dtype}:{tuple(t.shape)};".encode())
+        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
+
+
+@dataclass
+class FrameOutputs:
+    """Trunk outputs of some store frames, sorted by store frame index."""
+
+    global_frame: torch.Tensor  # (N,) long, ascending
+    scores: torch.Tensor  # (N, C) unscaled class scores
+    features: torch.Tensor  # (N, F)
+
+    def rows(self, frames: torch.Tensor) -> torch.Tensor:
+        """Row of each store frame in `frames` (-1 where this holds none)."""
+        frames = frames.cpu()
+        if self.global_frame.numel() == 0:
+            return torch.full_like(frames, -1)
+        pos = torch.searchsorted(self.global_frame, frames).clamp(max=len(self.global_frame) - 1)
+        return torch.where(self.global_frame[pos] == frames, pos, torch.full_like(pos, -1))
+
+    def merged(self, frames: torch.Tensor, scores: torch.Tensor,
+               features: torch.Tensor) -> FrameOutputs:
+        """These rows and the given ones (frames not yet held), sorted by frame."""
+        g = torch.cat([self.global_frame, frames.cpu()])
+        order = torch.argsort(g)
+        return FrameOutputs(g[order], torch.cat([self.scores, scores.cpu()])[order],
+                            torch.cat([self.features, features.cpu()])[order])
+
+
+def read_frame_outputs(run_dir: str | Path, digest: str) -> FrameOutputs | None:
+    """The run's kept outputs, where the file exists, is readable and was made by the trunk
+    of `digest`; else None (the caller computes them again)."""
+    path = Path(run_dir) / FRAME_OUTPUTS_NAME
+    if not digest or not path.exists():
+        return None
+    try:
+        meta, t = read_safetensors(path)
+    except Exception:  # a damaged cache is only a slower evaluation: it is replaced
+        return None
+    if meta.get("format") != FRAME_OUTPUTS_FORMAT or meta.get("trunk") != digest:
+        return None
+    if not {"global_frame", "scores", "features"} <= set(t):
+        return None
+    return FrameOutputs(t["global_frame"].long(), t["scores"], t["features"])
+
+
+def write_frame_outputs(run_dir: str | Path, outputs: FrameOutputs, digest: str) -> None:
+    """Replace the run's kept outputs, atomically."""
+    write_safetensors(Path(run_dir) / FRAME_OUTPUTS_NAME,
+                      {"global_frame": outputs.global_frame, "scores": outputs.scores,
+                       "features": outputs.features},
+                      {"format": FRAME_OUTPUTS_FORMAT, "trunk": digest})
+
+
+class _Frames(Protocol):
+    """What is read of an environment here: its observations, store frames and device."""
+
+    observations: torch.Tensor
+    global_frame: torch.Tensor
+    device: torch.device
+
+
+def frame_outputs(net: DAORNetwork, env: _Frames, run_dir: str | Path | None = None,
+                  known: torch.Tensor | None = None,
+                  known_outputs: tuple[torch.Tensor, torch.Tensor] | None = None,
+                  batch: int = FORWARD_BATCH) -> tuple[torch.Tensor, torch.Tensor]:
+    """(unscaled scores (N, C), features (N, F)) of every frame of `env`, on its device.
+
+    Frames that `run_dir`'s kept outputs hold are read from there; the frames `known`
+    (indices into `env`'s frames) take `known_outputs`; only the rest go through the trunk,
+    and are then added to the run's file (where there is a run directory). A belief store's
+    network has no trunk: its "outputs" are its stored beliefs, computed directly.
+    """
+    n = len(env.global_frame)
+    if net.trunk is None:
+        _, scores, features = net.perceive_frames(env.observations, batch)
+        return scores, features
+    digest = trunk_digest(net) if run_dir is not None else ""
+    kept = read_frame_outputs(run_dir, digest) if run_dir is not None else None
+    rows = kept.rows(env.global_frame) if kept is not None else torch.full((n,), -1)
+    have = rows >= 0
+    given = torch.zeros(n, dtype=torch.bool)
+    if known is not None and known_outputs is not None:
+        given[known.cpu()] = True
+        given &= ~have
+    todo = ~(have | given)
+    scores = torch.empty(n, net.num_classes)
+    features = torch.empty(n, net.feature_dim)
+    if have.any():
+        scores[have], features[have] = kept.scores[rows[have]], kept.features[rows[have]]
+    if given.any():
+        at = torch.zeros(n, dtype=torch.long)
+        at[known.cpu()] = torch.arange(len(known))
+        scores[given] = known_outputs[0].cpu()[at[given]]
+        features[given] = known_outputs[1].cpu()[at[given]]
+    if todo.any():
+        pick = todo.nonzero().squeeze(1).to(env.observations.device)
+        _, new_scores, new_features = net.perceive_frames(env.observations[pick], batch)
+        scores[todo], features[todo] = new_scores.cpu(), new_features.cpu()
+    added = todo | given
+    if run_dir is not None and added.any():
+        base = kept if kept is not None else FrameOutputs(
+            torch.zeros(0, dtype=torch.long), scores[:0], features[:0])
+        write_frame_outputs(run_dir, base.merged(env.global_frame.cpu()[added], scores[added],
+                                                 features[added]), digest)
+    return scores.to(env.device), features.to(env.device)
+
+
+def share_frame_outputs(source_run: str | Path, run_dir: str | Path) -> None:
+    """Give `run_dir` the kept outputs of `source_run` (a run with the same trunk): a hard
+    link where the file system allows one, else a copy."""
+    src, dst = Path(source_run) / FRAME_OUTPUTS_NAME, Path(run_dir) / FRAME_OUTPUTS_NAME
+    if not src.exists():
+        return
+    tmp = dst.with_name(f".{dst.name}.link.tmp")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(src, tmp)
+    except OSError:
+        shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
