@@ -178,6 +178,50 @@ def bench_training(store: Path, device: str, sizes: Sizes, matmul: float) -> dic
     return out
 
 
+def trunk_phase_flops(trunk: dict, batch: int, num_classes: int) -> float:
+    """Conv and linear FLOPs of a trunk phase as summary.json's `trunk` records it: forward
+    and backward (3F) of every image trained on, and a forward (F) of every scored
+    validation frame after each epoch."""
+    flops = cnn_forward_flops(num_classes)
+    trained = min(trunk["steps"] * batch, trunk["epochs"] * trunk["train_frames"])
+    return (3 * trained + trunk["epochs"] * trunk["validation_frames_scored"]) * flops
+
+
+def bench_paper_model(tmp: Path, store: Path, matmul: float, arm: str = "left") -> dict:
+    """One paper-scale DN model as `daor reproduce` makes it (its shared trunk, then the value
+    phase), then its evaluation with every policy, the BTS plan included, on a store of the
+    `paper` preset (`daor data sim paper7.h5 --preset paper --seed 7`): the parts' seconds
+    from the runs' timings and summaries, and the trunk phase's fraction of matmul."""
+    from daor.experiments.reproduce import reproduce
+
+    began = time.perf_counter()
+    reproduce(str(store), str(tmp / "paper-exp"), seeds=1, arms=[arm], variants=("DN",))
+    seconds = time.perf_counter() - began
+    exp = tmp / "paper-exp"
+    trunk_dir, run_dir = exp / "trunks" / f"{arm}-s0", exp / "runs" / f"DN-{arm}-s0"
+    trunk_times = json.loads((trunk_dir / "timings.json").read_text())
+    run_times = json.loads((run_dir / "timings.json").read_text())
+    summary = json.loads((run_dir / "summary.json").read_text())
+    trunk = summary["trunk"]
+    batch = json.loads((run_dir / "config.json").read_text())["trunk_batch"]
+    flops = trunk_phase_flops(trunk, batch, len(summary["classes"]))
+    trunk_seconds = trunk["seconds_this_session"]
+    return {
+        "store": str(store), "arm": arm, "classes": len(summary["classes"]),
+        "train_frames": trunk["train_frames"], "trunk_steps": trunk["steps"],
+        "total_seconds": seconds,
+        "model_seconds": trunk_times["trunk"] + trunk_times["test_frames"] + run_times["train"],
+        "trunk_run_seconds": trunk_times["trunk"],
+        "trunk_phase_seconds": trunk_seconds,
+        "frame_outputs_seconds": trunk_times["test_frames"],
+        "value_phase_seconds": run_times["train"],
+        "plan_seconds": run_times.get("plan", 0.0),
+        "evaluation_seconds": run_times.get("plan", 0.0) + run_times["evaluate_total"],
+        "evaluate_seconds": run_times["evaluate"],
+        "trunk_fraction_of_matmul": flops / trunk_seconds / matmul,
+    }
+
+
 def bench_quick_model(tmp: Path, quick: bool, matmul: float) -> dict:
     """One `quick` model end to end (`daor train --preset quick`, DN, left arm, seed 0) on the
     simulated `small` store with seed 7 (the `tiny` store with --quick), the store made first.
@@ -197,9 +241,7 @@ def bench_quick_model(tmp: Path, quick: bool, matmul: float) -> dict:
     seconds = time.perf_counter() - began
     summary = json.loads((run / "summary.json").read_text())
     trunk = summary["trunk"]
-    flops = cnn_forward_flops(len(summary["classes"]))
-    scored = trunk["validation_frames_scored"]
-    trunk_flops = trunk["epochs"] * (3 * trunk["train_frames"] + scored) * flops
+    trunk_flops = trunk_phase_flops(trunk, config.trunk_batch, len(summary["classes"]))
     return {
         "store": f"{name}, seed 7",
         "quick_model_seconds": seconds,
@@ -575,11 +617,14 @@ def timed(meta: dict, name: str, fn: Callable[[], object]) -> object:
 
 
 SECTIONS = ("train", "quick_model", "env", "latency", "sim", "live", "store", "scaling")
+#: Sections run only when named in --only: they take many minutes.
+LONG_SECTIONS = ("paper_model",)
 
 
-def run(quick: bool, only: tuple[str, ...] = SECTIONS) -> dict:
-    """The benchmarks named in `only` (default: every one); returns the results dictionary.
-    The large matmul is measured whenever `train` or `quick_model` runs."""
+def run(quick: bool, only: tuple[str, ...] = SECTIONS, paper_store: Path | None = None) -> dict:
+    """The benchmarks named in `only` (default: every one but the long ones); returns the
+    results dictionary. The large matmul is measured whenever `train`, `quick_model` or
+    `paper_model` runs."""
     sizes = QUICK if quick else FULL
     meta = {"date": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
             "command": " ".join([Path(sys.executable).name, *sys.argv]), "quick": quick,
@@ -592,7 +637,7 @@ def run(quick: bool, only: tuple[str, ...] = SECTIONS) -> dict:
         results["train"] = {"cpu": None, "cuda": None}
         meta["section_seconds"] = {}
         matmul: dict[str, float] = {}
-        for d in devices if {"train", "quick_model"} & set(only) else ():
+        for d in devices if {"train", "quick_model", "paper_model"} & set(only) else ():
             matmul[d] = timed(meta, f"matmul_{d}",
                               lambda d=d: matmul_flops_per_s(sizes.matmul_n, 5, d))
             if "train" in only:
@@ -606,6 +651,7 @@ def run(quick: bool, only: tuple[str, ...] = SECTIONS) -> dict:
             "live": lambda: bench_live(sizes),
             "store": lambda: bench_store(tmp, sizes),
             "scaling": lambda: bench_scaling(tmp, store, sizes),
+            "paper_model": lambda: bench_paper_model(tmp, paper_store, matmul["cpu"]),
         }
         for name, fn in sections.items():
             if name in only:
@@ -621,11 +667,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description="daor benchmarks")
     parser.add_argument("--quick", action="store_true", help="small repeat counts (~2 minutes)")
     parser.add_argument("--json", type=Path, help="write the results here")
-    parser.add_argument("--only", nargs="+", choices=SECTIONS, default=list(SECTIONS),
-                        help="run only these sections (the table then lists what ran)")
+    parser.add_argument("--only", nargs="+", choices=SECTIONS + LONG_SECTIONS,
+                        default=list(SECTIONS),
+                        help="run only these sections (the table then lists what ran); "
+                             "paper_model runs only when named")
+    parser.add_argument("--paper-store", type=Path,
+                        help="a `paper` preset store, for paper_model (daor data sim "
+                             "paper7.h5 --preset paper --seed 7)")
     args = parser.parse_args()
+    if "paper_model" in args.only and args.paper_store is None:
+        parser.error("paper_model needs --paper-store")
     began = time.perf_counter()
-    results = run(args.quick, tuple(args.only))
+    results = run(args.quick, tuple(args.only), args.paper_store)
     results["meta"]["seconds"] = time.perf_counter() - began
     print(table(results) if "goals" in results else json.dumps(
         {k: v for k, v in results.items() if k != "meta"}, indent=2))

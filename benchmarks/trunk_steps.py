@@ -5,7 +5,8 @@ phase of the `quick` recipe with that budget as its cap, the learning rate halve
 three quarters of it; after each epoch and at its end it is scored on the validation tracks
 (every other frame, as the trunk phase does). Prints one JSON line per budget:
 
-    python benchmarks/trunk_steps.py STORE --arm left --budgets 8 16 32 56 --seeds 0
+    python benchmarks/trunk_steps.py STORE --arm left --budgets 8 16 32 56 --seeds 0 \
+        --warmup 300
 """
 
 from __future__ import annotations
@@ -25,10 +26,11 @@ from daor.train.config import TrainConfig
 from daor.train.random_state import RandomState
 
 
-def probe(store_path: str, arm: str, budget: int, seed: int, store=None) -> dict:
+def probe(store_path: str, arm: str, budget: int, seed: int, store=None,
+          warmup: int = 0) -> dict:
     """Train one trunk capped at `budget` steps per class; its validation scores."""
     store = store or open_store(store_path, in_memory=True)
-    config = TrainConfig(data=store_path, arm=arm, seed=seed)
+    config = TrainConfig(data=store_path, arm=arm, seed=seed, trunk_warmup=warmup)
     held = validation_tracks(store.arrays, arm, config.validation_tracks, seed)
     env = RotationEnv(store, "train", arm, exclude_tracks=held)
     val = RotationEnv(store, "train", arm, only_tracks=held)
@@ -48,6 +50,7 @@ def probe(store_path: str, arm: str, budget: int, seed: int, store=None) -> dict
     kept = trunk_phase.train_trunk(net, env, val, optimizer, config, rng, 0,
                                    trunk_phase.TrunkSelection(), end_of_epoch)
     return {"budget_steps_per_class": budget, "steps": schedule.steps, "seed": seed,
+            "warmup": warmup,
             "train_frames": env.num_frames, "selected_epoch": kept["selected_epoch"],
             "seconds": time.perf_counter() - began, "epochs": epochs}
 
@@ -58,6 +61,7 @@ def main() -> None:
     p.add_argument("--arm", default="left")
     p.add_argument("--budgets", type=int, nargs="+", default=[8, 16, 32, 56])
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
+    p.add_argument("--warmup", type=int, default=0, help="trunk_warmup (steps)")
     p.add_argument("--threads", type=int, default=0)
     args = p.parse_args()
     if args.threads:
@@ -65,7 +69,8 @@ def main() -> None:
     store = open_store(args.store, in_memory=True)
     for seed in args.seeds:
         for budget in args.budgets:
-            print(json.dumps(probe(args.store, args.arm, budget, seed, store)), flush=True)
+            print(json.dumps(probe(args.store, args.arm, budget, seed, store, args.warmup)),
+                  flush=True)
 
 
 if __name__ == "__main__":

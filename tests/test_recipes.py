@@ -234,7 +234,7 @@ def test_warm_up_raises_the_rate_linearly_then_keeps_the_schedule() -> None:
     assert [schedule.lr_at(warm, s) for s in (0, 4, 9, 20)] == pytest.approx(
         [1e-4, 5e-4, 1e-3, 1e-3])
     assert schedule.lr_at(warm, 30) == 5e-4  # past the warm-up: the milestones alone
-    cold = TrainConfig()
+    cold = TrainConfig(trunk_warmup=0)
     assert [schedule.lr_at(cold, s) for s in (0, 27, 45)] == [1e-3, 5e-4, 2.5e-4]
 
 
@@ -248,7 +248,7 @@ def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path, tmp_
     full = train(quick(toy_path, tmp_path / "full", trunk_warmup=5), tensorboard=False)
     rates = [float(r["schedule/lr"]) for r in read_metrics(full)][:3]
     assert rates == pytest.approx([0.6e-3, 1e-3, 5e-4])  # then the milestone at 2
-    cold = train(quick(toy_path, tmp_path / "cold"), tensorboard=False)
+    cold = train(quick(toy_path, tmp_path / "cold", trunk_warmup=0), tensorboard=False)
     warm, plain = weights(full), weights(cold)
     assert not all(torch.equal(warm[k], plain[k]) for k in warm)
 

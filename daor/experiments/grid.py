@@ -211,7 +211,8 @@ def grid(
     policies: tuple[str, ...] = GRID_POLICIES,
     threads: int = 0,
 ) -> list[RunSpec]:
-    """All runs of the grid, in a fixed order."""
+    """All runs of the grid, in a fixed order: seed by seed, so that the models sharing a
+    trunk follow each other and a grid cut short holds whole seeds."""
     items = tuple(sorted((overrides or {}).items()))
     return [
         RunSpec(
@@ -225,7 +226,7 @@ def grid(
             policies,
             threads=threads,
         )
+        for s in range(seeds)
         for arm in arms
         for v in variants
-        for s in range(seeds)
     ]

@@ -106,8 +106,9 @@ class TrainConfig:
     trunk_lr: float = _opt(1e-3, TRUNK_GROUP, "Adam learning rate of the trunk")
     trunk_lr_milestones: tuple[int, ...] = _opt((2, 3), TRUNK_GROUP,
                                                 "epochs after which trunk_lr is halved (of 4; "
-                                                "scaled with the epochs where trunk_epochs is 0)")
-    trunk_warmup: int = _opt(0, TRUNK_GROUP, "steps over which the trunk's learning rate "
+                                                "at the same fractions of the phase where "
+                                                "trunk_epochs is 0)")
+    trunk_warmup: int = _opt(300, TRUNK_GROUP, "steps over which the trunk's learning rate "
                              "rises linearly to trunk_lr (0: none; keeps Adam's first steps "
                              "from silencing every Conv3 unit, docs/results.md)", minimum=0)
     folds: int = _opt(0, TRUNK_GROUP, "fold trunks, each trained on all folds of the training "

@@ -61,6 +61,9 @@ ALPHA_PARAMETERS_PER_BELIEF = 10
 LEARNED_OVER_CHANCE = 2.0
 
 
+NAIVE_BAYES_POINT = "the Naive Bayes point"
+
+
 def local_frames(env: RotationEnv, global_frame: torch.Tensor) -> torch.Tensor:
     """Indices into `env`'s frames of the store frames `global_frame` (all in `env`)."""
     inverse = torch.full((int(env.global_frame.max()) + 1,), -1, dtype=torch.long,
@@ -71,7 +74,18 @@ def local_frames(env: RotationEnv, global_frame: torch.Tensor) -> torch.Tensor:
 
 def _skip(fitted: dict, part: str, why: str) -> None:
     fitted[part] = f"not fitted: {why}"
-    log.warning("daor: %s %s", part, fitted[part])
+
+
+def fitted_line(fitted: dict[str, str]) -> str:
+    """What the value phase fitted and did not, in one line (it goes to stderr)."""
+    def part(name: str, how: str) -> str:
+        if how.startswith("not fitted"):
+            return f"{name} {how}"
+        if how == NAIVE_BAYES_POINT:
+            return f"{name} set to {how}"
+        return f"{name} fitted on {how}"
+
+    return "daor: value phase: " + "; ".join(part(k, v) for k, v in fitted.items())
 
 
 def check_trunk_learned(accuracy: float, num_classes: int) -> bool:
@@ -81,9 +95,9 @@ def check_trunk_learned(accuracy: float, num_classes: int) -> bool:
     if accuracy >= LEARNED_OVER_CHANCE * chance:
         return True
     log.warning("daor: the trunk reads %.1f%% of its own training frames (chance %.1f%%): it "
-                "has learned next to nothing, and so will the rest of the run; a learning-rate "
-                "warm-up (--trunk-warmup 300; --set trunk_warmup=300 for reproduce) or more "
-                "trunk steps may help",
+                "has learned next to nothing, and so will the rest of the run; a longer "
+                "learning-rate warm-up (--trunk-warmup; --set trunk_warmup=N for reproduce) or "
+                "more trunk steps may help",
                 100 * accuracy, 100 * chance)
     return False
 
@@ -162,6 +176,8 @@ def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
                                   if on_out_of_fold else
                                   "all training tracks (validation tracks among them)")
     out["fitted"] = fitted
+    if fitted:
+        log.warning("%s", fitted_line(fitted))
     return out, None if oof_scores is None else (env.global_frame, oof_scores)
 
 
@@ -172,7 +188,7 @@ def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
     """α as `alpha_fit` says: on the validation tracks, else on the out-of-fold table."""
     if config.alpha_fit == "none":
         net.fusion.reset_to_naive_bayes()
-        fitted["alpha"] = "the Naive Bayes point"
+        fitted["alpha"] = NAIVE_BAYES_POINT
         return
     if config.alpha_fit != "validation":
         fitted["alpha"] = "training tracks, online (Algorithm 1)"
