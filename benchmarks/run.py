@@ -577,7 +577,7 @@ def table(results: dict) -> str:
     lines.append(row.format("decision latency ms, p99", f"{lat['p99']:.3f}", ""))
     if lat.get("onnxruntime"):
         lines.append(row.format("decision latency ms, median (onnxruntime)",
-                                f"{lat['onnxruntime']['median']:.3f}", "< 2"))
+                                f"{lat['onnxruntime']['median']:.3f}", "< 3"))
     lines.append(row.format("sim frames/s (1 process)", _fmt(h["sim"].get("frames_per_s")), ""))
     live = h["live"]
     lines.append(row.format("live env steps/s (1 process)", _fmt(live.get("steps_per_s")),

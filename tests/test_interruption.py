@@ -194,29 +194,42 @@ def test_store_cut_short_never_validates(work: Path, tmp_path: Path) -> None:
 
 REPRODUCE = ["reproduce", "--data", "toy.h5", "--arms", "left", "--seeds", "1",
              "--set", "trunk_epochs=2", "--set", "head_iterations=2", "--set", "head_batch=16",
-             "--variants", "NB", "--no-progress"]
+             "--variants", "NB", "DN", "--no-progress"]
 
 
 def test_reproduce_killed_and_rerun_equals_uninterrupted(work: Path) -> None:
+    """Killed while it trains the shared trunk, while it evaluates the first model, and while
+    it fits the second's value phase: the rerun ends with the same weights, logs, evaluations
+    and tables as a run never stopped."""
     rng = random.Random(13)
     daor(*REPRODUCE, "--out", "exp-ref", cwd=work)
     out = work / "exp-cut"
-    run = out / "runs" / "NB-left-s0"
+    trunk, first, second = (out / "trunks" / "left-s0", out / "runs" / "NB-left-s0",
+                            out / "runs" / "DN-left-s0")
 
     def training(_: Path) -> bool:
-        return metrics_rows(run / "metrics.csv") >= 1
+        return metrics_rows(trunk / "metrics.csv") >= 1
 
     def evaluating(_: Path) -> bool:
-        return (run / "eval").is_dir()
+        return (first / "eval").is_dir()
+
+    def second_model(_: Path) -> bool:
+        return (second / "config.json").exists()
 
     kills = kill_when([*REPRODUCE, "--out", str(out)], work, training, rng.uniform(0.0, 0.5))
     kills += kill_when([*REPRODUCE, "--out", str(out)], work, evaluating, rng.uniform(0.0, 0.3))
-    assert kills >= 1, "the runs finished before they could be killed"
+    kills += kill_when([*REPRODUCE, "--out", str(out)], work, second_model,
+                       rng.uniform(0.0, 0.3))
+    assert kills >= 2, "the runs finished before they could be killed"
     daor(*REPRODUCE, "--out", str(out), cwd=work)
-    ref_run = work / "exp-ref" / "runs" / "NB-left-s0"
-    assert_same_weights(ref_run / "model.safetensors", run / "model.safetensors")
-    assert (run / "metrics.csv").read_text() == (ref_run / "metrics.csv").read_text()
+    for run in (first, second):
+        ref_run = work / "exp-ref" / "runs" / run.name
+        assert_same_weights(ref_run / "model.safetensors", run / "model.safetensors")
+        assert (run / "metrics.csv").read_text() == (ref_run / "metrics.csv").read_text()
+        for ref_eval in sorted((ref_run / "eval").glob("*.csv")):
+            assert (run / "eval" / ref_eval.name).read_text() == ref_eval.read_text(), (
+                run.name, ref_eval.name)
+    assert_same_weights(work / "exp-ref" / "trunks" / "left-s0" / "model.safetensors",
+                        trunk / "model.safetensors")
     for name in ("results.csv", "table.md"):
         assert (out / name).read_text() == (work / "exp-ref" / name).read_text(), name
-    for ref_eval in sorted((ref_run / "eval").glob("*.csv")):
-        assert (run / "eval" / ref_eval.name).read_text() == ref_eval.read_text(), ref_eval.name

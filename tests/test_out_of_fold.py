@@ -140,7 +140,7 @@ def test_one_track_per_object_fits_on_out_of_fold_beliefs(tmp_path: Path, caplog
                     tensorboard=False)
     fitted = json.loads((without / "summary.json").read_text())["fitted"]
     assert fitted["temperature"].startswith("not fitted: no validation tracks and no folds")
-    assert "daor: temperature not fitted" in caplog.text
+    assert "daor: value phase: temperature not fitted" in caplog.text
 
 
 def test_plan_on_out_of_fold_beliefs_needs_the_table(toy_path: Path, tmp_path: Path) -> None:

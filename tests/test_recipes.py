@@ -212,30 +212,32 @@ def test_short_epochs_get_more_of_them_and_long_ones_stop_early(toy_path: Path) 
 
     env = RotationEnv(str(toy_path), "train", "left")  # 4 classes, 192 frames
     big = TrainConfig(trunk_batch=8)  # 24 steps per epoch: 4 epochs give 96 ≥ 48, ≤ 128
-    assert trunk_schedule(big, env, 4) == TrunkSchedule(4, 96, (48, 72))
+    assert trunk_schedule(big, env, 4) == TrunkSchedule(4, 96, (48, 72), 24)  # warm-up ≤ 1/4
     short = TrainConfig(trunk_batch=64)  # 3 steps per epoch: 48 steps need 16 epochs
     schedule = trunk_schedule(short, env, 4)
-    assert schedule == TrunkSchedule(16, 48, (24, 36))
+    assert schedule == TrunkSchedule(16, 48, (24, 36), 12)
     assert [schedule.lr_at(short, s) for s in (23, 24, 35, 36)] == [1e-3, 5e-4, 5e-4, 2.5e-4]
     long = TrainConfig(trunk_batch=4)  # 48 steps per epoch: 4 epochs would be 192 > 128
     cut = trunk_schedule(long, env, 4)
-    assert cut == TrunkSchedule(3, 128, (64, 96))
+    assert cut == TrunkSchedule(3, 128, (64, 96), 32)
     assert [cut.steps_in_epoch(e, 48) for e in range(4)] == [48, 48, 32, 0]
-    given = TrainConfig(trunk_batch=64, trunk_epochs=3)
-    assert trunk_schedule(given, env, 4) == TrunkSchedule(3, 9, (6, 9))
+    given = TrainConfig(trunk_batch=64, trunk_epochs=3, trunk_warmup=1)
+    assert trunk_schedule(given, env, 4) == TrunkSchedule(3, 9, (6, 9), 1)
+    long_phase = TrainConfig(trunk_batch=1, trunk_epochs=8)  # 1,536 steps: all 300 of it
+    assert trunk_schedule(long_phase, env, 4).warmup_steps == 300
 
 
 def test_warm_up_raises_the_rate_linearly_then_keeps_the_schedule() -> None:
     from daor.train.config import TrainConfig
     from daor.train.trunk_phase import TrunkSchedule
 
-    schedule = TrunkSchedule(16, 48, (24, 36))
-    warm = TrainConfig(trunk_warmup=10)
-    assert [schedule.lr_at(warm, s) for s in (0, 4, 9, 20)] == pytest.approx(
+    schedule = TrunkSchedule(16, 48, (24, 36), 10)
+    config = TrainConfig()
+    assert [schedule.lr_at(config, s) for s in (0, 4, 9, 20)] == pytest.approx(
         [1e-4, 5e-4, 1e-3, 1e-3])
-    assert schedule.lr_at(warm, 30) == 5e-4  # past the warm-up: the milestones alone
-    cold = TrainConfig(trunk_warmup=0)
-    assert [schedule.lr_at(cold, s) for s in (0, 27, 45)] == [1e-3, 5e-4, 2.5e-4]
+    assert schedule.lr_at(config, 30) == 5e-4  # past the warm-up: the milestones alone
+    cold = TrunkSchedule(16, 48, (24, 36), 0)
+    assert [cold.lr_at(config, s) for s in (0, 27, 45)] == [1e-3, 5e-4, 2.5e-4]
 
 
 def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path, tmp_path: Path,
@@ -245,10 +247,12 @@ def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path, tmp_
     from daor.train import trunk_phase
 
     monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", 0.0)
-    full = train(quick(toy_path, tmp_path / "full", trunk_warmup=5), tensorboard=False)
+    full = train(quick(toy_path, tmp_path / "full", trunk_warmup=5, trunk_epochs=8),
+                 tensorboard=False)
     rates = [float(r["schedule/lr"]) for r in read_metrics(full)][:3]
     assert rates == pytest.approx([0.6e-3, 1e-3, 5e-4])  # then the milestone at 2
-    cold = train(quick(toy_path, tmp_path / "cold", trunk_warmup=0), tensorboard=False)
+    cold = train(quick(toy_path, tmp_path / "cold", trunk_warmup=0, trunk_epochs=8),
+                 tensorboard=False)
     warm, plain = weights(full), weights(cold)
     assert not all(torch.equal(warm[k], plain[k]) for k in warm)
 
@@ -256,7 +260,7 @@ def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path, tmp_
         if done == 5:
             raise KeyboardInterrupt
 
-    config = quick(toy_path, tmp_path / "cut", trunk_warmup=5)
+    config = quick(toy_path, tmp_path / "cut", trunk_warmup=5, trunk_epochs=8)
     with pytest.raises(KeyboardInterrupt):
         train(config, progress=stop_in_epoch_2, tensorboard=False)
     assert_same_weights(weights(full), weights(train(config, resume=True, tensorboard=False)))

@@ -112,6 +112,12 @@ class PlanConfig:
     batch_size: int = field(default=256, metadata={"help": "examples per step"})
     lr: float = field(default=3e-3, metadata={"help": "Adam learning rate of the policy"})
     seed: int = field(default=0, metadata={"help": "fixes every random choice of the plan"})
+    max_starts: int = field(
+        default=4096,
+        metadata={"help": "starts searched at most: every frame of the tracks, or every k-th "
+                          "frame in store order where there are more (neighbouring frames of a "
+                          "track are near copies)"},
+    )
     chunk: int = field(default=128, metadata={"help": "starts searched at once (memory)"})
     checkpoint_every: int = field(default=100, metadata={"help": "steps between checkpoints"})
 
@@ -126,6 +132,7 @@ class PlanConfig:
             (self.beliefs in BELIEF_SOURCES,
              f"unknown `beliefs` {self.beliefs!r} ({'|'.join(BELIEF_SOURCES)})"),
             (self.off_path >= 0, f"`off_path` must be non-negative, got {self.off_path}"),
+            (self.max_starts >= 1, f"`max_starts` must be at least 1, got {self.max_starts}"),
             (self.hidden >= 1 and self.iterations >= 1 and self.batch_size >= 1 and
              self.chunk >= 1 and self.checkpoint_every >= 1,
              "`hidden`, `iterations`, `batch_size`, `chunk` and `checkpoint_every` must be "
@@ -202,9 +209,17 @@ def examples_of(result: SearchResult, off_path: int, generator: torch.Generator)
     return Examples(*(torch.cat([p[i] for p in parts]) for i in range(5)))
 
 
+def search_starts(frames: int, max_starts: int) -> torch.Tensor:
+    """The local frames a plan searches from: all `frames`, or every k-th (k the smallest
+    that leaves at most `max_starts`)."""
+    stride = max(1, -(-frames // max_starts))
+    return torch.arange(0, frames, stride)
+
+
 def run_search(net: DAORNetwork, env: RotationEnv, config: PlanConfig, gamma: float,
                log_beliefs: torch.Tensor) -> tuple[Examples, dict[str, Any]]:
-    """Search from every frame of `env`; the examples and the search's statistics."""
+    """Search from every frame of `env`, or from every k-th where it has more than
+    `max_starts` (`search_starts`); the examples and the search's statistics."""
     h = env.num_actions
     beam = beam_width(config.depth, h, config.budget)
     exhaustive = h ** config.depth <= beam * h
@@ -213,9 +228,10 @@ def run_search(net: DAORNetwork, env: RotationEnv, config: PlanConfig, gamma: fl
     init = net.initial_state(1)
     parts, correct, nodes = [], torch.zeros(config.depth + 1), 0
     began = time.perf_counter()
+    every = search_starts(env.num_frames, config.max_starts)
     with torch.no_grad():
-        for lo in range(0, env.num_frames, config.chunk):
-            starts = torch.arange(lo, min(lo + config.chunk, env.num_frames))
+        for lo in range(0, len(every), config.chunk):
+            starts = every[lo : lo + config.chunk]
             result = search(fuse, init, log_beliefs, env.next_frame, env.frame_label, starts,
                             config.depth, gamma, config.objective, env.no_revisit,
                             None if exhaustive else beam)
@@ -227,12 +243,13 @@ def run_search(net: DAORNetwork, env: RotationEnv, config: PlanConfig, gamma: fl
     examples = Examples(*(torch.cat([getattr(p, f.name) for p in parts])
                           for f in dataclasses.fields(Examples)))
     stats = {
-        "starts": env.num_frames, "nodes": nodes, "nodes_per_start": nodes / env.num_frames,
+        "frames": env.num_frames, "starts": len(every), "nodes": nodes,
+        "nodes_per_start": nodes / len(every),
         "beam": None if exhaustive else beam, "search_seconds": seconds,
         "nodes_per_second": nodes / max(seconds, 1e-9), "examples": int(examples.optimal.shape[0]),
         "tied_share": float((examples.optimal.sum(1) > 1).float().mean()),
         # the searched best path, with the true label: an upper reference on these tracks
-        "search_accuracy": (correct / env.num_frames).tolist(),
+        "search_accuracy": (correct / len(every)).tolist(),
     }
     return examples, stats
 

@@ -1,4 +1,5 @@
-"""`daor train`: one model by Algorithm 1. Every field of TrainConfig is an option."""
+"""`daor train`: one model by its recipe (the two-phase `quick` by default, Algorithm 1 with
+`--preset paper`). Every field of TrainConfig is an option."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ TRAIN_BAR = {"loss": "losses/total", "cl": "losses/cl", "acc": "train/accuracy",
 def register(commands: argparse._SubParsersAction) -> None:
     p = commands.add_parser(
         "train",
-        help="train one model (Algorithm 1)",
+        help="train one model (the two-phase quick recipe; --preset paper: Algorithm 1)",
         description="Train the DAOR network on the training tracks of one arm. Options left "
         "out take the preset's value. Options of the recipe the run does not follow are "
         "refused.",

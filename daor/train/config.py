@@ -109,8 +109,9 @@ class TrainConfig:
                                                 "at the same fractions of the phase where "
                                                 "trunk_epochs is 0)")
     trunk_warmup: int = _opt(300, TRUNK_GROUP, "steps over which the trunk's learning rate "
-                             "rises linearly to trunk_lr (0: none; keeps Adam's first steps "
-                             "from silencing every Conv3 unit, docs/results.md)", minimum=0)
+                             "rises linearly to trunk_lr, at most a quarter of the phase (0: "
+                             "none; keeps Adam's first steps from silencing every Conv3 unit, "
+                             "docs/results.md)", minimum=0)
     folds: int = _opt(0, TRUNK_GROUP, "fold trunks, each trained on all folds of the training "
                       "tracks but one and scoring that one, for out-of-fold beliefs (0: none)",
                       minimum=0)
@@ -218,8 +219,9 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
     `paper`: Algorithm 1 with the protocol of Section 5.1 (SGD, lr 0.1, 4000 iterations of 128
     episodes, dropout 0.5), no value phase. `quick`: the two-phase recipe, TrainConfig's
     defaults: the trunk for 4 epochs of Adam on C_CL (more where they are short: at least
-    12 steps per class; batches of 16, lr 1e-3 halved after half and three quarters of the
-    epochs, augmented, no dropout), the epoch with the best validation NLL (at its best
+    12 steps per class; fewer where they are long: at most 32 steps per class; batches of
+    16, lr 1e-3 warmed up over 300 steps and halved after half and three quarters of the
+    phase, augmented, no dropout), the epoch with the best validation NLL (at its best
     temperature) kept; then the
     temperature and α on the validation tracks and 5 action heads trained together for 150
     iterations of 256 episodes each on the cached outputs of all training tracks.

@@ -31,11 +31,16 @@ The trunk phase (one row per epoch):
 ``summary.json`` holds what each phase did (every key always of the same shape):
 
 - ``recipe``              ``two-phase`` or ``algorithm1``
-- ``trunk``               the trunk phase: ``epochs`` and ``lr_milestones`` it ran,
-                          ``selected_epoch``, ``selected_by``, ``validation_nll`` of the kept
-                          epoch, ``train_frames``, ``validation_frames``,
+- ``trunk``               the trunk phase: the ``epochs`` (the last may be short),
+                          ``steps`` and ``lr_milestone_steps`` it ran, ``selected_epoch``,
+                          ``selected_by``, ``validation_nll`` of the kept epoch,
+                          ``train_frames``, ``validation_frames``,
                           ``validation_frames_scored``, ``seconds_this_session``
-                          (two-phase only)
+                          (two-phase only); a run that took a shared trunk
+                          (``train(..., trunk_from=...)``, `daor reproduce`) has the trunk
+                          run's, and ``shared_from`` (that run, relative to this one) and
+                          ``shared_seconds`` (its trunk phase, spent once for every run
+                          that shares it; this run's ``seconds.trunk`` is then about 0)
 - ``out_of_fold``         with ``folds``: ``folds``, ``per_fold`` (each fold trunk's
                           ``train_frames``, ``scored_frames``, ``selected_epoch``, ``accuracy``
                           on its fold, ``seconds_this_session``), ``accuracy`` of the table

@@ -151,12 +151,13 @@ class TrunkSchedule:
     epochs: int
     steps: int
     milestone_steps: tuple[int, ...]
+    warmup_steps: int = 0
 
     def lr_at(self, config: TrainConfig, step: int) -> float:
         """The trunk's learning rate at step `step` (0-based, of the whole phase): halved after
-        each milestone, and raised linearly over the first `trunk_warmup` steps."""
+        each milestone, and raised linearly over the first `warmup_steps`."""
         passed = sum(1 for m in self.milestone_steps if step >= m)
-        warm = min(1.0, (step + 1) / config.trunk_warmup) if config.trunk_warmup else 1.0
+        warm = min(1.0, (step + 1) / self.warmup_steps) if self.warmup_steps else 1.0
         return config.trunk_lr * 0.5**passed * warm
 
     def steps_in_epoch(self, epoch: int, per_epoch: int) -> int:
@@ -168,18 +169,23 @@ def trunk_schedule(config: TrainConfig, frames: Frames, num_classes: int) -> Tru
     """The config's epochs and milestones (in epochs), or, with `trunk_epochs` 0,
     DEFAULT_EPOCHS, raised to whole epochs that give `num_classes` × STEPS_PER_CLASS steps or
     cut to `num_classes` × MAX_STEPS_PER_CLASS steps, with the milestones at the same
-    fractions of the phase."""
+    fractions of the phase. The warm-up is `trunk_warmup` steps, or a quarter of the phase
+    where that is shorter (a short phase would otherwise be spent warming up)."""
     per_epoch = steps_per_epoch(frames, config)
     if config.trunk_epochs:
-        return TrunkSchedule(config.trunk_epochs, config.trunk_epochs * per_epoch,
-                             tuple(m * per_epoch for m in config.trunk_lr_milestones))
-    epochs = max(DEFAULT_EPOCHS, -(-STEPS_PER_CLASS * num_classes // per_epoch))
-    most = MAX_STEPS_PER_CLASS * num_classes
-    if epochs == DEFAULT_EPOCHS and epochs * per_epoch > most:
-        return TrunkSchedule(-(-most // per_epoch), most, tuple(
-            round(m * most / DEFAULT_EPOCHS) for m in config.trunk_lr_milestones))
-    return TrunkSchedule(epochs, epochs * per_epoch, tuple(
-        round(m * epochs / DEFAULT_EPOCHS) * per_epoch for m in config.trunk_lr_milestones))
+        epochs, steps = config.trunk_epochs, config.trunk_epochs * per_epoch
+        milestones = tuple(m * per_epoch for m in config.trunk_lr_milestones)
+    else:
+        epochs = max(DEFAULT_EPOCHS, -(-STEPS_PER_CLASS * num_classes // per_epoch))
+        steps = epochs * per_epoch
+        milestones = tuple(round(m * epochs / DEFAULT_EPOCHS) * per_epoch
+                           for m in config.trunk_lr_milestones)
+        most = MAX_STEPS_PER_CLASS * num_classes
+        if epochs == DEFAULT_EPOCHS and steps > most:
+            epochs, steps = -(-most // per_epoch), most
+            milestones = tuple(round(m * most / DEFAULT_EPOCHS)
+                               for m in config.trunk_lr_milestones)
+    return TrunkSchedule(epochs, steps, milestones, min(config.trunk_warmup, steps // 4))
 
 
 def build_trunk_optimizer(config: TrainConfig, net: DAORNetwork) -> torch.optim.Optimizer:
