@@ -10,6 +10,7 @@ import pytest
 from daor.evaluation.statistics import mean_ci
 from daor.evaluation.table import (
     PAPER_TABLE3,
+    claim_differences,
     long_rows,
     markdown_table,
     paired_differences,
@@ -67,6 +68,33 @@ def test_paired_differences_to_random_with_cis() -> None:
     assert "| DN-Oracle | +0.0 ± 0.0 | -3.0 ± 2.5 |" not in diff_rows  # -3 excludes 0: bold
     assert "**-3.0 ± 2.5**" in diff_rows
     assert mean_ci(np.array([[1.0, 2.0]]))[1].tolist() == [pytest.approx(np.nan, nan_ok=True)] * 2
+
+
+def test_the_papers_claims_as_paired_differences() -> None:
+    """(a) DR-Rnd − NB-Rnd and DN-Rnd − NB-Rnd, (b) DN-DAOR − DN-Rnd, (c) each DN row after t
+    actions − after 0, paired by seed, with known answers."""
+    summaries = []
+    for s, d in enumerate((0.02, 0.04, 0.03)):
+        summaries += [
+            summary("NB", s, [0.30, 0.36], [0.30, 0.35]),
+            summary("DR", s, [0.30 + d, 0.40], [0.30 + d, 0.38 + d]),
+            summary("DN", s, [0.31 + d, 0.45 + d], [0.31 + d, 0.41 + d]),
+        ]
+    claims = claim_differences(long_rows(summaries))["left"]
+    assert list(claims) == ["(a) DR-Rnd − NB-Rnd", "(a) DN-Rnd − NB-Rnd",
+                            "(b) DN-DAOR − DN-Rnd", "(c) DN-Rnd after t − after 0",
+                            "(c) DN-DAOR after t − after 0"]
+    assert claims["(a) DR-Rnd − NB-Rnd"]["mean"].tolist() == pytest.approx([3.0, 6.0])
+    assert claims["(a) DN-Rnd − NB-Rnd"]["mean"].tolist() == pytest.approx([4.0, 9.0])
+    assert claims["(a) DN-Rnd − NB-Rnd"]["ci"][0] == pytest.approx(4.303 / np.sqrt(3))
+    assert claims["(b) DN-DAOR − DN-Rnd"]["mean"].tolist() == pytest.approx([0.0, 4.0])
+    assert claims["(b) DN-DAOR − DN-Rnd"]["ci"][1] == pytest.approx(0.0, abs=1e-9)
+    assert claims["(c) DN-Rnd after t − after 0"]["mean"].tolist() == pytest.approx([0.0, 10.0])
+    assert claims["(c) DN-DAOR after t − after 0"]["mean"].tolist() == pytest.approx([0.0, 14.0])
+    md = markdown_table(long_rows(summaries))
+    assert "| (b) DN-DAOR − DN-Rnd | +0.0 ± 0.0 | **+4.0 ± 0.0** |" in md
+    only_dn = claim_differences(long_rows([summary("DN", 0, [0.3, 0.4], [0.3, 0.35])]))["left"]
+    assert "(a) DN-Rnd − NB-Rnd" not in only_dn and "(b) DN-DAOR − DN-Rnd" in only_dn
 
 
 @pytest.fixture()

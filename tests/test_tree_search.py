@@ -239,3 +239,21 @@ def test_plan_and_reproduce_leave_the_same_bts_files(toy_path: Path, tmp_path: P
     for name in oracle_train:
         assert json.loads((ran / EVAL_DIR / name).read_text()) == json.loads(
             (copy / EVAL_DIR / name).read_text())
+
+
+def test_a_plan_searches_from_every_kth_frame_beyond_its_start_cap(toy_path: Path,
+                                                                   tmp_path: Path) -> None:
+    import json
+
+    from daor.bts.plan import search_starts
+
+    assert search_starts(10, 4).tolist() == [0, 3, 6, 9]
+    assert search_starts(10, 10).tolist() == list(range(10))
+    run = train(preset("quick", data=str(toy_path), out=str(tmp_path / "run"), trunk_epochs=1,
+                       head_iterations=1, head_batch=16), tensorboard=False)
+    frames = RotationEnv(toy_path, "train", "left").num_frames
+    out = plan(run, PlanConfig(depth=2, iterations=2, max_starts=frames // 3))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == frames
+    assert summary["starts"] == len(search_starts(frames, frames // 3)) <= frames // 3
+    assert summary["nodes"] == pytest.approx(summary["nodes_per_start"] * summary["starts"])

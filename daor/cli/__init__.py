@@ -15,8 +15,25 @@ from collections.abc import Sequence
 from daor.errors import InputError, as_flag_message
 
 
+class _DefaultsFormatter(argparse.HelpFormatter):
+    """Help that ends with the option's default, where it has one its text does not name."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("default" in text or default in (None, False, "", [], (), argparse.SUPPRESS) or
+                action.option_strings == [] or isinstance(action, argparse._VersionAction)):
+            return text
+        shown = " ".join(map(str, default)) if isinstance(default, (list, tuple)) else default
+        return f"{text} (default {shown})" if text else f"default {shown}"
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with daor's one-line usage errors (exit code 2)."""
+    """argparse with daor's one-line usage errors (exit code 2), and defaults in the help."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _DefaultsFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         sys.stderr.write(f"{self.prog}: error: {message}\n")

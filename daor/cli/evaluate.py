@@ -15,7 +15,8 @@ def register(commands: argparse._SubParsersAction) -> None:
                    help="default: daor (with --live: every policy that can act live)")
     p.add_argument("--no-revisit", action="store_true", help="only actions to unseen frames")
     p.add_argument("--steps", type=int, default=5, help="actions per episode (default 5)")
-    p.add_argument("--split", choices=("test", "train"), default="test")
+    p.add_argument("--split", choices=("test", "train"), default="test",
+                   help="tracks to play on: test, or the run's own training tracks")
     p.add_argument(
         "--episodes",
         type=int,
@@ -30,8 +31,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--data", default=None, metavar="STORE",
                    help="the run's track store, where it has moved (checked to hold the "
                    "run's classes and image shape)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seeds the random policy and the sample of start frames")
+    p.add_argument("--device", default="cpu", help="cpu|cuda")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=run_evaluate)
 

@@ -14,8 +14,10 @@ GRID_FIELDS = ("data", "out", "encoding", "no_revisit", "arm", "seed")
 
 def _add_grid_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=int, default=1, help="models per cell (the paper used 10)")
-    p.add_argument("--preset", choices=PRESETS, default="quick")
-    p.add_argument("--executor", choices=("local", "ray"), default="local")
+    p.add_argument("--preset", choices=PRESETS, default="quick",
+                   help="quick (the two-phase recipe) or paper (Algorithm 1)")
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="local: one run after another in this process; ray: Ray tasks")
     p.add_argument("--ray-address", default=None, help="a Ray cluster (default: a local Ray)")
     p.add_argument("--iterations", type=int, default=None,
                    help="override the paper preset's Algorithm 1 iterations")
@@ -37,15 +39,19 @@ def register(commands: argparse._SubParsersAction) -> None:
     p = commands.add_parser("reproduce", help="the paper's experiments (Table 3)")
     p.add_argument("--data", required=True, help="track store")
     p.add_argument("--out", required=True, help="experiment directory")
-    p.add_argument("--arms", nargs="+", default=list(ARMS), choices=ARMS)
-    p.add_argument("--variants", nargs="+", default=list(VARIANT_NAMES), choices=VARIANT_NAMES)
+    p.add_argument("--arms", nargs="+", default=list(ARMS), choices=ARMS,
+                   help="the arms whose tracks to train and test on")
+    p.add_argument("--variants", nargs="+", default=list(VARIANT_NAMES), choices=VARIANT_NAMES,
+                   help="the models: NB (Naive Bayes), DR (Dirichlet), DN (Dirichlet, no "
+                   "revisits)")
     _add_grid_options(p)
     p.set_defaults(func=run_reproduce)
 
     d = commands.add_parser("demo", help="simulate a store, train, compare the policies, report")
     d.add_argument("--out", default="daor-demo", help="where everything goes (default daor-demo)")
-    d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--arm", choices=ARMS, default=ARMS[0])
+    d.add_argument("--seed", type=int, default=0,
+                   help="the store's seed and the first model's")
+    d.add_argument("--arm", choices=ARMS, default=ARMS[0], help="the arm to train and test on")
     d.add_argument("--variants", nargs="+", default=["DN"], choices=VARIANT_NAMES,
                    help="models to train (default DN: the paper's best)")
     _add_grid_options(d)

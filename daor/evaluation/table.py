@@ -105,6 +105,47 @@ def _paired(rows: list[dict[str, Any]], to: str = RANDOM,
     return out
 
 
+def _paired_rows(a: dict[int, list[float]], b: dict[int, list[float]] | None,
+                 ) -> dict[str, Any] | None:
+    """Summary over the seeds both have of a − b (b None: a − a's own first column)."""
+    common = sorted(set(a) & set(b)) if b is not None else sorted(a)
+    if not common:
+        return None
+    d = np.array([np.subtract(a[s], b[s] if b is not None else a[s][0]) for s in common])
+    return _summarise(d)
+
+
+def claim_differences(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, Any]]]:
+    """arm → claim → summary over seeds (points) of the paired difference that tests it:
+
+    - (a) the Dirichlet state beats Naive Bayes: DR-Rnd − NB-Rnd and DN-Rnd − NB-Rnd (the same
+      seed's trunk, the same start frames; random turns, so that the policies' skill is not
+      in it);
+    - (b) the learned policy beats random turns: DN-DAOR − DN-Rnd (DR where there is no DN);
+    - (c) accuracy rises with views: DN-Rnd and DN-DAOR after t actions − after 0.
+    Only the claims whose rows were run."""
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for arm, by_key in _by_seed(rows).items():
+        claims: dict[str, dict[str, Any] | None] = {}
+
+        def get(variant: str, policy: str, by_key=by_key) -> dict[int, list[float]] | None:
+            return by_key.get(RowName(variant, policy))
+
+        nb = get("NB", RANDOM)
+        for v in ("DR", "DN"):
+            if nb is not None and get(v, RANDOM) is not None:
+                claims[f"(a) {v}-Rnd − NB-Rnd"] = _paired_rows(get(v, RANDOM), nb)
+        learned = next((v for v in ("DN", "DR") if get(v, DAOR) and get(v, RANDOM)), None)
+        if learned is not None:
+            claims[f"(b) {learned}-DAOR − {learned}-Rnd"] = _paired_rows(get(learned, DAOR),
+                                                                       get(learned, RANDOM))
+            for policy, name in ((RANDOM, "Rnd"), (DAOR, "DAOR")):
+                claims[f"(c) {learned}-{name} after t − after 0"] = _paired_rows(
+                    get(learned, policy), None)
+        out[arm] = {k: v for k, v in claims.items() if v is not None}
+    return out
+
+
 def _named(by_arm: dict[str, dict[RowName, Any]]) -> dict[str, dict[str, Any]]:
     return {arm: {str(k): v for k, v in table.items()} for arm, table in by_arm.items()}
 
@@ -175,6 +216,15 @@ def table_document(rows: list[dict[str, Any]], title: str = "") -> Document:
                                      (to_daor.get(arm, {}), "the learned policy (DAOR)", "DAOR")):
             if diffs:
                 doc += _paired_blocks(diffs, against, base, head, spread)
+        claims = claim_differences(rows).get(arm, {})
+        if claims:
+            doc.append(Paragraph(f"The paper's claims as paired differences (points, {spread} "
+                                 "over seeds); bold where the interval excludes 0:"))
+            doc.append(Table(["claim", *head], [
+                [Cell(name), *(Cell(format_cell(m, c, True), bool(excludes_zero(m, c)))
+                               for m, c in zip(d["mean"], d["ci"], strict=True))]
+                for name, d in claims.items()
+            ]))
         paper = PAPER_TABLE3.get(arm, {})
         if paper:
             doc.append(Paragraph(f"Paper, GERMS, {arm} arm (Malmir et al. 2016, Table 3), "

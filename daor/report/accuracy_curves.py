@@ -77,13 +77,15 @@ def _finish_axes(ax: Any, steps: int, chance: float | None, title: str) -> None:
     ax.set_xlabel("Number of actions (views after the first)")
     ax.set_ylabel("Test accuracy (%)")
     ax.set_title(title, loc="left")
-    ax.legend(loc="best", ncol=1)
+    if ax.get_legend_handles_labels()[1]:
+        ax.legend(loc="best", ncol=1)
 
 
 def accuracy_figure(curves: Curves, arm: str, chance: float | None = None) -> Any:
-    """One figure for `arm`: NB vs DR, DR vs DN (DAOR and Rnd), and the extra baselines."""
+    """One figure for `arm`: NB vs DR and DR vs DN (DAOR and Rnd) where both of a pair were
+    run, and the extra baselines."""
     panels: list[tuple[str, Any]] = [(t, ("variants", vs)) for t, vs in VARIANT_PANELS
-                                     if any(row(v, DAOR) in curves for v in vs)]
+                                     if all(row(v, DAOR) in curves for v in vs)]
     base = baseline_variant(curves)
     if base is not None:
         panels.append((f"{base}: all policies", ("baselines", base)))

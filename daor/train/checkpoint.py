@@ -13,6 +13,7 @@ from them: the one way every reader of a run (evaluation, the robot API) gets it
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -65,8 +66,10 @@ def write_safetensors(path: Path, tensors: dict[str, torch.Tensor],
                       metadata: dict[str, str]) -> Path:
     """Write CPU-contiguous `tensors` and string `metadata` as safetensors, atomically."""
     with atomic_path(path) as tmp:
+        mode = tmp.stat().st_mode
         save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp),
                   metadata=metadata)
+        os.chmod(tmp, mode)  # safetensors writes its file 0600; keep atomic_path's mode
     return path
 
 
