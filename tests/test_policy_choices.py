@@ -45,6 +45,25 @@ def test_expected_entropy_by_hand() -> None:
     assert policy.expected_entropy(sure.label_log_posterior, sure.candidates).max() < 1e-6
 
 
+def test_expected_entropy_equals_the_direct_sum_over_labels_and_answers() -> None:
+    """The closed form H(O) + E[H(Ŷ | O)] − H(Ŷ) against Σ_ŷ P(ŷ) H(P(O | ŷ)) summed out."""
+    g = torch.Generator().manual_seed(3)
+    bins, c, h, b = 4, 7, 5, 64
+    confusion = torch.rand(bins, c, c, generator=g) ** 3
+    confusion /= confusion.sum(-1, keepdim=True)
+    frame_bin = torch.randint(bins, (30,), generator=g)
+    log_post = torch.log_softmax(3 * torch.randn(b, c, generator=g), -1)
+    candidates = torch.randint(30, (b, h), generator=g)
+    got = InfoGainPolicy(confusion, frame_bin, chunk=16).expected_entropy(log_post, candidates)
+    prior = log_post.exp()
+    m = confusion[frame_bin[candidates]]  # (b, H, C, Ŷ)
+    joint = prior[:, None, :, None] * m
+    p_obs = joint.sum(2, keepdim=True)
+    post = joint / p_obs
+    direct = (p_obs * -(post * post.log()).sum(2, keepdim=True)).sum((2, 3))
+    assert torch.allclose(got, direct, atol=1e-5)
+
+
 def test_the_oracle_takes_the_action_best_for_the_true_label() -> None:
     ahead = torch.tensor([
         [[0.7, 0.3], [0.2, 0.8], [0.5, 0.5]],  # episode 0, label 0: action 0 is best

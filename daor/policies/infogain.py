@@ -47,23 +47,32 @@ class InfoGainPolicy:
     name = INFOGAIN
 
     def __init__(
-        self, confusion: torch.Tensor, candidate_bins: torch.Tensor, chunk: int = 512
+        self, confusion: torch.Tensor, candidate_bins: torch.Tensor, chunk: int = 4096
     ) -> None:
         self.confusion = confusion  # (bins, C, C)
         self.frame_bin = candidate_bins  # (num_frames,) view bin of each local frame
         self.chunk = chunk
+        bins, c, _ = confusion.shape
+        self._by_bin = confusion.permute(1, 0, 2).reshape(c, bins * c)  # (C, bins · Ŷ)
+        # H(Ŷ | o, bin), (bins, C)
+        self._row_entropy = -(confusion * confusion.clamp_min(1e-30).log()).sum(-1)
 
     def expected_entropy(self, log_post: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
-        """(B, H) expected entropy of the label posterior after each action."""
+        """(B, H) expected entropy of the label posterior after each action.
+
+        E[H] = H(O | Ŷ) = H(O) + E_O[H(Ŷ | O)] − H(Ŷ) under P(O | s) and the confusion of the
+        view bin the action leads to: per bin one matrix product, where the direct sum over
+        (O, Ŷ) holds a C × C array per episode and action."""
+        bins, c = self._row_entropy.shape
         out = []
         for lo in range(0, log_post.shape[0], self.chunk):
-            prior = log_post[lo : lo + self.chunk].exp()  # (b, C)
-            m = self.confusion[self.frame_bin[candidates[lo : lo + self.chunk]]]  # (b, H, C, Ŷ)
-            joint = prior[:, None, :, None] * m  # P(o, ŷ)
-            p_obs = joint.sum(2, keepdim=True)  # P(ŷ)
-            post = joint / p_obs.clamp_min(1e-30)
-            ent = -(post * post.clamp_min(1e-30).log()).sum(2, keepdim=True)  # H(O | ŷ)
-            out.append((p_obs * ent).sum((2, 3)))
+            log_prior = log_post[lo : lo + self.chunk]
+            prior = log_prior.exp()  # (b, C)
+            h_prior = -torch.where(prior > 0, prior * log_prior, 0.0).sum(-1, keepdim=True)
+            p_obs = (prior @ self._by_bin).view(-1, bins, c)  # P(ŷ) per bin
+            h_obs = -(p_obs * p_obs.clamp_min(1e-30).log()).sum(-1)  # H(Ŷ), (b, bins)
+            per_bin = h_prior + prior @ self._row_entropy.T - h_obs  # (b, bins)
+            out.append(per_bin.gather(1, self.frame_bin[candidates[lo : lo + self.chunk]]))
         return torch.cat(out)
 
     def act(self, s: Situation) -> torch.Tensor:
