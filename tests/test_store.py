@@ -197,3 +197,14 @@ def test_toy_is_deterministic() -> None:
     a, b = make_toy(seed=5), make_toy(seed=5)
     np.testing.assert_array_equal(a.images, b.images)
     assert not np.array_equal(a.images, make_toy(seed=6).images)
+
+
+def test_frames_read_from_the_file_equal_those_in_memory(toy_path: Path) -> None:
+    """Any frames in any order, repeats included, read from the file (one slice per run of
+    consecutive frames) equal the same frames of the loaded store."""
+    rng = np.random.default_rng(0)
+    with TrackStore(toy_path) as on_disk, TrackStore(toy_path, in_memory=True) as loaded:
+        n = loaded.arrays.num_frames
+        for frames in (np.arange(n), rng.permutation(n)[: n // 3], np.array([5, 5, 4, 0, n - 1]),
+                       np.concatenate([np.arange(10, 30), np.arange(40, 41)])):
+            assert np.array_equal(on_disk.images(frames), loaded.images(frames))

@@ -307,7 +307,7 @@ class TrackStore:
                 return np.asarray(data[()])
             frames = np.asarray(frames, dtype=np.int64)
             unique, inverse = np.unique(frames, return_inverse=True)
-            return np.asarray(data[unique])[inverse]
+            return _read_runs(data, unique)[inverse]
         except OSError as err:
             raise StoreError(f"{self.path}: damaged or truncated store ({err})") from None
 
@@ -334,6 +334,21 @@ class TrackStore:
         return (
             f"TrackStore({str(self.path)!r}, {a.num_tracks} tracks, {a.num_frames} frames, {kind})"
         )
+
+
+def _read_runs(data: Any, frames: np.ndarray) -> np.ndarray:
+    """`data[frames]` for sorted unique `frames`, read as one slice per run of consecutive
+    frames: a split's frames are whole tracks, and h5py's point selection of tens of
+    thousands of indices is far slower than a few hundred slices."""
+    if frames.size == 0:
+        return np.asarray(data[frames])
+    breaks = np.flatnonzero(np.diff(frames) != 1) + 1
+    starts = np.concatenate([[0], breaks])
+    ends = np.concatenate([breaks, [frames.size]])
+    out = np.empty((frames.size, *data.shape[1:]), dtype=data.dtype)
+    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+        data.read_direct(out, np.s_[int(frames[a]) : int(frames[b - 1]) + 1], np.s_[a:b])
+    return out
 
 
 def open_store(store: str | os.PathLike[str] | TrackStore, in_memory: bool = False) -> TrackStore:
