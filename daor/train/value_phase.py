@@ -49,10 +49,11 @@ from daor.vocabulary import DIRICHLET_ENCODING
 log = logging.getLogger(__name__)
 
 #: α (C·H·C parameters) is fitted only where there is at least one held-out belief per
-#: this many of them; else it stays at the Naive Bayes point. A guard between two
-#: measurements (docs/results.md): 1,360 beliefs for 4,000 parameters (the simulator's 20
-#: classes) where the fit helps DAOR, 600 for 100,000 (COIL-100) where it breaks the fusion.
-ALPHA_PARAMETERS_PER_BELIEF = 10
+#: this many of them; else it stays at the Naive Bayes point. A guard between measurements
+#: (docs/results.md): 1,355 beliefs for 4,000 parameters (2.9 each; the simulator's `small`
+#: store, 20 classes) where the fit helps DAOR; 20,517 for 184,960 (9.0; its `paper` store,
+#: 136 classes) and 600 for 100,000 (167; COIL-100) where it breaks the fusion.
+ALPHA_PARAMETERS_PER_BELIEF = 5
 
 #: A trunk that reads its own training frames less than this many times as often as chance
 #: has learned (next to) nothing: on COIL-100 with occluders, Adam's first steps at full
