@@ -245,8 +245,11 @@ def test_a_plan_searches_from_every_kth_frame_beyond_its_start_cap(toy_path: Pat
                                                                    tmp_path: Path) -> None:
     import json
 
-    from daor.bts.plan import search_starts
+    from daor.bts.plan import LEVEL_STATE_BYTES, search_chunk, search_starts
 
+    assert search_chunk(128, 144, 10, 20 * 10) == 128  # the small store's Dirichlet runs
+    assert search_chunk(128, 144, 10, 136 * 10) == LEVEL_STATE_BYTES // (4 * 144 * 10 * 1360)
+    assert search_chunk(128, 10**9, 10, 1360) == 1
     assert search_starts(10, 4).tolist() == [0, 3, 6, 9]
     assert search_starts(10, 10).tolist() == list(range(10))
     run = train(preset("quick", data=str(toy_path), out=str(tmp_path / "run"), trunk_epochs=1,

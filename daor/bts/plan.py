@@ -118,7 +118,9 @@ class PlanConfig:
                           "frame in store order where there are more (neighbouring frames of a "
                           "track are near copies)"},
     )
-    chunk: int = field(default=128, metadata={"help": "starts searched at once (memory)"})
+    chunk: int = field(default=128, metadata={"help": "starts searched at once, at most "
+                                                      "(fewer where their states would pass "
+                                                      "512 MiB a level)"})
     checkpoint_every: int = field(default=100, metadata={"help": "steps between checkpoints"})
 
     def validate(self) -> None:
@@ -216,6 +218,20 @@ def search_starts(frames: int, max_starts: int) -> torch.Tensor:
     return torch.arange(0, frames, stride)
 
 
+#: The most bytes the states of one level of one chunk of searches may take: a level of a
+#: chunk holds up to chunk × beam × H nodes, each with the fusion's state (C × H floats for
+#: Dirichlet fusion; 1,360 at the paper's 136 classes), and every level is kept for the
+#: back-up.
+LEVEL_STATE_BYTES = 512 * 2**20
+
+
+def search_chunk(chunk: int, beam: int, actions: int, state_dim: int) -> int:
+    """Starts searched at once: `chunk`, or fewer where one level's states would pass
+    LEVEL_STATE_BYTES (the `paper` store's Dirichlet runs; a `small` run keeps 128)."""
+    per_start = 4 * beam * actions * state_dim
+    return max(1, min(chunk, LEVEL_STATE_BYTES // per_start))
+
+
 def run_search(net: DAORNetwork, env: RotationEnv, config: PlanConfig, gamma: float,
                log_beliefs: torch.Tensor) -> tuple[Examples, dict[str, Any]]:
     """Search from every frame of `env`, or from every k-th where it has more than
@@ -229,9 +245,11 @@ def run_search(net: DAORNetwork, env: RotationEnv, config: PlanConfig, gamma: fl
     parts, correct, nodes = [], torch.zeros(config.depth + 1), 0
     began = time.perf_counter()
     every = search_starts(env.num_frames, config.max_starts)
+    chunk = search_chunk(config.chunk, beam if not exhaustive else h ** config.depth // h, h,
+                         net.fusion.state_dim)
     with torch.no_grad():
-        for lo in range(0, len(every), config.chunk):
-            starts = every[lo : lo + config.chunk]
+        for lo in range(0, len(every), chunk):
+            starts = every[lo : lo + chunk]
             result = search(fuse, init, log_beliefs, env.next_frame, env.frame_label, starts,
                             config.depth, gamma, config.objective, env.no_revisit,
                             None if exhaustive else beam)
