@@ -97,17 +97,16 @@ class Evaluation:
 
 
 def look_ahead(
-    net: DAORNetwork, log_beliefs: torch.Tensor, features: torch.Tensor,
-    candidates: torch.Tensor, state: torch.Tensor,
+    net: DAORNetwork, log_beliefs: torch.Tensor, candidates: torch.Tensor, state: torch.Tensor,
 ) -> torch.Tensor:
     """(B, H, C) the label log posterior after each action from `state`, the frame each
-    action leads to read from the per-frame outputs."""
+    action leads to read from the per-frame beliefs. The fusion alone: the action values of
+    the states looked at are not needed, and the heads cost more than the fusion."""
     b, h = candidates.shape
+    fusion = net.fusion
     return torch.stack([
-        net.step_from_belief(
-            log_beliefs[candidates[:, a]], None, features[candidates[:, a]], state,
-            torch.full((b,), a, device=candidates.device),
-        ).label_log_posterior
+        fusion.label_log_posterior(fusion.update(
+            state, log_beliefs[candidates[:, a]], torch.full((b,), a, device=candidates.device)))
         for a in range(h)
     ], dim=1)
 
@@ -142,7 +141,7 @@ def run_episodes(
             t=t, q=out.q, allowed=env.allowed(), label_log_posterior=out.label_log_posterior,
             current=env.frame, candidates=cand, labels=labels, generator=generator,
             look_ahead=LookAhead(lambda cand=cand, state=out.state: look_ahead(
-                net, log_beliefs, features, cand, state)),
+                net, log_beliefs, cand, state)),
         )
         action = policy.act(situation)
         env.step(action)

@@ -131,7 +131,7 @@ def model_ceilings(
     first = net.step_from_belief(log_beliefs[env.frame], None, features[env.frame],
                                  net.initial_state(n, env.device), None)
     candidates = env.candidates()
-    posteriors = look_ahead(net, log_beliefs, features, candidates, first.state)
+    posteriors = look_ahead(net, log_beliefs, candidates, first.state)
     situation = Situation(t=0, q=first.q, allowed=env.allowed(),
                           label_log_posterior=first.label_log_posterior, current=env.frame,
                           candidates=candidates, labels=labels, generator=torch.Generator(),
