@@ -303,3 +303,15 @@ def test_alpha_with_too_few_held_out_beliefs_stays_naive_bayes(tmp_path: Path, c
     naive = init_alpha(net.num_classes, net.num_actions)
     assert torch.allclose(net.fusion.log_alpha.exp(), naive, rtol=1e-6)
     assert sum("alpha not fitted" in r.getMessage() for r in caplog.records) == 1
+
+
+def test_a_trunk_at_chance_is_said(caplog) -> None:
+    """Under twice chance on its own training frames, one warning line; above, none."""
+    from daor.train.value_phase import LEARNED_OVER_CHANCE, check_trunk_learned
+
+    with caplog.at_level("WARNING", logger="daor"):
+        assert not check_trunk_learned(0.9 * LEARNED_OVER_CHANCE / 136, 136)
+        assert check_trunk_learned(1.1 * LEARNED_OVER_CHANCE / 136, 136)
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 1 and "has learned next to nothing" in lines[0]
+    assert "(chance 0.7%)" in lines[0]
