@@ -167,7 +167,7 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
             train(config, resume=True, progress=progress,
                   trunk_from=None if trunk is None else trunk.run_dir)
             timings["train"] = _lap(timings, began)
-        cache: dict = {}  # the trunk runs once per frame of each split, the plan's included
+        cache: dict = {}  # the kept trunk outputs, read once here for the plan and evaluations
         if BTS in spec.policies and not planned(spec.run_dir):
             plan_run(spec.run_dir, PlanConfig(seed=spec.seed), resume=True, cache=cache)
             timings["plan"] = _lap(timings, began)
