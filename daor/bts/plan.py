@@ -56,7 +56,7 @@ from daor.train.checkpoint import (
     write_safetensors,
 )
 from daor.train.config import BELIEF_SOURCES, OUT_OF_FOLD, TrainConfig
-from daor.train.frame_cache import frame_outputs
+from daor.train.frame_cache import frame_beliefs
 from daor.train.run_dir import (
     BTS_CHECKPOINT,
     BTS_CONFIG,
@@ -358,8 +358,7 @@ def _searched(run_dir: Path, run_config: TrainConfig, net: DAORNetwork, config: 
         return env, out_of_fold_log_beliefs(run_dir, net, env)
     if train_log_beliefs is not None and config.tracks == "train":
         return env, train_log_beliefs
-    scores, _ = frame_outputs(net, env, run_dir)
-    return env, net.log_beliefs(scores)
+    return env, frame_beliefs(net, env, run_dir)[0]
 
 
 def _plan(run_dir: Path, run_config: TrainConfig, net: DAORNetwork, config: PlanConfig,

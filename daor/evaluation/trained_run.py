@@ -13,7 +13,7 @@ from daor.env.rotation import RotationEnv
 from daor.model.network import FORWARD_BATCH, DAORNetwork
 from daor.train.checkpoint import load_network
 from daor.train.config import TrainConfig
-from daor.train.frame_cache import frame_outputs
+from daor.train.frame_cache import frame_beliefs
 from daor.train.run_dir import check_store_fits, read_config
 
 
@@ -55,5 +55,4 @@ def per_frame_outputs(
 
     The visual part depends only on the frame, so every policy and step can reuse these.
     """
-    scores, features = frame_outputs(net, env, run_dir, batch=batch)
-    return net.log_beliefs(scores), features
+    return frame_beliefs(net, env, run_dir, batch)

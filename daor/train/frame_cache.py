@@ -148,6 +148,14 @@ def frame_outputs(net: DAORNetwork, env: _Frames, run_dir: str | Path | None = N
     return scores.to(env.device), features.to(env.device)
 
 
+def frame_beliefs(net: DAORNetwork, env: _Frames, run_dir: str | Path | None = None,
+                  batch: int = FORWARD_BATCH) -> tuple[torch.Tensor, torch.Tensor]:
+    """(log beliefs (N, C) at the run's temperature, features (N, F)) of every frame of
+    `env`, from `frame_outputs`."""
+    scores, features = frame_outputs(net, env, run_dir, batch=batch)
+    return net.log_beliefs(scores), features
+
+
 def share_frame_outputs(source_run: str | Path, run_dir: str | Path) -> None:
     """Give `run_dir` the kept outputs of `source_run` (a run with the same trunk): a hard
     link where the file system allows one, else a copy."""
