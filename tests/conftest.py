@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,9 @@ from daor.data.store import TrackStore, write_store
 from daor.data.toy import make_toy
 
 REPO = Path(__file__).resolve().parents[1]
+
+# ROS 2 tests (and the nodes they start, which inherit this) talk over the loopback only.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
 @pytest.fixture(scope="session")

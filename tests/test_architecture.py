@@ -135,3 +135,28 @@ assert "torch" not in sys.modules, "torch was imported"
 """
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+def test_the_core_imports_and_says_which_extra_without_pybullet(tmp_path: Path) -> None:
+    """pybullet is the `sim` extra: every module of daor imports without it, and a command
+    that needs the simulator says in one line which extra to install, writing nothing."""
+    modules = sorted(_module(p) for p in PACKAGE.rglob("*.py") if p.name != "__main__.py")
+    code = f"""
+import importlib, sys
+sys.modules["pybullet"] = sys.modules["pybullet_data"] = None  # as if not installed
+for name in {modules!r}:
+    try:
+        importlib.import_module(name)
+    except ModuleNotFoundError as err:  # another extra (ROS 2, ONNX) may be missing here
+        if err.name.split(".")[0] in ("pybullet", "pybullet_data"):
+            raise
+assert sys.modules["pybullet"] is None
+from daor.cli import main
+sys.exit(main(["data", "sim", "s.h5", "--preset", "tiny"]))
+"""
+    done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == ['daor: error: the simulator needs pybullet: '
+                                                'pip install "daor[sim]"'], done.stderr
+    assert list(tmp_path.iterdir()) == []

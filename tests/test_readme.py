@@ -1,10 +1,11 @@
-"""The README's first run works as written: its commands, run one after another in an empty
-folder, each exit 0, and the last prints an accuracy table; then its Python example runs as
-written in the same folder."""
+"""The README works as written: every `daor ...` line of its fenced shell blocks and every
+fenced Python block, taken in the README's order and run one after another in an empty
+folder, exits 0; the first run prints an accuracy table and the Python example a decision."""
 
 from __future__ import annotations
 
 import os
+import re
 import shlex
 import subprocess
 import sys
@@ -13,42 +14,41 @@ from pathlib import Path
 import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
-MARKER = "<!-- first-run -->"
-PYTHON_MARKER = "<!-- python-example -->"
+FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.MULTILINE | re.DOTALL)
 
 
-def first_run_commands() -> list[list[str]]:
-    """The lines of the fenced block that follows the marker, each split as a shell would."""
-    text = README.read_text()
-    assert MARKER in text, "README.md has no first-run block"
-    block = text.split(MARKER, 1)[1].split("```", 2)[1]
-    lines = [line.strip() for line in block.splitlines()[1:] if line.strip()]
-    return [shlex.split(line) for line in lines]
+def readme_steps(text: str) -> list[tuple[str, str]]:
+    """("daor", line) for each `daor` line of a bash block and ("python", code) for each
+    Python block, in order. Other shell lines (pip, venv) set up an environment, and the
+    tests run in the one they are in."""
+    steps = []
+    for language, body in FENCE.findall(text):
+        if language == "bash":
+            steps += [("daor", line.strip()) for line in body.splitlines()
+                      if line.strip().startswith("daor ")]
+        elif language == "python":
+            steps.append(("python", body))
+    return steps
 
 
-def python_example() -> str:
-    """The fenced Python block that follows its marker."""
-    text = README.read_text()
-    assert PYTHON_MARKER in text, "README.md has no Python example"
-    block = text.split(PYTHON_MARKER, 1)[1].split("```", 2)[1]
-    assert block.startswith("python\n")
-    return block.removeprefix("python\n")
+def test_the_blocks_are_found() -> None:
+    text = "x\n```bash\npip install .\ndaor data toy t.h5\n```\n```python\nprint(1)\n```\n"
+    assert readme_steps(text) == [("daor", "daor data toy t.h5"), ("python", "print(1)\n")]
+    kinds = [kind for kind, _ in readme_steps(README.read_text())]
+    assert kinds.count("daor") >= 3 and kinds.count("python") >= 1
 
 
 @pytest.mark.slow
-def test_the_readme_first_run_and_python_example_run_as_written(tmp_path: Path) -> None:
-    commands = first_run_commands()
-    assert commands and all(c[0] == "daor" for c in commands)
+def test_every_readme_command_and_python_block_runs_as_written(tmp_path: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(README.parent)}
-    out = ""
-    for command in commands:
-        done = subprocess.run([sys.executable, "-m", "daor.cli", *command[1:]], cwd=tmp_path,
-                              env=env, capture_output=True, text=True, timeout=600)
-        assert done.returncode == 0, f"{shlex.join(command)}:\n{done.stderr}"
-        out = done.stdout
-    assert "accuracy" in out
-    done = subprocess.run([sys.executable, "-c", python_example()], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr
-    name, sure, turn = done.stdout.split()
+    outputs = []
+    for kind, step in readme_steps(README.read_text()):
+        argv = (["-m", "daor.cli", *shlex.split(step)[1:]] if kind == "daor" else ["-c", step])
+        done = subprocess.run([sys.executable, *argv], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, f"{step}:\n{done.stderr}"
+        outputs.append((kind, done.stdout))
+    last_daor = [out for kind, out in outputs if kind == "daor"][-1]
+    assert "accuracy" in last_daor
+    name, sure, turn = [out for kind, out in outputs if kind == "python"][-1].split()
     assert name and 0.0 < float(sure) <= 1.0 and abs(float(turn)) <= 3.2

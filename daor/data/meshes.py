@@ -11,6 +11,21 @@ from pathlib import Path
 import numpy as np
 
 from daor.data.sim_scene import MARK_SPOTS, NAMED_MESHES, NUM_BLOBS
+from daor.errors import InputError
+
+#: The one line a user without the simulator's extra sees.
+NO_PYBULLET = 'the simulator needs pybullet: pip install "daor[sim]"'
+
+
+def require_pybullet():
+    """The pybullet module; without it, an InputError that names the extra to install (the
+    core of daor installs without pybullet, which compiles from source on most Pythons)."""
+    try:
+        import pybullet
+        import pybullet_data  # noqa: F401  (the meshes)
+    except ModuleNotFoundError:
+        raise InputError(NO_PYBULLET) from None
+    return pybullet
 
 
 def mesh_names() -> list[str]:
@@ -19,6 +34,7 @@ def mesh_names() -> list[str]:
 
 
 def _mesh_file(name: str) -> tuple[Path, tuple[float, float, float]]:
+    require_pybullet()
     import pybullet_data
 
     root = Path(pybullet_data.getDataPath())

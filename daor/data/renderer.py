@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from daor.data.meshes import load_mesh, mark_pose
+from daor.data.meshes import load_mesh, mark_pose, require_pybullet
 from daor.data.quaternions import quat_between, quat_from_axis_angle
 from daor.data.sim_scene import (
     GRIPPER_RGBA,
@@ -32,8 +32,7 @@ class Renderer:
     """One pybullet DIRECT client that renders whole tracks."""
 
     def __init__(self, camera: Camera) -> None:
-        import pybullet as p
-
+        p = require_pybullet()
         self.p = p
         self.camera = camera
         self.client = p.connect(p.DIRECT)

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from daor.data.meshes import require_pybullet
 from daor.data.renderer import Renderer
 from daor.data.sim_config import SimConfig, validate_config
 from daor.data.sim_scene import (
@@ -128,6 +129,7 @@ def simulate(cfg: SimConfig, seed: int = 0, workers: int = 1, progress: bool = F
     is written here: the caller writes the arrays with `write_store` (atomically) at the end.
     """
     validate_config(cfg)
+    require_pybullet()
     objects = make_objects(cfg)
     drawn = draw_tracks(cfg, seed)
     images = _render_all(cfg, objects, drawn, workers, progress)
