@@ -9,7 +9,8 @@
 It needs only the run directory (config.json, summary.json, model.safetensors), not the
 training data. `backend="onnxruntime"` decides with the run's exported decision step
 (`daor export RUN`, RUN/model.onnx) instead of torch: the same actions and labels, beliefs
-within 1e-4 (tested). The state is carried across calls; `reset()` starts again. In no-revisit
+within 1e-4 (tested); an export of other weights than the run's, or altered since, is
+refused at load. The state is carried across calls; `reset()` starts again. In no-revisit
 runs, with angles given, actions that would return to an angle already seen (within half
 the smallest rotation) are avoided, as in training; with `joint_range` given, a turn past
 the end of the range counts as reaching the end.
@@ -27,9 +28,16 @@ import torch
 from daor.checks import check_count, check_device, check_number
 from daor.env.actions import unseen_turns
 from daor.env.allowed import best_allowed, default_revisit_tolerance
-from daor.errors import InputError
-from daor.model.decision import action_weights, first_view_weights, session_feeds
-from daor.model.network import DAORNetwork
+from daor.errors import InputError, RunError
+from daor.model.decision import (
+    PROBE_TOLERANCE,
+    action_weights,
+    exported_digest,
+    first_view_weights,
+    probe_gap,
+    session_feeds,
+)
+from daor.model.network import DAORNetwork, weights_digest
 from daor.train.checkpoint import load_network
 from daor.train.run_dir import ONNX_NAME, read_config, read_summary
 
@@ -56,6 +64,23 @@ def onnx_session(path: Path, threads: int = 0) -> Any:
                                             providers=["CPUExecutionProvider"])
     except Exception as err:  # onnxruntime raises its own kinds on a damaged file
         raise InputError(f"{path}: not a readable ONNX model ({type(err).__name__})") from None
+
+
+def check_export(net: DAORNetwork, session: Any, path: Path) -> None:
+    """RunError unless the export at `path` is of `net`'s weights and decides as they do: an
+    export of another run, of these weights before the run was trained again, or one altered
+    since, is refused rather than trusted."""
+    again = f"run `daor export {path.parent}` again"
+    recorded = exported_digest(session)
+    if recorded is None:
+        raise RunError(f"{path}: records no weights it was exported from; {again}")
+    if recorded != weights_digest(net):
+        raise RunError(f"{path}: exported from other weights than {path.parent}'s (another "
+                       f"run's export, or one older than its weights); {again}")
+    gap, same = probe_gap(net, session)
+    if not same or gap > PROBE_TOLERANCE:
+        raise RunError(f"{path}: does not decide as the weights it records do (beliefs "
+                       f"{gap:.1e} apart on a probe view): it was altered; {again}")
 
 
 @dataclass
@@ -105,6 +130,7 @@ class ActiveRecognizer:
         session = None
         if backend == ONNXRUNTIME:
             session = onnx_session(Path(run_dir) / ONNX_NAME, check_count(threads, "threads"))
+            check_export(net, session, Path(run_dir) / ONNX_NAME)
         return cls(net, summary["classes"], summary["actions"], config.no_revisit, device,
                    joint_range, session)
 

@@ -1,8 +1,10 @@
 """`daor export` and the onnxruntime backend: the same decisions as torch, episode after
-episode (the same action and label, beliefs within 1e-4), for both belief layers."""
+episode (the same action and label, beliefs within 1e-4), for both belief layers; an export
+of other weights, altered, or of an unfinished run is refused."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +12,7 @@ import pytest
 
 from daor.cli import main
 from daor.data.store import TrackStore
-from daor.errors import InputError
+from daor.errors import InputError, RunError
 from daor.recognizer import ActiveRecognizer
 from daor.train import preset, train
 
@@ -52,3 +54,50 @@ def test_the_onnx_backend_needs_an_export(toy_path: Path, tmp_path: Path) -> Non
     (run / "model.onnx").write_bytes(b"not onnx")
     with pytest.raises(InputError, match="not a readable ONNX model"):
         ActiveRecognizer.load(run, backend="onnxruntime")
+
+
+def test_an_export_of_other_weights_or_altered_since_is_refused(toy_path: Path,
+                                                                tmp_path: Path) -> None:
+    import onnx
+    from onnx import numpy_helper
+
+    runs = [train(preset("quick", data=str(toy_path), out=str(tmp_path / name), seed=seed,
+                         trunk_epochs=1, trunk_batch=32, head_iterations=1, head_batch=8),
+                  tensorboard=False) for name, seed in (("a", 0), ("b", 1))]
+    a, b = runs
+    for run in runs:
+        assert main(["export", str(run)]) == 0
+    ActiveRecognizer.load(a, backend="onnxruntime")  # its own export: taken
+
+    def refused(match: str) -> None:
+        with pytest.raises(RunError, match=match):
+            ActiveRecognizer.load(a, backend="onnxruntime")
+
+    shutil.copy(b / "model.onnx", a / "model.onnx")  # another run's export
+    refused("exported from other weights")
+
+    def edit(change) -> None:
+        assert main(["export", str(a)]) == 0
+        model = onnx.load(a / "model.onnx")
+        change(model)
+        onnx.save(model, a / "model.onnx")
+
+    def alter_weights(model) -> None:  # the record kept, a weight matrix changed
+        init = max(model.graph.initializer, key=lambda i: numpy_helper.to_array(i).size)
+        init.CopyFrom(numpy_helper.from_array(numpy_helper.to_array(init) + 1.0, init.name))
+
+    edit(alter_weights)
+    refused("it was altered")
+    def forget_weights(model) -> None:  # as an export not made by daor's would be
+        del model.metadata_props[:]
+
+    edit(forget_weights)
+    refused("records no weights")
+    assert main(["export", str(a)]) == 0
+    shutil.copy(b / "model.safetensors", a / "model.safetensors")  # weights newer than export
+    refused("exported from other weights")
+
+    (b / "summary.json").unlink()  # an unfinished run: no export
+    (b / "model.onnx").unlink()
+    assert main(["export", str(b)]) == 2
+    assert not (b / "model.onnx").exists()

@@ -9,7 +9,6 @@ preset; progress shown throughout. How long it takes: docs/results.md.
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -34,7 +33,7 @@ def demo_store(out: Path, seed: int) -> Path:
     """The small simulated store, made once and reused by later demos."""
     path = out / "data" / f"sim-small-seed{seed}.h5"
     if not path.exists():
-        print(f"simulating the small GERMS-like store into {path} ...", file=sys.stderr)
+        print(f"simulating the small GERMS-like store into {path} ...", flush=True)
         arrays = simulate(
             config_from("small"),
             seed=seed,

@@ -4,7 +4,10 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from daor.options import add_flags, given_values
@@ -96,6 +99,23 @@ def check_resume(config: TrainConfig) -> None:
         raise RunError(f"{run_dir}: holds {what} {CONFIG_NAME}: no run to resume")
 
 
+@contextmanager
+def _notes_on_stderr(name: str = "daor.train") -> Iterator[None]:
+    """The training's notes (what the value phase fitted) on stderr while one model trains;
+    `daor reproduce` and the demo keep them in each run's summary.json instead."""
+    logger = logging.getLogger(name)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    level = logger.level
+    logger.setLevel(logging.INFO)
+    logger.addHandler(handler)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+
+
 def run_train(args: argparse.Namespace) -> int:
     from daor.train.recipes import train
 
@@ -105,7 +125,8 @@ def run_train(args: argparse.Namespace) -> int:
         check_resume(config)
     bar, update = progress_bar(0, f"train {config.encoding}", args.no_progress)
     try:
-        run = train(config, resume=args.resume, progress=update)
+        with _notes_on_stderr():
+            run = train(config, resume=args.resume, progress=update)
     finally:
         bar.close()
     print(f"trained {run}")

@@ -22,10 +22,14 @@ import torch
 from torch import nn
 
 from daor.model.dirichlet import DirichletFusion
-from daor.model.network import DAORNetwork
+from daor.model.network import DAORNetwork, weights_digest
 
 INPUT_NAMES = ("observation", "state", "action_weights")
 OUTPUT_NAMES = ("next_state", "label_log_posterior", "q")
+#: The ONNX metadata entry that names the weights an export was made from (`weights_digest`).
+WEIGHTS_DIGEST_KEY = "daor_weights_sha256"
+#: How far an export's beliefs may lie from torch's on the probe view (float32 rounding).
+PROBE_TOLERANCE = 1e-4
 
 
 class DecisionStep(nn.Module):
@@ -102,3 +106,33 @@ def export_onnx(net: DAORNetwork, path: str, opset: int = 18) -> None:
                               verbose=False)
     finally:
         exporter_log.setLevel(level)
+    import onnx
+
+    model = onnx.load(path)
+    entry = model.metadata_props.add()
+    entry.key, entry.value = WEIGHTS_DIGEST_KEY, weights_digest(net)
+    onnx.save(model, path)
+
+
+def exported_digest(session: Any) -> str | None:
+    """The weights digest an onnxruntime `session`'s model records (None: it records none,
+    so it is no export of daor's)."""
+    return session.get_modelmeta().custom_metadata_map.get(WEIGHTS_DIGEST_KEY)
+
+
+def probe_gap(net: DAORNetwork, session: Any) -> tuple[float, bool]:
+    """(largest belief difference, same action) between `net` and an onnxruntime `session`
+    of its export, on one fixed random first view."""
+    size, c = net.constructor_args.get("image_size"), net.num_classes
+    obs = (torch.randint(0, 256, (1, size, size, 3), dtype=torch.uint8,
+                         generator=torch.Generator().manual_seed(0))
+           if size is not None else torch.full((1, c), 1.0 / c))
+    device = next(net.parameters()).device
+    with torch.no_grad():
+        ref = net.step(obs.to(device), net.initial_state(1).to(device), None)
+    _, log_post, q = session.run(None, session_feeds(
+        session, obs.numpy(), net.initial_state(1).numpy(),
+        first_view_weights(net.num_actions).numpy()))
+    gap = float((torch.from_numpy(log_post).exp()
+                 - ref.label_log_posterior.cpu().exp()).abs().max())
+    return gap, int(q.argmax()) == int(ref.q.cpu().argmax())

@@ -8,6 +8,7 @@ belief and also its feature vector.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import torch
@@ -34,6 +35,17 @@ class Step:
     features: torch.Tensor  # (B, F) the latest observation's features
     label_log_posterior: torch.Tensor  # (B, C) log P(O | all observations so far)
     q: torch.Tensor  # (B, H) action values Q(s_t, ·)
+
+
+def weights_digest(module: nn.Module) -> str:
+    """SHA-256 of a module's weights (names, dtypes, shapes and bytes, in name order): what a
+    file made from them (kept trunk outputs, an ONNX export) records, to be checked against."""
+    h = hashlib.sha256()
+    for name, value in sorted(module.state_dict().items()):
+        t = value.detach().cpu().contiguous()
+        h.update(f"{name}:{t.dtype}:{tuple(t.shape)};".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return h.hexdigest()
 
 
 class DAORNetwork(nn.Module):

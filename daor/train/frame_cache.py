@@ -16,7 +16,6 @@ into the beliefs it fuses.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 from dataclasses import dataclass
@@ -25,7 +24,7 @@ from typing import Protocol
 
 import torch
 
-from daor.model.network import FORWARD_BATCH, DAORNetwork
+from daor.model.network import FORWARD_BATCH, DAORNetwork, weights_digest
 from daor.train.checkpoint import read_safetensors, write_safetensors
 from daor.train.run_dir import FRAME_OUTPUTS_NAME
 
@@ -33,15 +32,8 @@ FRAME_OUTPUTS_FORMAT = "daor-frame-outputs"
 
 
 def trunk_digest(net: DAORNetwork) -> str:
-    """SHA-256 of the trunk's weights (names, dtypes, shapes and bytes, in name order)."""
-    h = hashlib.sha256()
-    if net.trunk is None:
-        return ""
-    for name, value in sorted(net.trunk.state_dict().items()):
-        t = value.detach().cpu().contiguous()
-        h.update(f"{name}:{t.dtype}:{tuple(t.shape)};".encode())
-        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
-    return h.hexdigest()
+    """SHA-256 of the trunk's weights ("" for a network without one)."""
+    return "" if net.trunk is None else weights_digest(net.trunk)
 
 
 @dataclass

@@ -78,7 +78,8 @@ def _skip(fitted: dict, part: str, why: str) -> None:
 
 
 def fitted_line(fitted: dict[str, str]) -> str:
-    """What the value phase fitted and did not, in one line (it goes to stderr)."""
+    """What the value phase fitted and did not, in one line: on stderr from `daor train`, and
+    from any command where a part was not fitted."""
     def part(name: str, how: str) -> str:
         if how.startswith("not fitted"):
             return f"{name} {how}"
@@ -177,8 +178,9 @@ def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
                                   if on_out_of_fold else
                                   "all training tracks (validation tracks among them)")
     out["fitted"] = fitted
-    if fitted:
-        log.warning("%s", fitted_line(fitted))
+    if fitted:  # a warning where a part was left unfitted; else for `daor train` alone
+        skipped = any(how.startswith("not fitted") for how in fitted.values())
+        log.log(logging.WARNING if skipped else logging.INFO, "%s", fitted_line(fitted))
     return out, None if oof_scores is None else (env.global_frame, oof_scores)
 
 
