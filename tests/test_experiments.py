@@ -131,3 +131,52 @@ def test_reproduce_local_then_ray_give_the_same_table(toy_path: Path, tmp_path: 
     assert md_ray == md_local
     ray_csv = (tmp_path / "ray/results.csv").read_text()
     assert ray_csv == (tmp_path / "local/results.csv").read_text()
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    """Every file under `root`, by relative path, with its bytes."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.name != ".daor-lock"}
+
+
+@pytest.mark.slow
+def test_reproduce_into_another_experiment_refuses_or_extends(toy_path: Path, tmp_path: Path,
+                                                              capsys) -> None:
+    """A folder of other options, store, preset or first seed is refused in one line and left
+    as it was; more seeds, arms, variants or policies extend it, and a call asking for less
+    runs and tables all of it: no run or row drops out, none of other options is tabled."""
+    from daor.data.store import write_store
+    from daor.data.toy import make_toy
+    from daor.errors import InputError
+
+    exp = tmp_path / "exp"
+    tiny = {"trunk_epochs": 1, "head_iterations": 1, "head_batch": 4}
+    options = dict(seeds=1, arms=["left"], overrides=tiny, variants=("NB",),
+                   policies=("random", "daor"))
+    reproduce(str(toy_path), str(exp), **options)
+    before = _files(exp)
+    other_store = write_store(tmp_path / "other.h5", make_toy(seed=1))
+    for change, match in (({"overrides": {**tiny, "trunk_lr": 0.01}}, "training options"),
+                          ({"preset_name": "paper"}, "the preset"),
+                          ({"base_seed": 3}, "the first seed"),
+                          ({"data": str(other_store)}, "another store")):
+        data = change.pop("data", str(toy_path))
+        with pytest.raises(InputError, match=match):
+            reproduce(data, str(exp), **{**options, **change})
+        assert _files(exp) == before, change
+
+    summaries, _ = reproduce(str(toy_path), str(exp), **{**options, "variants": ("DN",)})
+    assert {s["name"] for s in summaries} == {"NB-left-s0", "DN-left-s0"}
+    assert all(_files(exp)[k] == v for k, v in before.items() if k.startswith("runs/NB"))
+    capsys.readouterr()
+    summaries, _ = reproduce(str(toy_path), str(exp), **options)  # asks for NB alone
+    assert {s["name"] for s in summaries} == {"NB-left-s0", "DN-left-s0"}
+    assert "holds a larger experiment than asked" in capsys.readouterr().err
+    rows = read_results_csv((exp / "results.csv").read_text())
+    assert {(r["variant"], r["policy"]) for r in rows} == {
+        (v, p) for v in ("NB", "DN") for p in ("random", "daor")}
+
+    config = exp / "runs" / "DN-left-s0" / "config.json"  # a run of other options put there
+    config.write_text(config.read_text().replace('"trunk_lr": 0.001', '"trunk_lr": 0.002'))
+    with pytest.raises(InputError, match="other options than those given \\(trunk_lr\\)"):
+        reproduce(str(toy_path), str(exp), **options)

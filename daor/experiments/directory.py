@@ -14,6 +14,7 @@ Torch-free: the report reads experiments through this module.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from daor.atomic import write_text_atomic
 from daor.errors import InputError
 from daor.evaluation.table import long_rows, markdown_table, results_csv
 from daor.train.run_dir import resolve_store, store_reference
+from daor.vocabulary import ARMS, POLICY_KEYS, VARIANT_NAMES
 
 MANIFEST_NAME = "experiment.json"
 RESULTS_NAME = "results.csv"
@@ -41,6 +43,46 @@ def write_manifest(root: str | Path, manifest: dict[str, Any]) -> None:
     if manifest.get("data"):
         manifest["data"] = store_reference(manifest["data"], root, root)
     write_text_atomic(Path(root) / MANIFEST_NAME, json.dumps(manifest, indent=2))
+
+
+#: What an experiment folder may not change from one call of `daor reproduce` to the next:
+#: its runs would be of another experiment. Seeds, arms, variants and policies may grow.
+FIXED = {"preset": "the preset", "overrides": "the training options (--set)",
+         "base_seed": "the first seed"}
+
+
+def extended_manifest(root: str | Path, asked: dict[str, Any],
+                      difference: Callable[[dict[str, Any]], str | None]) -> dict[str, Any]:
+    """The manifest for a call of `reproduce` that asks for `asked` in `root`: `asked` where
+    the folder holds no experiment; else the folder's grid grown to hold both (the most
+    seeds, every arm, variant and policy of either), so nothing there drops out. InputError,
+    naming the first difference, where the folder's experiment was made from another store
+    (`difference(recorded fingerprint)`, or another path where none is recorded) or with
+    another preset, --set options or first seed."""
+    old = read_manifest(root)
+    if not old:
+        return asked
+    where = Path(root) / MANIFEST_NAME
+    for key, what in FIXED.items():
+        was, given = old.get(key, {} if key == "overrides" else 0), asked[key]
+        if was != given:
+            raise InputError(f"{where}: an experiment of other {what} ({was!r}, asked "
+                             f"{given!r}); give another --out, or the same options")
+    if "store" in old:
+        why = difference(old["store"])
+        if why is not None:
+            raise InputError(f"{where}: an experiment on another store ({why}); give another "
+                             "--out, or its store")
+    elif Path(old.get("data", "")) != Path(asked["data"]):
+        raise InputError(f"{where}: an experiment on another store ({old.get('data')}); give "
+                         "another --out, or its store")
+    grown = dict(asked)
+    grown["seeds"] = max(int(old.get("seeds", 0)), asked["seeds"])
+    for key, order in (("arms", ARMS), ("variants", VARIANT_NAMES), ("policies", POLICY_KEYS)):
+        either = set(old.get(key, [])) | set(asked[key])
+        if either != set(asked[key]):
+            grown[key] = [x for x in order if x in either] + sorted(either - set(order))
+    return grown
 
 
 def read_manifest(root: str | Path) -> dict[str, Any]:

@@ -32,8 +32,15 @@ from daor.experiments.directory import TRUNKS_DIR, run_path
 from daor.experiments.planning import plan_run
 from daor.train.config import TWO_PHASE, TrainConfig, preset
 from daor.train.frame_cache import frame_outputs
-from daor.train.recipes import train, trunk_run_config
-from daor.train.run_dir import EVAL_DIR, SUMMARY_NAME, TIMINGS_NAME, eval_path, planned
+from daor.train.recipes import check_same_run, train, trunk_run_config
+from daor.train.run_dir import (
+    CONFIG_NAME,
+    EVAL_DIR,
+    SUMMARY_NAME,
+    TIMINGS_NAME,
+    eval_path,
+    planned,
+)
 from daor.vocabulary import BTS, DAOR, POLICY_KEYS, VARIANT_NAMES, VARIANTS, RunName
 
 #: The policies of Table 3 first, then the extra baselines.
@@ -146,19 +153,13 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
     if spec.threads:
         torch.set_num_threads(spec.threads)
     encoding, no_revisit = VARIANTS[spec.variant].encoding, VARIANTS[spec.variant].no_revisit
+    config = preset(spec.preset, data=spec.data, out=str(spec.run_dir), encoding=encoding,
+                    no_revisit=no_revisit, arm=spec.arm, seed=spec.seed, **dict(spec.overrides))
+    if (spec.run_dir / CONFIG_NAME).exists():  # never tabled, nor carried on, if not this run
+        check_same_run(spec.run_dir, config)
     if not is_finished(spec):
         timings: dict[str, Any] = {}
         began = time.perf_counter()
-        config = preset(
-            spec.preset,
-            data=spec.data,
-            out=str(spec.run_dir),
-            encoding=encoding,
-            no_revisit=no_revisit,
-            arm=spec.arm,
-            seed=spec.seed,
-            **dict(spec.overrides),
-        )
         if not (spec.run_dir / SUMMARY_NAME).exists():
             trunk = spec.trunk
             if trunk is not None:  # trained once for all models of this arm and seed

@@ -7,9 +7,10 @@ from pathlib import Path
 from typing import Any
 
 from daor.checks import check_threads
+from daor.data.fingerprint import fingerprint_difference, store_fingerprint
 from daor.data.store import TrackStore
 from daor.errors import InputError
-from daor.experiments.directory import write_manifest, write_tables
+from daor.experiments.directory import extended_manifest, write_manifest, write_tables
 from daor.experiments.executors import run_all
 from daor.experiments.grid import GRID_POLICIES, RunSpec, grid
 from daor.folder_lock import folder_lock
@@ -69,32 +70,33 @@ def _reproduce(data: str, out: Path, seeds: int, arms: list[str], preset_name: s
                variants: tuple[str, ...], policies: tuple[str, ...], progress_factory: Any,
                base_seed: int, threads: int) -> tuple[list[dict[str, Any]], str]:
     """`reproduce`, with the experiment folder's writer lock held."""
+    with TrackStore(data) as store:
+        fingerprint = store_fingerprint(store)
+        asked = {"data": data, "store": fingerprint, "seeds": seeds, "arms": arms,
+                 "preset": preset_name, "variants": list(variants), "policies": list(policies),
+                 "overrides": overrides or {}, "base_seed": base_seed}
+        manifest = extended_manifest(out, asked,
+                                     lambda recorded: fingerprint_difference(recorded, store))
+    if manifest != asked:
+        check_grid_inputs(data, manifest["seeds"], manifest["arms"])
+        print(f"daor: {out} holds a larger experiment than asked; all of it is run and "
+              f"tabled: seeds {manifest['seeds']}, arms {' '.join(manifest['arms'])}, "
+              f"variants {' '.join(manifest['variants'])}, policies "
+              f"{' '.join(manifest['policies'])}", file=sys.stderr)
     specs: list[RunSpec] = grid(
-        data, str(out), seeds, arms, preset_name, variants, base_seed, overrides, policies,
-        threads,
+        data, str(out), manifest["seeds"], manifest["arms"], preset_name,
+        tuple(manifest["variants"]), base_seed, overrides, tuple(manifest["policies"]), threads,
     )
-    manifest = {
-        "data": data,
-        "seeds": seeds,
-        "arms": arms,
-        "preset": preset_name,
-        "variants": list(variants),
-        "policies": list(policies),
-        "overrides": overrides or {},
-        "runs": [s.name for s in specs],
-        "trunks": sorted({s.trunk.name for s in specs if s.trunk is not None}),
-    }
+    manifest["runs"] = [s.name for s in specs]
+    manifest["trunks"] = sorted({s.trunk.name for s in specs if s.trunk is not None})
     write_manifest(out, manifest)
     count = {"done": 0}
 
     def on_done(summary: dict[str, Any]) -> None:
         count["done"] += 1
         acc = summary.get(DAOR) or []
-        print(
-            f"[{count['done']}/{len(specs)}] {summary['name']}: DAOR accuracy "
-            + " ".join(f"{100 * a:.1f}" for a in acc),
-            file=sys.stderr,
-        )
+        print(f"[{count['done']}/{len(specs)}] {summary['name']}: DAOR accuracy "
+              + " ".join(f"{100 * a:.1f}" for a in acc), flush=True)
 
     summaries = run_all(specs, executor, on_done, ray_address, progress_factory)
     title = f"daor reproduce: {Path(data).name}, preset {preset_name}"

@@ -155,14 +155,14 @@ def _last_metrics(run_dir: Path) -> dict[str, float]:
     return {k: float(v) for k, v in rows[-1].items() if k != "iteration"} if rows else {}
 
 
-def _check_resumable(run_dir: Path, config: TrainConfig) -> TrainConfig:
+def check_same_run(run_dir: Path, config: TrainConfig) -> TrainConfig:
     """The saved config, if `config` asks for the same run: the same options and the same
     store (wherever the two now lie; the run directory is where it is found)."""
     saved = read_config(run_dir)
     given = dataclasses.replace(config, data=str(Path(config.data).resolve()), out=saved.out)
     if saved != given:
         diff = [k for k in vars(given) if getattr(given, k) != getattr(saved, k)]
-        raise RunError(f"{run_dir}: `resume` with other options than the run's ({diff[0]})")
+        raise RunError(f"{run_dir}: holds a run of other options than those given ({diff[0]})")
     return dataclasses.replace(saved, out=config.out)
 
 
@@ -203,7 +203,7 @@ def _train(config: TrainConfig, run_dir: Path, device: torch.device, resume: boo
            progress: Progress | None, tensorboard: bool, shared: Path | None) -> Path:
     """`train`, with the run directory's writer lock held."""
     if resume and (run_dir / CONFIG_NAME).exists():
-        config = _check_resumable(run_dir, config)
+        config = check_same_run(run_dir, config)
     elif parts := run_parts(run_dir):
         raise RunError(f"{run_dir}: already holds a run ({parts[0]}); pass `resume` or "
                        "another `out`")
