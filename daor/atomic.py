@@ -3,10 +3,17 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+from daor.errors import InputError
+
+#: The errors of a disk that has no room left (full, or over its quota).
+NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
 
 
 @contextlib.contextmanager
@@ -29,6 +36,10 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, final)
+    except OSError as err:
+        if err.errno in NO_SPACE:  # name the file meant, not the temporary
+            raise OSError(err.errno, err.strerror, str(final)) from err
+        raise
     finally:
         tmp.unlink(missing_ok=True)
 
@@ -52,3 +63,32 @@ def remove_stale_temporaries(folder: str | os.PathLike[str]) -> None:
     """
     for stale in Path(folder).glob(".*.tmp"):
         stale.unlink(missing_ok=True)
+
+
+def check_space(path: str | os.PathLike[str], nbytes: int) -> None:
+    """InputError unless the disk that `path` goes on has room for `nbytes` (and 1% and
+    1 MiB to spare): a write that would fill it is refused before anything is written, for
+    writers (HDF5) that fail badly when the disk fills under them."""
+    folder = Path(path).absolute().parent
+    while not folder.exists():
+        folder = folder.parent
+    free = shutil.disk_usage(folder).free
+    if free < nbytes * 1.01 + 2**20:
+        raise InputError(f"{path}: no room on its disk (it needs about {_mib(nbytes)}, "
+                         f"{_mib(free)} free)")
+
+
+def no_space_left(err: BaseException) -> OSError | None:
+    """The OSError of a full disk behind `err` (itself, or what it was raised from or while
+    handling), or None."""
+    seen: set[int] = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        if isinstance(err, OSError) and err.errno in NO_SPACE:
+            return err
+        err = err.__cause__ or err.__context__
+    return None
+
+
+def _mib(nbytes: int) -> str:
+    return f"{nbytes / 2**20:,.1f} MiB"

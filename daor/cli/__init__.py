@@ -12,6 +12,7 @@ import traceback
 import warnings
 from collections.abc import Sequence
 
+from daor.atomic import no_space_left
 from daor.errors import InputError, as_flag_message
 
 
@@ -119,7 +120,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. `daor data info X | head`
         sys.stderr.close()
         return 0
-    except Exception:
+    except Exception as err:
+        full = no_space_left(err)
+        if full is not None:  # what was being written is left as it was: writes are atomic
+            where = f" writing {full.filename}" if full.filename else ""
+            sys.stderr.write(f"daor: error: no space left on the disk{one_line(where)} "
+                             f"({full.strerror})\n")
+            return 2
         traceback.print_exc()
         return 1
     return int(code or 0)

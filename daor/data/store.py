@@ -25,7 +25,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from daor.atomic import atomic_path
+from daor.atomic import atomic_path, check_space
 from daor.errors import StoreError
 from daor.vocabulary import ARMS, SPLITS
 
@@ -155,6 +155,7 @@ def write_store(path: str | os.PathLike[str], arrays: TrackArrays) -> Path:
     """
     validate_arrays(arrays)
     final = Path(path)
+    check_space(final, _stored_bytes(arrays))
     strings = h5py.string_dtype("utf-8")
     with atomic_path(final) as tmp, h5py.File(tmp, "w") as f:
         f.attrs.create("class_names", np.array(arrays.class_names, dtype=object), dtype=strings)
@@ -180,6 +181,16 @@ def write_store(path: str | os.PathLike[str], arrays: TrackArrays) -> Path:
         f.attrs["version"] = VERSION
         f.attrs["format"] = FORMAT
     return final
+
+
+def _stored_bytes(arrays: TrackArrays) -> int:
+    """About how many bytes `write_store` puts on disk for `arrays` (uncompressed, plus
+    strings and HDF5's own structures)."""
+    data = arrays.images if arrays.images is not None else arrays.beliefs
+    strings = sum(len(str(v)) + 16 for name in ("arm", "session", "split")
+                  for v in getattr(arrays, f"track_{name}"))
+    return (data.nbytes + arrays.frame_track.nbytes + arrays.frame_angle.nbytes
+            + arrays.track_label.nbytes + strings + 64 * len(arrays.class_names) + 2**16)
 
 
 def _read_strings(value: Any) -> np.ndarray:

@@ -12,14 +12,14 @@ from them: the one way every reader of a run (evaluation, the robot API) gets it
 
 from __future__ import annotations
 
+import io
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 import torch
 from safetensors import safe_open
-from safetensors.torch import save_file
+from safetensors.torch import save
 
 from daor.atomic import atomic_path
 from daor.errors import RunError
@@ -36,8 +36,10 @@ def save_checkpoint(run_dir: Path, payload: dict[str, Any]) -> Path:
     """Write `payload` (tensors, numbers, strings, lists, dicts) as the run's checkpoint."""
     payload = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **payload}
     path = Path(run_dir) / CHECKPOINT_NAME
+    buffer = io.BytesIO()  # written by Python, so a full disk is an OSError, not torch's
+    torch.save(payload, buffer)
     with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
+        tmp.write_bytes(buffer.getbuffer())
     return path
 
 
@@ -65,11 +67,10 @@ def load_checkpoint(run_dir: Path, map_location: str | torch.device = "cpu") -> 
 def write_safetensors(path: Path, tensors: dict[str, torch.Tensor],
                       metadata: dict[str, str]) -> Path:
     """Write CPU-contiguous `tensors` and string `metadata` as safetensors, atomically."""
+    data = save({k: v.detach().cpu().contiguous() for k, v in tensors.items()},
+                metadata=metadata)
     with atomic_path(path) as tmp:
-        mode = tmp.stat().st_mode
-        save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp),
-                  metadata=metadata)
-        os.chmod(tmp, mode)  # safetensors writes its file 0600; keep atomic_path's mode
+        tmp.write_bytes(data)
     return path
 
 
