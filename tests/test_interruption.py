@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import random
+import signal
 import subprocess
 import sys
 import time
@@ -41,10 +42,13 @@ def daor(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     return proc
 
 
-def kill_when(args: list[str], cwd: Path, ready: Callable[[Path], bool], delay: float) -> bool:
-    """Start `daor ARGS`, wait until `ready(stderr file)`, sleep `delay`, then SIGKILL it.
+def kill_when(args: list[str], cwd: Path, ready: Callable[[Path], bool], delay: float,
+              sig: int = signal.SIGKILL, seen: list[int] | None = None) -> bool:
+    """Start `daor ARGS`, wait until `ready(stderr file)`, sleep `delay`, then send it `sig`
+    (SIGKILL: no clean-up runs; SIGINT, SIGTERM: it must stop with 128 + the signal and
+    one line). `seen` gets the pids of its child processes just before the signal.
 
-    Returns True if it was killed, False if it finished first (that is allowed).
+    Returns True if it was stopped, False if it finished first (that is allowed).
     """
     err_path = cwd / f".stderr-{time.monotonic_ns()}"
     with open(err_path, "w") as err:
@@ -59,7 +63,9 @@ def kill_when(args: list[str], cwd: Path, ready: Callable[[Path], bool], delay: 
                 time.sleep(delay)
             finished = proc.poll() is not None
             if not finished:
-                proc.kill()  # SIGKILL
+                if seen is not None:
+                    seen += children(proc.pid)
+                proc.send_signal(sig)
             proc.wait(timeout=30)
         finally:
             if proc.poll() is None:
@@ -67,10 +73,33 @@ def kill_when(args: list[str], cwd: Path, ready: Callable[[Path], bool], delay: 
                 proc.wait()
     if finished:
         assert proc.returncode == 0, err_path.read_text()
-    else:
+    elif sig == signal.SIGKILL:
         assert proc.returncode == -9
+    else:
+        said = err_path.read_text()
+        assert proc.returncode == 128 + sig, said
+        assert said.rstrip().endswith("daor: terminated" if sig == signal.SIGTERM
+                                      else "daor: interrupted"), said
+        assert "Traceback" not in said, said
     err_path.unlink()
     return not finished
+
+
+def children(pid: int) -> list[int]:
+    """The pids of the child processes of `pid` (Linux)."""
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def alive(pid: int) -> bool:
+    """Whether `pid` is a process that has not exited (a zombie has)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def metrics_rows(path: Path) -> int:
@@ -136,6 +165,24 @@ def test_train_killed_and_resumed_equals_uninterrupted(work: Path) -> None:
     assert not list(out.glob(".*.tmp")), "a temporary file was left behind"  # hidden tmp files
 
 
+def test_train_stopped_by_sigint_and_resumed_equals_uninterrupted(work: Path) -> None:
+    """Ctrl-C (as a launch system sends it) mid-run: exit 130, one line, no temporary; then
+    `--resume` gives the uninterrupted run's weights and metrics (train-ref, above)."""
+    if not (work / "train-ref" / "model.safetensors").exists():
+        daor(*TRAIN, "--out", "train-ref", cwd=work)
+    out = work / "train-int"
+
+    def working(_: Path) -> bool:
+        return metrics_rows(out / "metrics.csv") >= 2
+
+    assert kill_when([*TRAIN, "--out", str(out)], work, working, 0.1, signal.SIGINT)
+    assert not list(out.glob(".*.tmp")) and not (out / "model.safetensors").exists()
+    daor(*TRAIN, "--out", str(out), "--resume", cwd=work)
+    ref = work / "train-ref"
+    assert_same_weights(ref / "model.safetensors", out / "model.safetensors")
+    assert (out / "metrics.csv").read_text() == (ref / "metrics.csv").read_text()
+
+
 # ---------------------------------------------------------------- daor data sim
 
 SIM = ["data", "sim", "--preset", "tiny", "--objects", "3", "--frames", "8", "--workers", "1"]
@@ -174,6 +221,23 @@ def test_sim_killed_and_rerun_gives_the_same_bytes(work: Path) -> None:
     assert kills >= 1
     daor(*SIM, "--quiet", target.name, cwd=work)
     assert target.read_bytes() == (work / "sim-ref.h5").read_bytes()
+
+
+def test_sim_stopped_by_sigterm_leaves_no_store_and_no_worker(work: Path) -> None:
+    target = work / "sim-term.h5"
+    workers: list[int] = []
+
+    def rendering(err: Path) -> bool:
+        return "daor data sim" in err.read_text()
+
+    args = [*SIM[:-1], "2", target.name]  # two worker processes
+    assert kill_when(args, work, rendering, 0.3, signal.SIGTERM, workers)
+    assert not target.exists() and _sim_tmp_files(work, target.name) == []
+    assert workers, "no worker processes were started"
+    deadline = time.monotonic() + 5
+    while any(alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(alive(w) for w in workers), "a worker outlived the command"
 
 
 def test_store_cut_short_never_validates(work: Path, tmp_path: Path) -> None:

@@ -1,16 +1,21 @@
 """The ``daor`` command line. Each command group lives in a module of its own here.
 
-Exit codes: 0 success; 2 bad input or usage (one line on stderr, no traceback); 1 anything
-else (a bug: the traceback is printed); 130 interrupted by Ctrl-C.
+Exit codes: 0 success; 2 bad input or usage, or a full disk (one line on stderr, no
+traceback); 1 anything else (a bug: the traceback is printed); 130 interrupted by Ctrl-C
+(SIGINT), 143 stopped by SIGTERM, each after the clean-up a Ctrl-C gets.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 import traceback
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any
 
 from daor.atomic import no_space_left
 from daor.errors import InputError, as_flag_message
@@ -91,6 +96,30 @@ def _show(caught: list[warnings.WarningMessage]) -> None:
         sys.stderr.write(f"daor: warning: {text}\n")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the command is, as Ctrl-C is: clean-up code runs (temporaries
+    deleted, worker pools stopped) and what was being written is left as it was."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise Terminated()
+
+
+@contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    """SIGTERM raises `Terminated` while a command runs, where it would kill the process
+    outright (its default) and this is the main thread."""
+    ours = (threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL)
+    if ours:
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        yield
+    finally:
+        if ours:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; return the exit code.
 
@@ -104,7 +133,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv if ros_args is None else argv[: argv.index("--ros-args")])
     args.ros_args = ros_args
     try:
-        with warnings.catch_warnings(record=True) as caught:
+        with _sigterm_raises(), warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("default")
             for developers_only in (DeprecationWarning, PendingDeprecationWarning):
                 warnings.simplefilter("ignore", developers_only)
@@ -114,9 +143,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = as_flag_message(str(err), getattr(args, "flag_names", None))
         sys.stderr.write(f"daor: error: {one_line(message)}\n")
         return 2
-    except KeyboardInterrupt:
-        sys.stderr.write("daor: interrupted\n")
-        return 130
+    except KeyboardInterrupt as err:  # 128 + the signal, as a shell reports it
+        terminated = isinstance(err, Terminated)
+        sys.stderr.write(f"daor: {'terminated' if terminated else 'interrupted'}\n")
+        return 128 + (signal.SIGTERM if terminated else signal.SIGINT)
     except BrokenPipeError:  # e.g. `daor data info X | head`
         sys.stderr.close()
         return 0
