@@ -193,3 +193,29 @@ def test_live_evaluations_sit_beside_the_recorded_ones(experiment: Path, tmp_pat
     assert f"| DN-DAOR live | 2 | {wide} |" in lines
     assert any(line.startswith("| DN-DAOR live − recorded | 2 | +0.0 ± 127.1") for line in lines)
     assert "Recorded tracks and the live simulator" in write_report(root).read_text()
+
+
+def test_a_deleted_run_keeps_its_rows_and_is_named(experiment: Path, tmp_path: Path,
+                                                   capsys) -> None:
+    """A run folder deleted after results.csv was written: its rows stay, the report and one
+    stderr line say so; a run of the manifest never made is named as missing."""
+    import shutil
+
+    root = tmp_path / "exp"
+    shutil.copytree(experiment, root)
+    write_report(root)
+    before = (root / "results.csv").read_text()
+    shutil.rmtree(root / "runs" / "DR-left-s1")
+    manifest = json.loads((root / "experiment.json").read_text())
+    manifest["runs"].append("DN-left-s2")
+    (root / "experiment.json").write_text(json.dumps(manifest))
+    capsys.readouterr()
+    assert main(["report", str(root)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["daor: warning: DR-left-s1: its run folder is missing or not evaluated; its "
+                   "rows are those of results.csv",
+                   "daor: warning: DN-left-s2: in the manifest, with no results in runs/ or "
+                   "results.csv"]
+    assert sorted((root / "results.csv").read_text().splitlines()) == sorted(before.splitlines())
+    page = (root / "report.html").read_text()
+    assert "DR-left-s1: its run folder is missing" in page and "DN-left-s2: in the manifest" in page

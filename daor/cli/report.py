@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -14,7 +15,10 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def run_report(args: argparse.Namespace) -> int:
     from daor.report import write_report
+    from daor.report.experiment import Experiment
 
     page = write_report(args.dir, args.out)
+    for line in Experiment.load(args.dir).missing:  # said on the page too
+        sys.stderr.write(f"daor: warning: {line}\n")
     print(f"wrote {page} and {args.dir.rstrip('/')}/figures/*.png")
     return 0

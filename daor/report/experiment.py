@@ -51,8 +51,11 @@ class Experiment:
     manifest: dict[str, Any]
     runs: list[Run] = field(default_factory=list)
     #: Per-run test accuracy by policy (what write_tables takes): from the runs' eval files,
-    #: or, if no run has any, from results.csv.
+    #: and, for a run whose folder is gone or unevaluated, from results.csv.
     summaries: list[dict[str, Any]] = field(default_factory=list)
+    #: What the report says is missing: runs read from results.csv alone, runs of the
+    #: manifest with no results anywhere.
+    missing: list[str] = field(default_factory=list)
 
     @classmethod
     def load(cls, path: str | Path) -> Experiment:
@@ -64,7 +67,19 @@ class Experiment:
             raise InputError(f"{root}: not a directory, expected an experiment directory")
         manifest = read_manifest(root)
         exp = cls(root, manifest, find_runs(root, manifest))
-        exp.summaries = _summaries_from_runs(exp) or _summaries_from_csv(root)
+        exp.summaries = _summaries_from_runs(exp)
+        evaluated = {s["name"] for s in exp.summaries}
+        tabled = _summaries_from_csv(root)
+        if exp.summaries:  # rows of runs gone since are kept, and said to be
+            gone = [s for s in tabled if s["name"] not in evaluated]
+            exp.summaries += gone
+            exp.missing += [f"{s['name']}: its run folder is missing or not evaluated; its "
+                            f"rows are those of {RESULTS_NAME}" for s in gone]
+        else:
+            exp.summaries = tabled
+        found = {s["name"] for s in exp.summaries}
+        exp.missing += [f"{name}: in the manifest, with no results in runs/ or {RESULTS_NAME}"
+                        for name in manifest.get("runs", []) if name not in found]
         if not exp.summaries:
             raise InputError(f"{root}: holds no results (no {RESULTS_NAME} and no evaluated runs "
                              "under runs/); run `daor reproduce --out DIR` first")

@@ -111,7 +111,7 @@ def figure_html(fig: Figure) -> str:
 def render_page(exp: Experiment, table: Document, figures: Figures) -> str:
     """The whole page as one HTML string, with every figure inlined as base64 PNG."""
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    notes = "".join(f"<li>{html.escape(n)}</li>" for n in figures.notes)
+    notes = "".join(f"<li>{html.escape(n)}</li>" for n in [*exp.missing, *figures.notes])
     contents = "".join(f'<li><a href="#{f.name}">{html.escape(f.title)}</a></li>'
                        for f in figures.items)
     parts = [
