@@ -20,6 +20,7 @@ from std_msgs.msg import Float32MultiArray, Float64, String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
+from daor.data.images import camera_image  # noqa: E402
 from daor.data.store import TrackStore  # noqa: E402
 from daor.recognizer import ActiveRecognizer  # noqa: E402
 from daor.ros.node import NodeOptions, RecognizerNode  # noqa: E402
@@ -300,13 +301,150 @@ def test_the_sim_turns_once_per_command(ros_context) -> None:
         sim.destroy_node()
 
 
-def test_a_bad_run_leaves_the_node_up_with_one_line(tmp_path: Path) -> None:
-    proc = start(str(tmp_path / "missing"))
-    time.sleep(4)
-    assert proc.poll() is None
-    log = stop(proc)
-    errors = [line for line in log.splitlines() if "ERROR" in line]
-    assert len(errors) == 1 and "no such run directory" in errors[0]
+@pytest.mark.parametrize("kind", ["missing", "not-a-run"])
+def test_a_folder_that_is_no_run_is_one_line_and_exit_2_at_once(kind: str,
+                                                                tmp_path: Path) -> None:
+    folder = tmp_path / "missing" if kind == "missing" else tmp_path
+    proc = start(str(folder))
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2, out
+    words = "no such run directory" if kind == "missing" else "not a run directory"
+    assert out.strip().splitlines() == [f"daor: error: {folder}: {words}" +
+                                        ("" if kind == "missing" else " (no config.json)")]
+
+
+def wait_for_line(proc: subprocess.Popen, words: str, seconds: float = 60.0) -> list[str]:
+    """The output lines of `proc` up to the first holding `words` (read in a thread)."""
+    import threading
+
+    lines: list[str] = []
+    seen = threading.Event()
+
+    def read() -> None:
+        for line in proc.stdout:
+            lines.append(line)
+            if words in line:
+                seen.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    assert seen.wait(seconds), f"never said {words!r}: {''.join(lines)}"
+    return lines
+
+
+@pytest.mark.parametrize("signal_name", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("which", ["node", "sim"])
+def test_one_signal_stops_it_within_2_seconds(which: str, signal_name: str, run: Path) -> None:
+    """As a launch system stops a node: one SIGINT or one SIGTERM, and it is gone within 2 s,
+    with exit code 0 and no traceback."""
+    import signal
+
+    proc = start(*([str(run)] if which == "node" else ["sim", "--preset", "tiny"]))
+    try:
+        lines = wait_for_line(proc, "ready")
+        began = time.monotonic()
+        proc.send_signal(getattr(signal, signal_name))
+        proc.wait(timeout=10)
+        took = time.monotonic() - began
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert took < 2.0, f"{took:.2f} s"
+    assert proc.returncode == 0 and not any("Traceback" in line for line in lines)
+
+
+def test_hostile_messages_are_never_fused_and_the_next_good_view_is_answered(
+        run: Path, toy_path: Path, ros_context) -> None:
+    """In process: malformed images (short data, a short step, zero sizes, an unsupported
+    encoding), joint states with NaN or inf, names and positions of different lengths,
+    stamps at 0 or far ahead, and a flood of views without states: none is fused, the node
+    keeps a bounded queue, and the next good view gets the recogniser's decision. An image
+    far larger than the network's input is read as the network's input."""
+    node = RecognizerNode(NodeOptions(str(run), joint="wrist", command_topic="/daor/command"))
+    sent: list[JointTrajectory] = []
+    node.command_pub.publish = sent.append
+    log = Log()
+    node.get_logger = lambda: log
+    offline = ActiveRecognizer.load(run)
+    with TrackStore(toy_path, in_memory=True) as store:
+        frames = np.flatnonzero(store.arrays.frame_track == 0)[:3]
+        images, angles = store.images(frames), store.arrays.frame_angle[frames]
+    now = node.get_clock().now().nanoseconds
+    ns = now - 10**10
+
+    def state(position, names=("wrist",), at=None) -> JointState:
+        return stamped(JointState(name=list(names), position=list(position)),
+                       ns if at is None else at)
+
+    def good_view(k: int) -> None:
+        nonlocal ns
+        ns += 10**8
+        node.on_joints(state([float(angles[k])]))
+        node.on_image(stamped(image_message(images[k]), ns))
+
+    try:
+        good_view(0)
+        assert len(sent) == 1
+        offline.observe(images[0], float(angles[0]))
+        bad_images = [Image(height=64, width=64, encoding="rgb8", step=192, data=b"\0" * 10),
+                      Image(height=64, width=64, encoding="rgb8", step=100,
+                            data=b"\0" * 64 * 192),
+                      Image(height=0, width=0, encoding="rgb8", step=0, data=b""),
+                      Image(height=64, width=64, encoding="yuv422", step=128,
+                            data=b"\0" * 64 * 128)]
+        for bad in bad_images:
+            ns += 10**8
+            node.on_joints(state([0.2]))
+            node.on_image(stamped(bad, ns))
+        bad_states = [([float("nan")], ("wrist",), None), ([float("inf")], ("wrist",), None),
+                      ([0.1, 0.2], ("wrist",), None), ([0.1], ("wrist", "x"), None),
+                      ([0.1], ("wrist",), 0), ([0.1], ("wrist",), now + 3600 * 10**9)]
+        for position, names, at in bad_states:
+            ns += 10**8
+            node.on_joints(state(position, names, at))
+            node.on_image(stamped(image_message(images[1]), ns))
+        node.on_image(stamped(image_message(images[1]), 0))  # unstamped
+        node.on_image(stamped(image_message(images[1]), now + 3600 * 10**9))  # far ahead
+        for _ in range(200):  # a flood of views whose states never come
+            ns += 10**6
+            node.on_image(stamped(image_message(images[1]), ns))
+            assert len(node.waiting) <= 8
+        assert len(sent) == 1 and len(node.recognizer.seen_angles) == 1
+        assert all(np.isfinite(node.recognizer.seen_angles))
+        ns += 10**9
+        good_view(1)  # answered as the recogniser answers
+        assert len(sent) == 2
+        expected = offline.observe(images[1], float(angles[1]))
+        assert sent[-1].points[0].positions[0] == pytest.approx(angles[1] + expected.rotation)
+        big = np.kron(images[2], np.ones((40, 40, 1), dtype=np.uint8))  # 2560×2560
+        ns += 10**8
+        node.on_joints(state([float(angles[2])]))
+        node.on_image(stamped(image_message(big), ns))
+        assert len(sent) == 3
+        view = camera_image(big.tobytes(), 2560, 2560, "rgb8", 64)  # as the importers read it
+        expected = offline.observe(view, float(angles[2]))
+        assert sent[-1].points[0].positions[0] == pytest.approx(angles[2] + expected.rotation)
+    finally:
+        node.destroy_node()
+    assert sum("image skipped" in m for m in log.lines) == 4
+    for words in ("position nan", "position inf", "1 names and 2 positions",
+                  "2 names and 1 positions", "no stamp (0)", "ahead of this node's clock"):
+        assert any(words in m for m in log.lines), (words, log.lines)
+
+
+class Log:
+    """A node's logger, kept: what it warned of and what errors it logged."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def warning(self, message: str) -> None:
+        self.lines.append(message)
+
+    error = warning
+
+    def info(self, message: str) -> None:
+        pass
 
 
 @pytest.mark.slow

@@ -23,12 +23,18 @@ asked for no move (a turn clipped at the joint's end). After each view it publis
 ``~/reset`` (`std_srvs/Trigger`) starts a new object (and loads the run again, should it
 have failed). Every parameter is a ROS parameter whose default is the CLI flag. A run that
 cannot be loaded, an image that cannot be read or an unknown joint gets one log line, and
-the node stays up; nothing a message holds can crash it.
+the node stays up; nothing a message holds can crash it. A joint state whose names and
+positions differ in number, whose wrist position is not finite, or that is unstamped or
+stamped more than `FUTURE_STAMP` seconds ahead of the node's clock, is never kept; an
+image stamped so is never fused. Memory is bounded however fast messages come: ROS keeps at
+most 10 images and 50 joint states per subscription (keep-last), the node at most
+`WAITING_IMAGES` images waiting for their state and `JOINT_HISTORY` states.
 """
 
 from __future__ import annotations
 
 import bisect
+import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -51,6 +57,9 @@ JOINT_HISTORY = 256  # joint states kept for pairing
 #: delivered in order, so a view may come before the state stamped with it.
 WAITING_IMAGES = 8
 STILL = 0.01  # radians: a wrist that moves less than this over `settle` seconds is still
+#: Seconds a message's stamp may lie ahead of the node's clock (clocks of two machines
+#: differ): one further ahead, or unstamped (0), is never paired, lest it stall pairing.
+FUTURE_STAMP = 5.0
 
 
 @dataclass
@@ -155,16 +164,34 @@ class RecognizerNode(Node):
         response.message = "a new object" if ok else "the run could not be loaded"
         return response
 
+    def bad_stamp(self, ns: int) -> str | None:
+        """Why a message stamped `ns` cannot be paired (None: it can)."""
+        if ns <= 0:
+            return "no stamp (0)"
+        ahead = (ns - self.get_clock().now().nanoseconds) / 1e9
+        if ahead > FUTURE_STAMP:
+            return f"a stamp {ahead:.0f} s ahead of this node's clock"
+        return None
+
     def on_joints(self, msg: JointState) -> None:
+        """Keep the wrist's angle of a well-formed joint state; one log line (per kind) for
+        any other, which is never paired with an image."""
         try:
             index = joint_index(list(msg.name), self.opts.joint)
         except DaorError as err:
             self._once("joint", f"daor: {err}; images wait for the wrist's angle")
             return
-        if index >= len(msg.position):
-            self._once("position", "daor: a joint state without a position; ignored")
+        if len(msg.position) != len(msg.name):
+            self._once("position", f"daor: a joint state with {len(msg.name)} names and "
+                       f"{len(msg.position)} positions; ignored")
             return
-        state = (stamp_ns(msg), float(msg.position[index]))
+        angle, why = float(msg.position[index]), self.bad_stamp(stamp_ns(msg))
+        if not math.isfinite(angle):
+            why = f"the wrist's position {angle}"
+        if why is not None:
+            self._once(f"state {why.split()[0]}", f"daor: a joint state with {why}; ignored")
+            return
+        state = (stamp_ns(msg), angle)
         if not self.joints or state[0] >= self.joints[-1][0]:
             self.joints.append(state)
         else:  # a state that comes late goes to its place: `angle_at` searches by time
@@ -188,6 +215,10 @@ class RecognizerNode(Node):
     def on_image(self, msg: Image) -> None:
         if self.recognizer is None:
             self._once("run", "daor: no run loaded: images are ignored until ~/reset loads one")
+            return
+        why = self.bad_stamp(stamp_ns(msg))
+        if why is not None:
+            self._once(f"image {why.split()[0]}", f"daor: an image with {why}; skipped")
             return
         self.waiting.append(msg)
         self.fuse_waiting()

@@ -68,6 +68,8 @@ class SimulatedRobot(Node):
         self.obeyed_ns = -1  # the stamp of the last command obeyed
         if self.opts.repeat > 0:
             self.create_timer(self.opts.repeat, self.publish_again)
+        self.get_logger().info(f"daor sim: ready, preset {self.opts.preset}; "
+                               "~/next_object puts an object in the gripper")
 
     def on_next(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         view, self.info = self.env.reset()
