@@ -225,3 +225,156 @@ def test_labels_must_match_the_bags(tmp_path: Path, capsys) -> None:
                      tmp_path)
     assert_bad_input(["data", "rosbag", str(bag), str(tmp_path / "s.h5"), "--joint", "wrist"],
                      ("--label",), capsys, tmp_path)
+
+
+def _rewrite_csv(folder: Path, text: str) -> None:
+    (folder / "frames.csv").write_text(text, encoding="utf-8")
+
+
+def _csv_text(folder: Path) -> str:
+    return (folder / "frames.csv").read_text(encoding="utf-8")
+
+
+@pytest.mark.parametrize(("edit", "words"), [
+    (lambda f: _rewrite_csv(f, _csv_text(f).splitlines()[0] + "\n"), ("no rows",)),
+    (lambda f: _rewrite_csv(f, _csv_text(f).replace("angle", "track", 1)),
+     ("repeated column", "track")),
+    (lambda f: _rewrite_csv(f, _csv_text(f).replace(",0.0\n", ",nan\n", 1)),
+     ("angle 'nan' is not finite",)),
+    (lambda f: _rewrite_csv(f, _csv_text(f).replace(",0.0\n", ",-inf\n", 1)),
+     ("angle '-inf' is not finite",)),
+    (lambda f: (f / "cup-train-0.png").write_bytes(b"\x89PNG\r\n\x1a\n not really"),
+     ("cup-train-0.png", "not a readable image")),
+    (lambda f: (f / "frames.csv").write_bytes(b"\xff\xfe\x00broken"), ("not a readable CSV",)),
+])
+def test_more_bad_folders_are_one_line_and_no_store(edit, words, tmp_path: Path,
+                                                    capsys) -> None:
+    folder = write_folder(tmp_path / "captures")
+    edit(folder)
+    assert_bad_input(["data", "folder", str(folder), str(tmp_path / "own.h5"), "--workers",
+                      "1"], words, capsys, tmp_path)
+
+
+def test_labels_round_trip_and_a_bom_and_mixed_sizes_are_read(tmp_path: Path) -> None:
+    """Labels with commas, quotes and non-ASCII come back as written; a CSV with a BOM is
+    read; the images of one track may differ in size (each is resized)."""
+    folder = write_folder(tmp_path / "captures")
+    with open(folder / "frames.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    odd = 'tasse "à café", bleue'
+    for r in rows:
+        if r["label"] == "cup":
+            r["label"] = odd
+    Image.fromarray(np.full((30, 41, 3), 7, np.uint8)).save(folder / "cup-train-1.png")
+    write_folder(folder, rows)
+    (folder / "frames.csv").write_bytes(b"\xef\xbb\xbf" + (folder / "frames.csv").read_bytes())
+    assert main(["data", "folder", str(folder), str(tmp_path / "own.h5"), "--image-size", "16",
+                 "--workers", "1"]) == 0
+    with TrackStore(tmp_path / "own.h5", in_memory=True) as store:
+        assert store.class_names == ["ball", odd]
+        assert store.images().shape == (12, 16, 16, 3)
+
+
+def _empty_bag(path: Path) -> Path:
+    from rosbags.rosbag2 import Writer
+
+    with Writer(path, version=9):
+        pass
+    return path
+
+
+def _string_on_the_image_topic(path: Path) -> Path:
+    from rosbags.rosbag2 import Writer
+
+    ts = _types(False)
+    string_t, joint_t = ts.types["std_msgs/msg/String"], ts.types["sensor_msgs/msg/JointState"]
+    with Writer(path, version=9) as w:
+        cam = w.add_connection("/camera/image_raw", string_t.__msgtype__, typestore=ts)
+        w.add_connection("/joint_states", joint_t.__msgtype__, typestore=ts)
+        w.write(cam, 1, ts.serialize_cdr(string_t(data="not an image"), string_t.__msgtype__))
+    return path
+
+
+def _bag_with_state(path: Path, names: tuple[str, ...], position: list[float]) -> Path:
+    """`write_bag`'s bag with one more joint state, of `names` and `position`."""
+    from rosbags.rosbag2 import Writer
+
+    ts = _types(False)
+    image_t, joint_t = ts.types["sensor_msgs/msg/Image"], ts.types["sensor_msgs/msg/JointState"]
+    header_t, time_t = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
+    with Writer(path, version=9) as w:
+        cam = w.add_connection("/camera/image_raw", image_t.__msgtype__, typestore=ts)
+        js = w.add_connection("/joint_states", joint_t.__msgtype__, typestore=ts)
+        for k, (n, pos) in enumerate([(("wrist",), [0.0]), (names, position)]):
+            t = (k + 1) * 10**9
+            header = header_t(stamp=time_t(sec=t // 10**9, nanosec=0), frame_id="cam")
+            state = joint_t(header=header, name=list(n), position=np.array(pos, np.float64),
+                            velocity=np.array([], np.float64), effort=np.array([], np.float64))
+            w.write(js, t, ts.serialize_cdr(state, joint_t.__msgtype__))
+            image = image_t(header=header, height=2, width=2, encoding="mono8", is_bigendian=0,
+                            step=2, data=np.full(4, 9, np.uint8))
+            w.write(cam, t, ts.serialize_cdr(image, image_t.__msgtype__))
+    return path
+
+
+@pytest.mark.parametrize(("make", "words"), [
+    (lambda d: _empty_bag(d / "b"), ("no topic /camera/image_raw", "it has none")),
+    (lambda d: _string_on_the_image_topic(d / "b"),
+     ("topic /camera/image_raw carries std_msgs/msg/String", "not sensor_msgs/msg/Image")),
+    (lambda d: write_bag(d / "b", "sqlite3", frames=0), ("no images on /camera/image_raw",)),
+    (lambda d: _bag_with_state(d / "b", ("wrist", "elbow"), [0.5]),
+     ("joint state at 2.000 s has 2 names and 1 positions",)),
+    (lambda d: _bag_with_state(d / "b", ("wrist",), [float("nan")]),
+     ("joint state at 2.000 s puts the wrist at nan",)),
+])
+def test_more_bad_bags_are_one_line_and_no_store(make, words, tmp_path: Path, capsys) -> None:
+    bag = make(tmp_path)
+    assert_bad_input(["data", "rosbag", str(bag), str(tmp_path / "s.h5"), "--label", "cup",
+                      "--joint", "wrist"], words, capsys, tmp_path)
+
+
+def test_images_without_joint_states_and_duplicate_stamps(tmp_path: Path, capsys) -> None:
+    """A bag of images alone is refused; images that share a stamp (so a joint angle) are
+    one view, the others dropped with a warning; a labels CSV naming a bag not given is
+    warned of, and one naming a bag twice refused."""
+    from rosbags.rosbag2 import Writer
+
+    ts = _types(False)
+    image_t = ts.types["sensor_msgs/msg/Image"]
+    with Writer(tmp_path / "alone", version=9) as w:
+        w.add_connection("/camera/image_raw", image_t.__msgtype__, typestore=ts)
+    assert_bad_input(["data", "rosbag", str(tmp_path / "alone"), str(tmp_path / "s.h5"),
+                      "--label", "cup"], ("no topic /joint_states",), capsys, tmp_path)
+
+    bag = write_bag(tmp_path / "b", "sqlite3", frames=3, skew_ns=0)
+    twice = write_bag(tmp_path / "twice", "sqlite3", frames=3, skew_ns=0)
+    labels = tmp_path / "labels.csv"
+    labels.write_text("bag,label\nb,cup\ntwice,ball\nother,cup\n")
+    assert main(["data", "rosbag", str(bag), str(twice), str(tmp_path / "ok.h5"), "--joint",
+                 "wrist", "--labels", str(labels), "--image-size", "4"]) == 0
+    assert "names bag(s) not given here, ignored: other" in capsys.readouterr().err
+    with Writer(tmp_path / "dup", version=9) as w:  # two images at 1 s, one at 2 s
+        joint_t = ts.types["sensor_msgs/msg/JointState"]
+        header_t, time_t = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
+        cam = w.add_connection("/camera/image_raw", image_t.__msgtype__, typestore=ts)
+        js = w.add_connection("/joint_states", joint_t.__msgtype__, typestore=ts)
+        for k, sec in enumerate((1, 1, 2)):
+            header = header_t(stamp=time_t(sec=sec, nanosec=0), frame_id="cam")
+            if k != 1:
+                state = joint_t(header=header, name=["wrist"], position=np.array([0.1 * sec]),
+                                velocity=np.array([], np.float64),
+                                effort=np.array([], np.float64))
+                w.write(js, sec * 10**9 + k, ts.serialize_cdr(state, joint_t.__msgtype__))
+            image = image_t(header=header, height=2, width=2, encoding="mono8", is_bigendian=0,
+                            step=2, data=np.full(4, 10 * k, np.uint8))
+            w.write(cam, sec * 10**9 + k, ts.serialize_cdr(image, image_t.__msgtype__))
+    assert main(["data", "rosbag", str(tmp_path / "dup"), str(tmp_path / "dup.h5"),
+                 "--label", "cup", "--image-size", "2"]) == 0
+    assert "dropped 1 image(s) at a joint angle already seen" in capsys.readouterr().err
+    with TrackStore(tmp_path / "dup.h5", in_memory=True) as store:
+        assert store.arrays.num_frames == 2
+        assert [int(i.mean()) for i in store.images()] == [0, 20]  # the first of the two
+    labels.write_text("bag,label\nb,cup\nb,ball\n")
+    assert_bad_input(["data", "rosbag", str(bag), str(tmp_path / "s.h5"), "--joint", "wrist",
+                      "--labels", str(labels)], ("line 3", "second row for bag 'b'"), capsys,
+                     tmp_path)

@@ -183,6 +183,9 @@ def run_rosbag(args: argparse.Namespace) -> int:
         if missing:
             raise InputError(f"{args.labels}: no row for bag {Path(missing[0]).name!r}")
         labels = [table[Path(b).name] for b in args.bags]
+        unknown = sorted(set(table) - {Path(b).name for b in args.bags})
+        if unknown:
+            _warn(f"{args.labels} names bag(s) not given here, ignored: {', '.join(unknown)}")
     else:
         labels = [BagLabel(name, args.arm, args.session, args.split) for name in args.label]
     start = time.perf_counter()

@@ -81,6 +81,9 @@ def read_csv_rows(path: Path, required: Sequence[str]) -> list[dict[str, str]]:
         with open(path, newline="", encoding="utf-8-sig") as f:
             reader = csv.DictReader(f)
             header = [h.strip() for h in reader.fieldnames or []]
+            repeated = sorted({h for h in header if header.count(h) > 1})
+            if repeated:
+                raise InputError(f"{path}: repeated column(s) {repeated}")
             missing = [c for c in required if c not in header]
             if missing:
                 raise InputError(f"{path}: missing column(s) {missing} (has {header})")

@@ -12,6 +12,7 @@ written until every bag has been read: a bad bag is one error naming it.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +27,7 @@ from daor.errors import InputError
 from daor.vocabulary import ARMS, SPLITS
 
 IMAGE_TOPIC, JOINT_TOPIC = "/camera/image_raw", "/joint_states"
+IMAGE_TYPE, JOINT_TYPE = "sensor_msgs/msg/Image", "sensor_msgs/msg/JointState"
 
 
 @dataclass(frozen=True)
@@ -54,7 +56,10 @@ def read_bag_labels(path: str | os.PathLike[str]) -> dict[str, BagLabel]:
         entry = BagLabel(r["label"], r.get("arm") or ARMS[0], r.get("session", ""),
                          r.get("split") or "train")
         entry.check(f"{path} line {line}")
-        out[Path(r["bag"]).name] = entry
+        name = Path(r["bag"]).name
+        if name in out:
+            raise InputError(f"{path} line {line}: a second row for bag {name!r}")
+        out[name] = entry
     return out
 
 
@@ -94,6 +99,11 @@ def read_bag(bag: Path, image_topic: str, joint_topic: str, joint: str | None,
                     raise InputError(f"{bag}: no topic {topic} (it has "
                                      f"{', '.join(sorted(topics)) or 'none'})")
             wanted = [c for c in reader.connections if c.topic in (image_topic, joint_topic)]
+            for c in wanted:
+                expected = IMAGE_TYPE if c.topic == image_topic else JOINT_TYPE
+                if c.msgtype != expected:
+                    raise InputError(f"{bag}: topic {c.topic} carries {c.msgtype}, not "
+                                     f"{expected}")
             index = None
             for connection, received, raw in reader.messages(connections=wanted):
                 msg = reader.deserialize(raw, connection.msgtype)
@@ -103,8 +113,17 @@ def read_bag(bag: Path, image_topic: str, joint_topic: str, joint: str | None,
                             index = joint_index(list(msg.name), joint)
                         except InputError as err:
                             raise InputError(f"{bag}: {err}") from None
-                    joint_times.append(_stamp(msg, received))
-                    angles.append(float(msg.position[index]))
+                    stamp = _stamp(msg, received)
+                    if len(msg.position) != len(msg.name):
+                        raise InputError(f"{bag}: the joint state at {stamp / 1e9:.3f} s has "
+                                         f"{len(msg.name)} names and {len(msg.position)} "
+                                         "positions")
+                    angle = float(msg.position[index])
+                    if not math.isfinite(angle):
+                        raise InputError(f"{bag}: the joint state at {stamp / 1e9:.3f} s puts "
+                                         f"the wrist at {angle}")
+                    joint_times.append(stamp)
+                    angles.append(angle)
                 else:
                     image_times.append(_stamp(msg, received))
                     try:
