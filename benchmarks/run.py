@@ -197,8 +197,15 @@ def bench_paper_model(tmp: Path, store: Path, matmul: float, arm: str = "left") 
     began = time.perf_counter()
     reproduce(str(store), str(tmp / "paper-exp"), seeds=1, arms=[arm], variants=("DN",))
     seconds = time.perf_counter() - began
-    exp = tmp / "paper-exp"
-    trunk_dir, run_dir = exp / "trunks" / f"{arm}-s0", exp / "runs" / f"DN-{arm}-s0"
+    return {"store": str(store), "total_seconds": seconds,
+            **paper_model_times(tmp / "paper-exp", arm, 0, matmul)}
+
+
+def paper_model_times(exp: Path, arm: str, seed: int, matmul: float) -> dict:
+    """The seconds of the parts of the DN model of `arm` and `seed` in an experiment folder of
+    `daor reproduce` (its trunk's `timings.json`, its own, its summary), and the trunk
+    phase's fraction of `matmul` FLOP/s."""
+    trunk_dir, run_dir = exp / "trunks" / f"{arm}-s{seed}", exp / "runs" / f"DN-{arm}-s{seed}"
     trunk_times = json.loads((trunk_dir / "timings.json").read_text())
     run_times = json.loads((run_dir / "timings.json").read_text())
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -207,9 +214,8 @@ def bench_paper_model(tmp: Path, store: Path, matmul: float, arm: str = "left") 
     flops = trunk_phase_flops(trunk, batch, len(summary["classes"]))
     trunk_seconds = trunk["seconds_this_session"]
     return {
-        "store": str(store), "arm": arm, "classes": len(summary["classes"]),
+        "arm": arm, "seed": seed, "classes": len(summary["classes"]),
         "train_frames": trunk["train_frames"], "trunk_steps": trunk["steps"],
-        "total_seconds": seconds,
         "model_seconds": trunk_times["trunk"] + trunk_times["test_frames"] + run_times["train"],
         "trunk_run_seconds": trunk_times["trunk"],
         "trunk_phase_seconds": trunk_seconds,
@@ -220,6 +226,15 @@ def bench_paper_model(tmp: Path, store: Path, matmul: float, arm: str = "left") 
         "evaluate_seconds": run_times["evaluate"],
         "trunk_fraction_of_matmul": flops / trunk_seconds / matmul,
     }
+
+
+def bench_paper_experiment(exp: Path, matmul: float) -> list[dict]:
+    """`paper_model_times` of every DN model of a finished paper-scale experiment folder (the
+    grid's own timings: its trunks and models were made by the code `paper_model` runs)."""
+    manifest = json.loads((exp / "experiment.json").read_text())
+    return [paper_model_times(exp, arm, seed, matmul) for seed in range(manifest["seeds"])
+            for arm in manifest["arms"]
+            if (exp / "runs" / f"DN-{arm}-s{seed}" / "timings.json").exists()]
 
 
 def bench_quick_model(tmp: Path, quick: bool, matmul: float) -> dict:
@@ -618,10 +633,11 @@ def timed(meta: dict, name: str, fn: Callable[[], object]) -> object:
 
 SECTIONS = ("train", "quick_model", "env", "latency", "sim", "live", "store", "scaling")
 #: Sections run only when named in --only: they take many minutes.
-LONG_SECTIONS = ("paper_model",)
+LONG_SECTIONS = ("paper_model", "paper_experiment")
 
 
-def run(quick: bool, only: tuple[str, ...] = SECTIONS, paper_store: Path | None = None) -> dict:
+def run(quick: bool, only: tuple[str, ...] = SECTIONS, paper_store: Path | None = None,
+        paper_experiment: Path | None = None) -> dict:
     """The benchmarks named in `only` (default: every one but the long ones); returns the
     results dictionary. The large matmul is measured whenever `train`, `quick_model` or
     `paper_model` runs."""
@@ -637,7 +653,8 @@ def run(quick: bool, only: tuple[str, ...] = SECTIONS, paper_store: Path | None 
         results["train"] = {"cpu": None, "cuda": None}
         meta["section_seconds"] = {}
         matmul: dict[str, float] = {}
-        for d in devices if {"train", "quick_model", "paper_model"} & set(only) else ():
+        timed_models = {"train", "quick_model", "paper_model", "paper_experiment"}
+        for d in devices if timed_models & set(only) else ():
             matmul[d] = timed(meta, f"matmul_{d}",
                               lambda d=d: matmul_flops_per_s(sizes.matmul_n, 5, d))
             if "train" in only:
@@ -652,6 +669,7 @@ def run(quick: bool, only: tuple[str, ...] = SECTIONS, paper_store: Path | None 
             "store": lambda: bench_store(tmp, sizes),
             "scaling": lambda: bench_scaling(tmp, store, sizes),
             "paper_model": lambda: bench_paper_model(tmp, paper_store, matmul["cpu"]),
+            "paper_experiment": lambda: bench_paper_experiment(paper_experiment, matmul["cpu"]),
         }
         for name, fn in sections.items():
             if name in only:
@@ -670,15 +688,20 @@ def main() -> None:
     parser.add_argument("--only", nargs="+", choices=SECTIONS + LONG_SECTIONS,
                         default=list(SECTIONS),
                         help="run only these sections (the table then lists what ran); "
-                             "paper_model runs only when named")
+                             "paper_model and paper_experiment run only when named")
     parser.add_argument("--paper-store", type=Path,
                         help="a `paper` preset store, for paper_model (daor data sim "
                              "paper7.h5 --preset paper --seed 7)")
+    parser.add_argument("--paper-experiment", type=Path,
+                        help="a finished `daor reproduce` folder on a `paper` store, for "
+                             "paper_experiment (its DN models' timings)")
     args = parser.parse_args()
     if "paper_model" in args.only and args.paper_store is None:
         parser.error("paper_model needs --paper-store")
+    if "paper_experiment" in args.only and args.paper_experiment is None:
+        parser.error("paper_experiment needs --paper-experiment")
     began = time.perf_counter()
-    results = run(args.quick, tuple(args.only), args.paper_store)
+    results = run(args.quick, tuple(args.only), args.paper_store, args.paper_experiment)
     results["meta"]["seconds"] = time.perf_counter() - began
     print(table(results) if "goals" in results else json.dumps(
         {k: v for k, v in results.items() if k != "meta"}, indent=2))
