@@ -232,8 +232,9 @@ def bench_paper_experiment(exp: Path, matmul: float) -> list[dict]:
     """`paper_model_times` of every DN model of a finished paper-scale experiment folder (the
     grid's own timings: its trunks and models were made by the code `paper_model` runs)."""
     manifest = json.loads((exp / "experiment.json").read_text())
-    return [paper_model_times(exp, arm, seed, matmul) for seed in range(manifest["seeds"])
-            for arm in manifest["arms"]
+    first = manifest.get("base_seed", 0)
+    return [paper_model_times(exp, arm, seed, matmul)
+            for seed in range(first, first + manifest["seeds"]) for arm in manifest["arms"]
             if (exp / "runs" / f"DN-{arm}-s{seed}" / "timings.json").exists()]
 
 

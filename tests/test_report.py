@@ -209,10 +209,13 @@ def test_a_deleted_run_keeps_its_rows_and_is_named(experiment: Path, tmp_path: P
     manifest = json.loads((root / "experiment.json").read_text())
     manifest["runs"].append("DN-left-s2")
     (root / "experiment.json").write_text(json.dumps(manifest))
+    (root / "runs" / "NB-left-s0" / "eval" / f"{eval_name('random', False, 'test')}.json").unlink()
     capsys.readouterr()
     assert main(["report", str(root)]) == 0
     err = capsys.readouterr().err.splitlines()
-    assert err == ["daor: warning: DR-left-s1: its run folder is missing or not evaluated; its "
+    assert err == ["daor: warning: NB-left-s0: no evaluation of random in its run folder; "
+                   "those rows are those of results.csv",
+                   "daor: warning: DR-left-s1: its run folder is missing or not evaluated; its "
                    "rows are those of results.csv",
                    "daor: warning: DN-left-s2: in the manifest, with no results in runs/ or "
                    "results.csv"]

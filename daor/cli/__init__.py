@@ -8,6 +8,7 @@ traceback); 1 anything else (a bug: the traceback is printed); 130 interrupted b
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -125,7 +126,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Warnings raised by libraries are held back while the command runs: shown one line each
     after it succeeds, dropped where it fails, so that an error stays one line (deprecation
-    warnings, which are for developers, never).
+    warnings, which are for developers, never). A command that sets `exit_at_once` (`daor
+    ros`, once its node has shut down) ends the process right after: the interpreter's own
+    teardown of torch and DDS takes seconds on a loaded machine, and a launch system waits
+    for the node to be gone.
     """
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -139,6 +143,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 warnings.simplefilter("ignore", developers_only)
             code = args.func(args)
         _show(caught)
+        if getattr(args, "exit_at_once", False):
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(int(code or 0))
     except InputError as err:
         message = as_flag_message(str(err), getattr(args, "flag_names", None))
         sys.stderr.write(f"daor: error: {one_line(message)}\n")

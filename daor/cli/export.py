@@ -20,7 +20,7 @@ def run_export(args: argparse.Namespace) -> int:
     from daor.atomic import atomic_path
     from daor.errors import InputError
     from daor.folder_lock import folder_lock
-    from daor.model.decision import export_onnx, probe_gap
+    from daor.model.decision import PROBE_TOLERANCE, export_onnx, probe_gap
     from daor.output_paths import check_output_file
     from daor.recognizer import onnx_session
     from daor.train.checkpoint import load_network
@@ -40,4 +40,4 @@ def run_export(args: argparse.Namespace) -> int:
         gap, same = probe_gap(net, onnx_session(tmp))
     print(f"wrote {Path(target)}: one decision checked against torch (belief within "
           f"{gap:.1e}, {'the same' if same else 'ANOTHER'} action)")
-    return 0 if same else 1
+    return 0 if same and gap <= PROBE_TOLERANCE else 1

@@ -3,10 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 from pathlib import Path
-from typing import NoReturn
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -67,7 +64,8 @@ def run_ros(args: argparse.Namespace) -> int:
         spin(SimOptions(args.preset, args.seed, args.image_topic, args.joint_topic,
                         args.command_topic or "/daor/command", args.joint or "wrist",
                         args.max_moves, args.repeat), ros_args)
-        _exit_now()
+        args.exit_at_once = True
+        return 0
     from daor.ros.node import NodeOptions, spin
     from daor.train.run_dir import WEIGHTS_NAME, read_config, read_summary
 
@@ -77,13 +75,5 @@ def run_ros(args: argparse.Namespace) -> int:
     spin(NodeOptions(args.run, args.image_topic, args.joint_topic, args.joint, args.tolerance,
                      args.no_revisit, tuple(args.joint_range) if args.joint_range else None,
                      args.command_topic, args.backend, args.threads, args.settle), ros_args)
-    _exit_now()
-
-
-def _exit_now() -> NoReturn:
-    """End the process as soon as the node has shut down (destroyed, ROS shut down, its
-    output flushed): the interpreter's own teardown of torch and DDS takes seconds on a
-    loaded machine, and a launch system waits for the node to be gone."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)
+    args.exit_at_once = True  # the node is shut down: `main` ends the process (its docstring)
+    return 0

@@ -104,15 +104,13 @@ def read_bag(bag: Path, image_topic: str, joint_topic: str, joint: str | None,
                 if c.msgtype != expected:
                     raise InputError(f"{bag}: topic {c.topic} carries {c.msgtype}, not "
                                      f"{expected}")
-            index = None
             for connection, received, raw in reader.messages(connections=wanted):
                 msg = reader.deserialize(raw, connection.msgtype)
-                if connection.topic == joint_topic:
-                    if index is None:
-                        try:
-                            index = joint_index(list(msg.name), joint)
-                        except InputError as err:
-                            raise InputError(f"{bag}: {err}") from None
+                if connection.topic == joint_topic:  # each state names its own joints
+                    try:
+                        index = joint_index(list(msg.name), joint)
+                    except InputError as err:
+                        raise InputError(f"{bag}: {err}") from None
                     stamp = _stamp(msg, received)
                     if len(msg.position) != len(msg.name):
                         raise InputError(f"{bag}: the joint state at {stamp / 1e9:.3f} s has "

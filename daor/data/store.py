@@ -147,6 +147,10 @@ def validate_arrays(a: TrackArrays) -> None:
         raise _fail("source", f"not JSON-serialisable ({err})") from None
 
 
+#: Frames per HDF5 chunk of a store's images.
+IMAGE_CHUNK = 256
+
+
 def write_store(path: str | os.PathLike[str], arrays: TrackArrays) -> Path:
     """Validate `arrays` and write them to `path` atomically; return the path.
 
@@ -166,7 +170,7 @@ def write_store(path: str | os.PathLike[str], arrays: TrackArrays) -> Path:
         if arrays.images is not None:
             h, w = arrays.images.shape[1:3]
             frames.create_dataset(
-                "image", data=arrays.images, chunks=(min(256, arrays.num_frames), h, w, 3)
+                "image", data=arrays.images, chunks=(min(IMAGE_CHUNK, arrays.num_frames), h, w, 3)
             )
         else:
             frames.create_dataset("belief", data=arrays.beliefs)
@@ -186,10 +190,15 @@ def write_store(path: str | os.PathLike[str], arrays: TrackArrays) -> Path:
 def _stored_bytes(arrays: TrackArrays) -> int:
     """About how many bytes `write_store` puts on disk for `arrays` (uncompressed, plus
     strings and HDF5's own structures)."""
-    data = arrays.images if arrays.images is not None else arrays.beliefs
+    if arrays.images is not None:  # whole chunks of IMAGE_CHUNK frames, the last one too
+        chunk = max(1, min(IMAGE_CHUNK, arrays.num_frames))
+        frame = arrays.images[0].nbytes if arrays.num_frames else 0
+        image_bytes = -(-arrays.num_frames // chunk) * chunk * frame
+    else:
+        image_bytes = arrays.beliefs.nbytes
     strings = sum(len(str(v)) + 16 for name in ("arm", "session", "split")
                   for v in getattr(arrays, f"track_{name}"))
-    return (data.nbytes + arrays.frame_track.nbytes + arrays.frame_angle.nbytes
+    return (image_bytes + arrays.frame_track.nbytes + arrays.frame_angle.nbytes
             + arrays.track_label.nbytes + strings + 64 * len(arrays.class_names) + 2**16)
 
 

@@ -65,7 +65,7 @@ def extended_manifest(root: str | Path, asked: dict[str, Any],
     where = Path(root) / MANIFEST_NAME
     for key, what in FIXED.items():
         was, given = old.get(key, {} if key == "overrides" else 0), asked[key]
-        if was != given:
+        if was != json.loads(json.dumps(given)):  # as JSON gives it back: tuples are lists
             raise InputError(f"{where}: an experiment of other {what} ({was!r}, asked "
                              f"{given!r}); give another --out, or the same options")
     if "store" in old:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +40,7 @@ from daor.train.run_dir import (
     TIMINGS_NAME,
     eval_path,
     planned,
+    read_config,
 )
 from daor.vocabulary import BTS, DAOR, POLICY_KEYS, VARIANT_NAMES, VARIANTS, RunName
 
@@ -148,15 +149,30 @@ def is_finished(spec: RunSpec) -> bool:
     return all(p.exists() for p in expected_outputs(spec))
 
 
+def spec_config(spec: RunSpec) -> TrainConfig:
+    """The training config of the grid's run `spec`."""
+    variant = VARIANTS[spec.variant]
+    return preset(spec.preset, data=spec.data, out=str(spec.run_dir), encoding=variant.encoding,
+                  no_revisit=variant.no_revisit, arm=spec.arm, seed=spec.seed,
+                  **dict(spec.overrides))
+
+
+def check_run_folder(spec: RunSpec) -> None:
+    """RunError where the folder of `spec` holds a run of other options than the grid gives
+    it: it is never carried on or tabled. Its store is not compared here: the experiment's
+    manifest holds the store's fingerprint, and a run's evaluation checks its own."""
+    if (spec.run_dir / CONFIG_NAME).exists():
+        saved = read_config(spec.run_dir)
+        check_same_run(spec.run_dir, replace(spec_config(spec), data=saved.data))
+
+
 def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
     """Train (or resume) one model and evaluate every policy; return a short summary."""
     if spec.threads:
         torch.set_num_threads(spec.threads)
-    encoding, no_revisit = VARIANTS[spec.variant].encoding, VARIANTS[spec.variant].no_revisit
-    config = preset(spec.preset, data=spec.data, out=str(spec.run_dir), encoding=encoding,
-                    no_revisit=no_revisit, arm=spec.arm, seed=spec.seed, **dict(spec.overrides))
-    if (spec.run_dir / CONFIG_NAME).exists():  # never tabled, nor carried on, if not this run
-        check_same_run(spec.run_dir, config)
+    no_revisit = VARIANTS[spec.variant].no_revisit
+    config = spec_config(spec)
+    check_run_folder(spec)
     if not is_finished(spec):
         timings: dict[str, Any] = {}
         began = time.perf_counter()

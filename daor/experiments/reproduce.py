@@ -12,7 +12,7 @@ from daor.data.store import TrackStore
 from daor.errors import InputError
 from daor.experiments.directory import extended_manifest, write_manifest, write_tables
 from daor.experiments.executors import run_all
-from daor.experiments.grid import GRID_POLICIES, RunSpec, grid
+from daor.experiments.grid import GRID_POLICIES, RunSpec, check_run_folder, grid
 from daor.folder_lock import folder_lock
 from daor.output_paths import check_output_folder
 from daor.vocabulary import ARMS, DAOR, SPLITS, VARIANT_NAMES
@@ -87,6 +87,8 @@ def _reproduce(data: str, out: Path, seeds: int, arms: list[str], preset_name: s
         data, str(out), manifest["seeds"], manifest["arms"], preset_name,
         tuple(manifest["variants"]), base_seed, overrides, tuple(manifest["policies"]), threads,
     )
+    for spec in specs:  # before anything is written or trained
+        check_run_folder(spec)
     manifest["runs"] = [s.name for s in specs]
     manifest["trunks"] = sorted({s.trunk.name for s in specs if s.trunk is not None})
     write_manifest(out, manifest)

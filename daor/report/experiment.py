@@ -70,7 +70,15 @@ class Experiment:
         exp.summaries = _summaries_from_runs(exp)
         evaluated = {s["name"] for s in exp.summaries}
         tabled = _summaries_from_csv(root)
-        if exp.summaries:  # rows of runs gone since are kept, and said to be
+        if exp.summaries:  # rows of runs or evaluations gone since are kept, and said to be
+            by_name = {s["name"]: s for s in tabled}
+            for s in exp.summaries:
+                kept = by_name.get(s["name"], {})
+                lost = [k for k in kept if k not in s and k not in _SUMMARY_KEYS]
+                s.update({k: kept[k] for k in lost})
+                if lost:
+                    exp.missing.append(f"{s['name']}: no evaluation of {', '.join(lost)} in "
+                                       f"its run folder; those rows are those of {RESULTS_NAME}")
             gone = [s for s in tabled if s["name"] not in evaluated]
             exp.summaries += gone
             exp.missing += [f"{s['name']}: its run folder is missing or not evaluated; its "
@@ -91,6 +99,10 @@ class Experiment:
 
     def runs_of(self, arm: str, variant: str) -> list[Run]:
         return [r for r in self.runs if r.arm == arm and r.variant == variant]
+
+
+#: The keys of a summary that are not a policy's accuracy.
+_SUMMARY_KEYS = ("name", "variant", "arm", "seed")
 
 
 def find_runs(root: Path, manifest: dict[str, Any]) -> list[Run]:

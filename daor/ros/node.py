@@ -182,14 +182,16 @@ class RecognizerNode(Node):
             self._once("joint", f"daor: {err}; images wait for the wrist's angle")
             return
         if len(msg.position) != len(msg.name):
-            self._once("position", f"daor: a joint state with {len(msg.name)} names and "
+            self._once(f"position {len(msg.name)}/{len(msg.position)}",
+                       f"daor: a joint state with {len(msg.name)} names and "
                        f"{len(msg.position)} positions; ignored")
             return
         angle, why = float(msg.position[index]), self.bad_stamp(stamp_ns(msg))
         if not math.isfinite(angle):
             why = f"the wrist's position {angle}"
-        if why is not None:
-            self._once(f"state {why.split()[0]}", f"daor: a joint state with {why}; ignored")
+        if why is not None:  # one line for each kind: nan, inf, unstamped, ahead
+            self._once(f"state {why}" if why.startswith("the wrist") else f"state {why[:8]}",
+                       f"daor: a joint state with {why}; ignored")
             return
         state = (stamp_ns(msg), angle)
         if not self.joints or state[0] >= self.joints[-1][0]:
@@ -218,7 +220,7 @@ class RecognizerNode(Node):
             return
         why = self.bad_stamp(stamp_ns(msg))
         if why is not None:
-            self._once(f"image {why.split()[0]}", f"daor: an image with {why}; skipped")
+            self._once(f"image {why[:8]}", f"daor: an image with {why}; skipped")
             return
         self.waiting.append(msg)
         self.fuse_waiting()
