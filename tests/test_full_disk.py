@@ -89,11 +89,36 @@ def test_a_full_disk_is_one_line_and_a_run_resumes_to_the_same_weights(
 
     tiny = Disk(tmp_path / "tiny", "256k")
     try:
+        fill(tiny.path / "filler")
         pytest.importorskip("onnxscript", reason="the onnx extra is not installed")
         one_line(daor("export", str(whole), "--onnx", str(tiny.path / "model.onnx"),
-                      cwd=tmp_path), "no space left on the disk writing", "model.onnx")
+                      cwd=tmp_path), "no space left on the disk writing",
+                 str(tiny.path / "model.onnx"))
         one_line(daor("data", "sheet", str(toy_path), "--out", str(tiny.path / "sheet.png"),
-                      cwd=tmp_path), "no space left on the disk writing", "sheet.png")
-        assert sorted(p.name for p in tiny.path.iterdir()) == []
+                      cwd=tmp_path), "no space left on the disk writing",
+                 str(tiny.path / "sheet.png"))
+        exp = tmp_path / "exp"  # an experiment of results.csv alone, its page on the full disk
+        exp.mkdir()
+        (exp / "results.csv").write_text(RESULTS)
+        one_line(daor("report", str(exp), "--out", str(tiny.path / "report.html"), cwd=tmp_path),
+                 "no space left on the disk writing", str(tiny.path / "report.html"))
+        assert sorted(p.name for p in tiny.path.iterdir()) == ["filler"]
     finally:
         tiny.unmount()
+
+
+#: A results table of one run, two policies, 0-1 actions.
+RESULTS = ("arm,variant,policy,row,seed,actions,accuracy\n"
+           "left,DN,random,DN-Rnd,0,0,0.5\nleft,DN,random,DN-Rnd,0,1,0.6\n"
+           "left,DN,daor,DN-DAOR,0,0,0.5\nleft,DN,daor,DN-DAOR,0,1,0.7\n")
+
+
+def fill(path: Path) -> None:
+    """Write zeros to `path` until its disk is full (unbuffered: closing it writes nothing)."""
+    with open(path, "wb", buffering=0) as f:
+        try:
+            while True:
+                f.write(b"\0" * 4096)
+                f.flush()
+        except OSError:
+            pass

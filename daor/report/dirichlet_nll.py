@@ -92,10 +92,11 @@ def training_figure(groups: dict[tuple[str, str], list[Metrics]]) -> Any:
         big.set_ylabel(r"Mean $-\log \mathrm{Dir}(B_t;\ \alpha_{y,a})$ (nats)")
         big.set_title("(a) Negative log-likelihood of the beliefs under the Dirichlet "
                       "belief-update layer", loc="left", fontsize=10.5)
-        if dirichlet:
+        if big.get_legend_handles_labels()[1]:
             big.legend(loc="best")
-        else:
-            big.text(0.5, 0.5, "no Dirichlet (DR/DN) runs", ha="center", va="center",
+        else:  # no DR/DN run, or runs of the two-phase recipe, which log no such NLL
+            big.text(0.5, 0.5, "no Dirichlet NLL logged" if dirichlet else
+                     "no Dirichlet (DR/DN) runs", ha="center", va="center",
                      transform=big.transAxes, color="#777777")
         for k, (column, label, scale) in enumerate(SMALL_PANELS):
             ax = fig.add_subplot(grid[k, 1], sharex=big)
@@ -106,7 +107,7 @@ def training_figure(groups: dict[tuple[str, str], list[Metrics]]) -> Any:
                 ax.set_xlabel("Training iteration")
             else:
                 ax.tick_params(labelbottom=False)
-            if k == 0:
+            if k == 0 and ax.get_legend_handles_labels()[1]:
                 ax.legend(loc="best", fontsize=7)
         spread = ", mean ± std over seeds" if any(len(v) > 1 for v in groups.values()) else ""
         smooth_note = f", running mean over {window} iterations" if window > 1 else ""
