@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -53,7 +54,8 @@ def kill_when(args: list[str], cwd: Path, ready: Callable[[Path], bool], delay: 
     err_path = cwd / f".stderr-{time.monotonic_ns()}"
     with open(err_path, "w") as err:
         proc = subprocess.Popen([sys.executable, "-m", "daor.cli", *args], cwd=cwd, env=ENV,
-                                stdout=subprocess.DEVNULL, stderr=err)
+                                stdout=subprocess.DEVNULL, stderr=err,
+                                preexec_fn=default_sigint)
         deadline = time.monotonic() + TIMEOUT
         try:
             while proc.poll() is None and not ready(err_path):
@@ -83,6 +85,12 @@ def kill_when(args: list[str], cwd: Path, ready: Callable[[Path], bool], delay: 
         assert "Traceback" not in said, said
     err_path.unlink()
     return not finished
+
+
+def default_sigint() -> None:
+    """In the child, before it starts: Ctrl-C as in a terminal, even where this test runs in
+    the background (a shell's background job inherits SIGINT ignored, and so would daor)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def children(pid: int) -> list[int]:
@@ -167,18 +175,18 @@ def test_train_killed_and_resumed_equals_uninterrupted(work: Path) -> None:
 
 def test_train_stopped_by_sigint_and_resumed_equals_uninterrupted(work: Path) -> None:
     """Ctrl-C (as a launch system sends it) mid-run: exit 130, one line, no temporary; then
-    `--resume` gives the uninterrupted run's weights and metrics (train-ref, above)."""
-    if not (work / "train-ref" / "model.safetensors").exists():
-        daor(*TRAIN, "--out", "train-ref", cwd=work)
+    `--resume` gives the uninterrupted run's weights and metrics."""
+    longer = [*TRAIN, "--trunk-epochs", "40"]  # so that the signal lands mid-run
+    daor(*longer, "--out", "train-ref-long", cwd=work)
     out = work / "train-int"
 
     def working(_: Path) -> bool:
         return metrics_rows(out / "metrics.csv") >= 2
 
-    assert kill_when([*TRAIN, "--out", str(out)], work, working, 0.1, signal.SIGINT)
+    assert kill_when([*longer, "--out", str(out)], work, working, 0.0, signal.SIGINT)
     assert not list(out.glob(".*.tmp")) and not (out / "model.safetensors").exists()
-    daor(*TRAIN, "--out", str(out), "--resume", cwd=work)
-    ref = work / "train-ref"
+    daor(*longer, "--out", str(out), "--resume", cwd=work)
+    ref = work / "train-ref-long"
     assert_same_weights(ref / "model.safetensors", out / "model.safetensors")
     assert (out / "metrics.csv").read_text() == (ref / "metrics.csv").read_text()
 
@@ -227,11 +235,12 @@ def test_sim_stopped_by_sigterm_leaves_no_store_and_no_worker(work: Path) -> Non
     target = work / "sim-term.h5"
     workers: list[int] = []
 
-    def rendering(err: Path) -> bool:
-        return "daor data sim" in err.read_text()
+    def rendering(err: Path) -> bool:  # the first tracks are in: the workers are up
+        return re.search(r"\| *[1-9]\d*/\d+", err.read_text()) is not None
 
-    args = [*SIM[:-1], "2", target.name]  # two worker processes
-    assert kill_when(args, work, rendering, 0.3, signal.SIGTERM, workers)
+    args = ["data", "sim", "--preset", "tiny", "--objects", "3", "--frames", "60", "--workers",
+            "2", target.name]  # two worker processes, long enough to be stopped mid-way
+    assert kill_when(args, work, rendering, 0.0, signal.SIGTERM, workers)
     assert not target.exists() and _sim_tmp_files(work, target.name) == []
     assert workers, "no worker processes were started"
     deadline = time.monotonic() + 5

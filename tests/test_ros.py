@@ -46,7 +46,16 @@ def run(toy_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 def start(*argv: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "daor.cli", "ros", *argv],
                             env={**os.environ, **ROS_ENV, "PYTHONPATH": str(REPO)},
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=default_sigint)
+
+
+def default_sigint() -> None:
+    """In the node's process, before it starts: Ctrl-C as in a terminal, even where the tests
+    run in the background (a shell's background job inherits SIGINT ignored)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def image_message(image: np.ndarray, encoding: str = "rgb8", data: bytes | None = None) -> Image:

@@ -317,13 +317,15 @@ def spin_node(make: Callable[[], Node], args: list[str] | None = None) -> None:
     """Start ROS (`args`: ROS arguments, e.g. --ros-args -p joint:=wrist), run the node
     `make` builds until Ctrl-C or shutdown, and stop cleanly."""
     rclpy.init(args=args)
-    node = make()
+    node = None
     try:
+        node = make()
         rclpy.spin(node)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
+        pass  # a signal, wherever it lands: stop as below
     finally:
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
 
