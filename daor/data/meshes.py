@@ -5,6 +5,10 @@ where a mark sits on each."""
 from __future__ import annotations
 
 import math
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 
@@ -21,11 +25,34 @@ def require_pybullet():
     """The pybullet module; without it, an InputError that names the extra to install (the
     core of daor installs without pybullet, which compiles from source on most Pythons)."""
     try:
-        import pybullet
+        with _banner_silenced():
+            import pybullet
         import pybullet_data  # noqa: F401  (the meshes)
     except ModuleNotFoundError:
         raise InputError(NO_PYBULLET) from None
     return pybullet
+
+
+@contextmanager
+def _banner_silenced() -> Iterator[None]:
+    """pybullet prints its build time from C as it is first imported, in every process;
+    the file descriptors of stdout and stderr point at /dev/null meanwhile."""
+    if "pybullet" in sys.modules:
+        yield
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    quiet = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(quiet, 1)
+        os.dup2(quiet, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (quiet, *saved):
+            os.close(fd)
 
 
 def mesh_names() -> list[str]:
