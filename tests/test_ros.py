@@ -362,6 +362,34 @@ def test_one_signal_stops_it_within_2_seconds(which: str, signal_name: str, run:
     assert proc.returncode == 0 and not any("Traceback" in line for line in lines)
 
 
+def test_the_sim_ignores_bad_commands_and_obeys_the_next_good_one(ros_context) -> None:
+    """In process: commands without the joint, without points, with fewer positions than
+    joints, to a non-finite angle, or stamped far ahead are ignored with one line each; the
+    sim does not move, and obeys the next good command."""
+    sim = SimulatedRobot(SimOptions(preset="tiny", max_moves=3, repeat=0))
+    log = Log()
+    sim.get_logger = lambda: log
+    now = sim.get_clock().now().nanoseconds
+    try:
+        sim.on_next(Trigger.Request(), Trigger.Response())
+        start = sim.env.angle
+
+        def command(names, positions, ns=now - 10**9, points=True) -> JointTrajectory:
+            return stamped(JointTrajectory(joint_names=list(names), points=[
+                JointTrajectoryPoint(positions=list(positions))] if points else []), ns)
+
+        for bad in (command(["elbow"], [0.5]), command(["wrist"], [0.5], points=False),
+                    command(["wrist", "elbow"], [0.5]), command(["wrist"], [float("nan")]),
+                    command(["wrist"], [0.5], ns=now + 3600 * 10**9)):
+            sim.on_command(bad)
+        assert sim.moves == 0 and sim.env.angle == start
+        assert len(log.lines) == 5, log.lines
+        sim.on_command(command(["wrist"], [0.5]))
+        assert sim.moves == 1 and sim.env.angle == pytest.approx(0.5)
+    finally:
+        sim.destroy_node()
+
+
 def test_hostile_messages_are_never_fused_and_the_next_good_view_is_answered(
         run: Path, toy_path: Path, ros_context) -> None:
     """In process: malformed images (short data, a short step, zero sizes, an unsupported

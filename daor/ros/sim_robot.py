@@ -31,7 +31,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from daor.env.live import LiveRotationEnv
-from daor.ros.node import spin_node, stamp_ns
+from daor.ros.node import FUTURE_STAMP, spin_node, stamp_ns
 from daor.vocabulary import PROGRAM
 
 
@@ -87,11 +87,20 @@ class SimulatedRobot(Node):
         if self.opts.joint not in msg.joint_names or not msg.points:
             self.get_logger().warning(f"daor sim: a command without the joint {self.opts.joint}")
             return
-        target = float(msg.points[0].positions[list(msg.joint_names).index(self.opts.joint)])
+        positions = msg.points[0].positions
+        if len(positions) != len(msg.joint_names):
+            self.get_logger().warning(f"daor sim: a command with {len(msg.joint_names)} joints "
+                                      f"and {len(positions)} positions, ignored")
+            return
+        target = float(positions[list(msg.joint_names).index(self.opts.joint)])
         if not math.isfinite(target):
             self.get_logger().warning("daor sim: a command to a non-finite angle, ignored")
             return
         stamp = stamp_ns(msg)
+        if stamp - self.get_clock().now().nanoseconds > FUTURE_STAMP * 1e9:
+            self.get_logger().warning("daor sim: a command stamped far ahead of this clock, "
+                                      "ignored")
+            return
         if 0 < stamp <= self.obeyed_ns:
             return  # a repeat of a command already obeyed (0: unstamped, always obeyed)
         self.obeyed_ns = max(stamp, self.obeyed_ns)
