@@ -358,8 +358,48 @@ def test_one_signal_stops_it_within_2_seconds(which: str, signal_name: str, run:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    time.sleep(0.2)  # the reader thread takes the last lines
     assert took < 2.0, f"{took:.2f} s"
-    assert proc.returncode == 0 and not any("Traceback" in line for line in lines)
+    assert proc.returncode == 0, "".join(lines)
+    assert not any("Traceback" in line for line in lines), "".join(lines)
+
+
+SIGNAL_WHILE_ROS_RUNS = """
+import os, signal, time
+import rclpy
+from daor.ros.node import signals_for_ros
+
+def raises(signum, frame):
+    raise KeyboardInterrupt
+signal.signal(signal.SIGTERM, raises)
+with signals_for_ros() as ros_is_up:
+    try:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.1)
+        print("before ROS: ignored")
+    except KeyboardInterrupt:
+        print("before ROS: raised")
+    rclpy.init()
+    ros_is_up()
+    try:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.1)
+        print("while ROS runs: ignored, ROS ok", rclpy.ok())
+    except KeyboardInterrupt:
+        print("while ROS runs: raised")
+print("after:", signal.getsignal(signal.SIGTERM) is raises)
+"""
+
+
+def test_a_signal_while_ros_runs_stops_ros_and_raises_nowhere() -> None:
+    """rclpy's handler shuts ROS down and then calls Python's, which would raise wherever
+    the main thread is next (in a finaliser: a traceback, and the exit code lost)."""
+    out = subprocess.run([sys.executable, "-c", SIGNAL_WHILE_ROS_RUNS], capture_output=True,
+                         text=True, timeout=60, env={**os.environ, **ROS_ENV,
+                                                     "PYTHONPATH": str(REPO)})
+    assert out.stdout.splitlines() == ["before ROS: raised",
+                                       "while ROS runs: ignored, ROS ok False",
+                                       "after: True"], out.stdout + out.stderr
 
 
 def test_the_sim_ignores_bad_commands_and_obeys_the_next_good_one(ros_context) -> None:

@@ -35,9 +35,13 @@ from __future__ import annotations
 
 import bisect
 import math
+import signal
+import threading
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from types import FrameType
 
 import rclpy
 from rclpy.node import Node
@@ -313,21 +317,66 @@ class RecognizerNode(Node):
             self.command_pub.publish(command)
 
 
+@contextmanager
+def signals_for_ros() -> Iterator[Callable[[], None]]:
+    """SIGINT and SIGTERM, once ROS is up (call the function yielded), only stop ROS.
+
+    rclpy's handler shuts ROS down, which ends the spin, and then calls Python's, which
+    raises KeyboardInterrupt wherever the main thread is next: inside rclpy's constructors
+    or finalisers, where it leaves objects half-built and prints a traceback. So Python's
+    handlers (those that are functions) are wrapped: they act as before until ROS is up,
+    then do nothing more, and are restored on the way out.
+    """
+    up = False
+
+    def ros_is_up() -> None:
+        nonlocal up
+        up = True
+
+    def wrapped(previous: Callable) -> Callable:
+        def handler(signum: int, frame: FrameType | None) -> None:
+            if not up:
+                previous(signum, frame)
+        return handler
+
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    ours = threading.current_thread() is threading.main_thread()
+    for number, handler in previous.items():
+        if ours and callable(handler):
+            signal.signal(number, wrapped(handler))
+    try:
+        yield ros_is_up
+    finally:
+        for number, handler in previous.items():
+            if ours and callable(handler):
+                signal.signal(number, handler)
+
+
 def spin_node(make: Callable[[], Node], args: list[str] | None = None) -> None:
     """Start ROS (`args`: ROS arguments, e.g. --ros-args -p joint:=wrist), run the node
-    `make` builds until Ctrl-C or shutdown, and stop cleanly."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = make()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass  # a signal, wherever it lands: stop as below
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    `make` builds until Ctrl-C, SIGTERM or shutdown, and stop cleanly."""
+    with signals_for_ros() as ros_is_up:
+        rclpy.init(args=args)
+        ros_is_up()
+        node = executor = None
+        try:
+            executor = rclpy.executors.SingleThreadedExecutor()
+            node = make()  # a signal while the model loads stops ROS; the spin then ends at once
+            executor.add_node(node)
+            executor.spin()
+        except rclpy.executors.ExternalShutdownException:
+            pass  # a signal: stop as below
+        except Exception:
+            if rclpy.ok():
+                raise
+            # else a signal shut ROS down mid-call, which failed on the dead context
+        finally:
+            if executor is not None:
+                executor.shutdown()
+            if node is not None:
+                node.destroy_node()
+            if rclpy.ok():
+                rclpy.shutdown()
 
 
 def spin(options: NodeOptions, args: list[str] | None = None) -> None:
