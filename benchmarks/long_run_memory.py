@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     from daor.data.store import write_store
     from daor.data.toy import make_toy
     from daor.train.config import preset
-    from daor.train.recipes import train
+    from daor.train.run import train
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

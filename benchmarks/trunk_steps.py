@@ -30,11 +30,11 @@ def probe(store_path: str, arm: str, budget: int, seed: int, store=None,
           warmup: int = 0) -> dict:
     """Train one trunk capped at `budget` steps per class; its validation scores."""
     store = store or open_store(store_path, in_memory=True)
-    config = TrainConfig(data=store_path, arm=arm, seed=seed, trunk_warmup=warmup)
+    config = TrainConfig(data=store_path, arm=arm, seed=seed, trunk_warmup=warmup,
+                         trunk_max_steps_per_class=budget)
     held = validation_tracks(store.arrays, arm, config.validation_tracks, seed)
     env = RotationEnv(store, "train", arm, exclude_tracks=held)
     val = RotationEnv(store, "train", arm, only_tracks=held)
-    trunk_phase.MAX_STEPS_PER_CLASS = budget
     schedule = trunk_phase.trunk_schedule(config, env, env.num_classes)
     rng = RandomState.from_seed(seed)
     net = build_network(config, env)

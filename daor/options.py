@@ -1,9 +1,11 @@
 """Dataclass configs as typed options: command-line flags, `KEY=VALUE` overrides and JSON.
 
-The one way from a config's fields to what a user types. A field's type comes from its
-annotation; its help text and choices from its metadata (``help``, ``choices``). Used by
-`daor train` (a flag per field), `daor reproduce` and `daor demo` (``--set KEY=VALUE``) and by
-`TrainConfig.from_dict` (JSON lists back to tuples).
+The one way from a config's fields to what a user types. A field is declared with `option`:
+its type comes from its annotation; its help text, group, choices and minimum from its
+metadata, and `check_fields` applies the choices and minimums. Used by `TrainConfig` (`daor
+train`, a flag per field; `daor reproduce` and `daor demo`, ``--set KEY=VALUE``; JSON lists
+back to tuples), `PlanConfig` (`daor plan`) and the ROS nodes' options (`daor ros node`,
+`daor ros sim`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,30 @@ from typing import Any
 from daor.errors import InputError
 
 _TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
+
+
+def option(default: Any, group: str | None, help_text: str,
+           choices: tuple[str, ...] | None = None, minimum: float | None = None) -> Any:
+    """A config field with its CLI help, its help group (or None) and the checks
+    `check_fields` applies to it."""
+    meta: dict[str, Any] = {"help": help_text}
+    if group is not None:
+        meta["group"] = group
+    if choices is not None:
+        meta["choices"] = choices
+    if minimum is not None:
+        meta["minimum"] = minimum
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def check_fields(config: Any) -> None:
+    """InputError for the first field of `config` outside its choices or below its minimum."""
+    for f in dataclasses.fields(config):
+        value, meta = getattr(config, f.name), f.metadata
+        if "choices" in meta and value not in meta["choices"]:
+            raise InputError(f"unknown `{f.name}` {value!r} ({'|'.join(meta['choices'])})")
+        if "minimum" in meta and not value >= meta["minimum"]:
+            raise InputError(f"`{f.name}` must be at least {meta['minimum']:g}, got {value}")
 
 
 def field_types(cls: type) -> dict[str, Any]:
@@ -88,13 +114,15 @@ def type_name(cls: type, name: str) -> str:
 def add_flags(
     parser: argparse.ArgumentParser, cls: type, required: Iterable[str] = (),
     skip: Iterable[str] = (), group_titles: dict[str, str] | None = None,
+    show_defaults: bool = False,
 ) -> None:
     """A `--flag` per field of `cls`, each defaulting to None (not given).
 
     Booleans get `--x/--no-x`, so that an option can switch a preset's value either way; a
     field named as a negation (`no_revisit`) is only switched on. Tuples take a list. With
     `group_titles`, the flags of fields whose metadata names a ``group`` are listed under that
-    group's title in the help.
+    group's title in the help. `show_defaults` adds each field's default to its help (not
+    for `TrainConfig`, whose defaults are the preset's).
     """
     required, skip = set(required), set(skip)
     types = field_types(cls)
@@ -110,6 +138,9 @@ def add_flags(
             target = groups[name]
         flag = "--" + f.name.replace("_", "-")
         kind, help_text = types[f.name], f.metadata.get("help", "")
+        if show_defaults and f.default not in ("", None, (), False):
+            shown = ",".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default
+            help_text = f"{help_text} (default: {shown})"
         if kind is bool:
             action = "store_true" if f.name.startswith("no_") else argparse.BooleanOptionalAction
             target.add_argument(flag, action=action, default=None, help=help_text)

@@ -40,9 +40,7 @@ from daor.model.decision import (
 from daor.model.network import DAORNetwork, weights_digest
 from daor.train.checkpoint import load_network
 from daor.train.run_dir import ONNX_NAME, read_config, read_summary
-
-TORCH, ONNXRUNTIME = "torch", "onnxruntime"
-BACKENDS = (TORCH, ONNXRUNTIME)
+from daor.vocabulary import BACKENDS, ONNXRUNTIME
 
 
 def onnx_session(path: Path, threads: int = 0) -> Any:

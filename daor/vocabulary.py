@@ -17,6 +17,9 @@ SPLITS: tuple[str, ...] = ("train", "test")
 #: State encodings of the belief layer: Naive Bayes or the Dirichlet update (eq. 5-8).
 NB_ENCODING, DIRICHLET_ENCODING = "nb", "dirichlet"
 ENCODINGS: tuple[str, ...] = (NB_ENCODING, DIRICHLET_ENCODING)
+#: What runs a trained network's decision step: torch, or its ONNX export in onnxruntime.
+TORCH, ONNXRUNTIME = "torch", "onnxruntime"
+BACKENDS: tuple[str, ...] = (TORCH, ONNXRUNTIME)
 
 
 @dataclass(frozen=True)

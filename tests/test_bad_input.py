@@ -460,7 +460,12 @@ OPTION_CASES: dict[str, tuple[Callable[[Workspace], list[str]], tuple[str, ...]]
         ("--train-every",),
     ),
     "ros-sim-negative-repeat": (lambda w: ["ros", "sim", "--repeat", "-1"], ("repeat",)),
-    "ros-negative-settle": (lambda w: ["ros", str(w.out), "--settle", "-1"], ("settle",)),
+    "ros-negative-settle": (lambda w: ["ros", "node", str(w.out), "--settle", "-1"], ("settle",)),
+    "ros-joint-range-reversed": (lambda w: ["ros", "node", str(w.out), "--joint-range", "1",
+                                            "0"], ("--joint-range", "LOW < HIGH")),
+    "ros-sim-unknown-preset": (lambda w: ["ros", "sim", "--preset", "huge"],
+                               ("--preset", "invalid choice")),
+    "ros-a-run-without-node": (lambda w: ["ros", str(w.out)], ("node", "sim")),
     "output-is-a-folder": (
         lambda w: ["data", "coil100", str(_coil_folder(w.root / "coil")), str(w.root)],
         ("is a folder",),
@@ -476,6 +481,21 @@ def test_impossible_option(case: str, ws: Workspace,
         pytest.skip("a CUDA device is available")
     argv = make(ws)
     assert_bad_input(argv, words, capsys, ws.root)
+
+
+def test_each_ros_command_shows_its_own_flags(capsys: pytest.CaptureFixture[str]) -> None:
+    """`daor ros node --help` and `daor ros sim --help` list their node's options, each
+    default as the options declare it."""
+    from daor.cli import main
+    from daor.ros.options import NodeOptions, SimOptions
+
+    for command, options, own, other in (("node", NodeOptions(), "--tolerance", "--max-moves"),
+                                         ("sim", SimOptions(), "--max-moves", "--tolerance")):
+        with pytest.raises(SystemExit) as exit_:
+            main(["ros", command, "--help"])
+        shown = " ".join(capsys.readouterr().out.split())
+        assert exit_.value.code == 0 and own in shown and other not in shown
+        assert f"(default: {options.image_topic})" in shown
 
 
 # ---------------------------------------------------------------- through a real process

@@ -22,8 +22,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-import torch
 from safetensors.torch import load_file
+from same_tensors import assert_same_tensors
 
 from daor.data.store import TrackStore
 from daor.errors import StoreError
@@ -127,10 +127,7 @@ def _mtime(path: Path) -> int | None:
 
 
 def assert_same_weights(a: Path, b: Path) -> None:
-    wa, wb = load_file(str(a)), load_file(str(b))
-    assert sorted(wa) == sorted(wb)
-    for key in wa:
-        assert torch.equal(wa[key], wb[key]), f"{key} differs"
+    assert_same_tensors(load_file(str(a)), load_file(str(b)))
 
 
 @pytest.fixture(scope="module")

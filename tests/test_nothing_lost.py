@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file, save_file
+from same_tensors import assert_same_tensors
 from test_bad_input import assert_bad_input
 
 from daor.checks import check_angles, check_count, check_device, check_number, check_threads
@@ -27,6 +28,8 @@ from daor.data.fingerprint import fingerprint_difference, store_fingerprint
 from daor.data.store import TrackStore, write_store
 from daor.data.toy import make_toy
 from daor.errors import InputError, RunError
+from daor.evaluation.accuracy import evaluate
+from daor.evaluation.trained_run import TrainedRun
 from daor.folder_lock import folder_lock
 from daor.output_paths import check_output_file, check_output_folder
 from daor.train.run_dir import RUN_PARTS
@@ -132,8 +135,12 @@ def test_plan_with_its_store_gone_writes_nothing(ws: Path, capsys) -> None:
 
 def test_weights_without_their_metadata_are_read(ws: Path, capsys) -> None:
     """A default run (five heads) whose safetensors lost its metadata (another tool wrote it)."""
+    before, _ = evaluate(TrainedRun.load(ws / "run"), ["daor", "random"], False, steps=2)
     weights = load_file(str(ws / "run" / "model.safetensors"))
     save_file(weights, str(ws / "run" / "model.safetensors"))
+    after, _ = evaluate(TrainedRun.load(ws / "run"), ["daor", "random"], False, steps=2)
+    for a, b in zip(before, after, strict=True):  # the same decisions, read the same
+        assert a.accuracy == b.accuracy and torch.equal(a.record.actions, b.record.actions)
     assert main(["evaluate", str(ws / "run"), "--steps", "1"]) == 0
 
 
@@ -174,7 +181,8 @@ def test_folder_lock_is_reentrant_and_exclusive(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_two_trainings_on_one_folder(tmp_path: Path) -> None:
     """Started together: one refuses in one line (exit 2), the other finishes, and the folder
-    holds the run a solo training gives. Then kill -9 mid-run, and --resume finishes it."""
+    holds the run a solo training gives. Then kill -9 mid-run, and --resume finishes it with
+    the weights of a run never killed."""
     store = small_store(tmp_path / "toy.h5")
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
 
@@ -191,7 +199,7 @@ def test_two_trainings_on_one_folder(tmp_path: Path) -> None:
     solo = start(tmp_path / "solo")
     assert solo.wait(timeout=300) == 0
     a, b = (load_file(str(tmp_path / d / "model.safetensors")) for d in ("shared", "solo"))
-    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert_same_tensors(a, b)
 
     killed = start(tmp_path / "killed", "--trunk-epochs", "40")
     deadline = time.time() + 120
@@ -200,7 +208,11 @@ def test_two_trainings_on_one_folder(tmp_path: Path) -> None:
     killed.send_signal(signal.SIGKILL)
     killed.wait()
     resumed = start(tmp_path / "killed", "--trunk-epochs", "40", "--resume")
+    whole = start(tmp_path / "whole", "--trunk-epochs", "40")
     assert resumed.wait(timeout=600) == 0, resumed.stderr.read()
+    assert whole.wait(timeout=600) == 0, whole.stderr.read()
+    assert_same_tensors(*(load_file(str(tmp_path / d / "model.safetensors"))
+                          for d in ("killed", "whole")))
 
 
 # ---------------------------------------------------------------- output paths

@@ -217,7 +217,7 @@ def test_alpha_positive_under_huge_learning_rate(tmp_path: Path, optimizer: str,
     from daor.data.toy import make_toy
     from daor.train.checkpoint import load_weights
     from daor.train.config import preset
-    from daor.train.recipes import train
+    from daor.train.run import train
 
     store = write_store(tmp_path / "toy.h5",
                         make_toy(seed=0, num_objects=3, frames_per_track=8, image_size=24))

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file
+from same_tensors import assert_same_tensors
 
 from daor.bts.plan import PlanConfig, plan
 from daor.data.folds import NO_FOLD, frame_folds
@@ -123,7 +124,7 @@ def test_killed_in_the_fold_loop_resumes_to_the_same_run(toy_path: Path, tmp_pat
     resumed = train(config, resume=True, tensorboard=False)
     for name in ("model.safetensors", "out_of_fold.safetensors"):
         a, b = (load_file(str(r / name)) for r in (full, resumed))
-        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
+        assert_same_tensors(a, b)
 
 
 def test_one_track_per_object_fits_on_out_of_fold_beliefs(tmp_path: Path, caplog) -> None:

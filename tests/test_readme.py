@@ -1,6 +1,7 @@
 """The README works as written: every `daor ...` line of its fenced shell blocks and every
 fenced Python block, taken in the README's order and run one after another in an empty
-folder, exits 0; the first run prints an accuracy table and the Python example a decision."""
+folder, exits 0; the first run prints the accuracy table of the run it trained, after 0-5
+rotations, and says that its trunk reads little; the Python example prints a decision."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from pathlib import Path
 import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
+FIRST_EVALUATION = "daor evaluate runs/toy --policy daor --no-revisit"
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.MULTILINE | re.DOTALL)
 
 
@@ -47,8 +49,24 @@ def test_every_readme_command_and_python_block_runs_as_written(tmp_path: Path) -
         done = subprocess.run([sys.executable, *argv], cwd=tmp_path, env=env,
                               capture_output=True, text=True, timeout=600)
         assert done.returncode == 0, f"{step}:\n{done.stderr}"
-        outputs.append((kind, done.stdout))
-    last_daor = [out for kind, out in outputs if kind == "daor"][-1]
-    assert "accuracy" in last_daor
-    name, sure, turn = [out for kind, out in outputs if kind == "python"][-1].split()
+        outputs.append((kind, step, done.stdout + (done.stderr if kind == "daor" else "")))
+    assert_first_run_as_described(tmp_path, {step: out for kind, step, out in outputs
+                                             if kind == "daor"})
+    name, sure, turn = [out for kind, _, out in outputs if kind == "python"][-1].split()
     assert name and 0.0 < float(sure) <= 1.0 and abs(float(turn)) <= 3.2
+
+
+def assert_first_run_as_described(folder: Path, daor_outputs: dict[str, str]) -> None:
+    """The README's first run: `runs/toy`'s test accuracy after 0-5 rotations of the DAOR
+    policy without revisits, printed as the library computes it, and the train step's one
+    line on how little the toy trunk reads."""
+    from daor.evaluation.accuracy import evaluate
+    from daor.evaluation.trained_run import TrainedRun
+
+    said = "".join(daor_outputs.values()).splitlines()
+    assert sum("the trunk reads" in line for line in said) == 1
+    printed = next(line for line in daor_outputs[FIRST_EVALUATION].splitlines()
+                   if line.startswith("accuracy"))
+    results, _ = evaluate(TrainedRun.load(folder / "runs" / "toy"), ["daor"], no_revisit=True)
+    assert printed.split()[1:] == [f"{100 * a:.1f}%" for a in results[0].accuracy]
+    assert len(results[0].accuracy) == 6

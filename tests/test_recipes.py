@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 from safetensors.torch import load_file
+from same_tensors import assert_same_tensors, same_tensors
 
 from daor.data.store import write_store
 from daor.data.toy import make_toy
@@ -17,8 +18,8 @@ from daor.env.rotation import RotationEnv
 from daor.model import DAORNetwork
 from daor.model.action_head import ActionEnsemble
 from daor.train import preset, train
-from daor.train.cached_q import train_heads
 from daor.train.checkpoint import load_checkpoint
+from daor.train.heads import train_heads
 from daor.train.metrics import read_metrics
 from daor.train.random_state import RandomState
 
@@ -34,12 +35,6 @@ def quick(toy_path: Path, out: Path, **kw) -> object:
 
 def weights(run: Path) -> dict[str, torch.Tensor]:
     return load_file(str(run / "model.safetensors"))
-
-
-def assert_same_weights(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> None:
-    assert a.keys() == b.keys()
-    for k in a:
-        assert torch.equal(a[k], b[k]), k
 
 
 @pytest.mark.parametrize("name", ["dirichlet", "nb"])
@@ -81,7 +76,8 @@ def test_batched_ensemble_equals_heads_trained_apart(toy_path: Path) -> None:
     torch.manual_seed(0)
     net = DAORNetwork(env.num_classes, env.num_actions, "dirichlet", 64, dropout=0.0)
     log_b, _, feat = net.perceive_frames(env.observations)
-    seeds, kw = [11, 12, 13], dict(iterations=4, batch_size=8, moves=3, gamma=0.9, lr=1e-2)
+    seeds, kw = [11, 12, 13], dict(iterations=4, batch_size=8, moves=3, gamma=0.9, lr=1e-2,
+                                   epsilon=(0.5, 0.05))
 
     def rng(seed: int) -> RandomState:
         return RandomState.from_seed(seed, seed_global=False)
@@ -140,8 +136,8 @@ def test_trunk_phase_keeps_the_validation_best_epoch(toy_path: Path, tmp_path: P
     summary = json.loads((run / "summary.json").read_text())
     assert summary["trunk"]["selected_epoch"] == 2 and summary["trunk"]["validation_nll"] == 1.0
     kept = {k[len("trunk."):]: v for k, v in weights(run).items() if k.startswith("trunk.")}
-    assert_same_weights(kept, seen[2])
-    assert not all(torch.equal(kept[k], seen[3][k]) for k in kept)
+    assert_same_tensors(kept, seen[2])
+    assert kept.keys() == seen[3].keys() and not same_tensors(kept, seen[3])
 
 
 def test_killed_in_the_trunk_phase_resumes_to_the_same_run(toy_path: Path, tmp_path: Path,
@@ -161,7 +157,7 @@ def test_killed_in_the_trunk_phase_resumes_to_the_same_run(toy_path: Path, tmp_p
     assert not (tmp_path / "cut" / "model.safetensors").exists()
     assert load_checkpoint(tmp_path / "cut")["iteration"] == 1
     resumed = train(config, resume=True, tensorboard=False)
-    assert_same_weights(weights(full), weights(resumed))
+    assert_same_tensors(weights(full), weights(resumed))
     assert (full / "metrics.csv").read_text() == (resumed / "metrics.csv").read_text()
 
 
@@ -171,10 +167,10 @@ def test_checkpoints_are_spaced_in_time(toy_path: Path, tmp_path: Path, monkeypa
 
     monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", 3600.0)
     saved: list[int] = []
-    import daor.train.recipes as recipes
+    import daor.train.run as run_module
 
-    real = recipes._checkpoint
-    monkeypatch.setattr(recipes, "_checkpoint", lambda *a, **k: (saved.append(a[4]),
+    real = run_module._checkpoint
+    monkeypatch.setattr(run_module, "_checkpoint", lambda *a, **k: (saved.append(a[4]),
                                                                  real(*a, **k)))
     train(quick(toy_path, tmp_path / "r"), tensorboard=False)
     assert saved == [3, 3]  # the trunk phase's last epoch, then the finished run
@@ -197,9 +193,9 @@ def test_killed_in_the_value_phase_resumes_to_the_same_run(toy_path: Path, tmp_p
     assert not (tmp_path / "cut" / "model.safetensors").exists()
     monkeypatch.setattr(value_phase, "train_heads", real)
     resumed = train(config, resume=True, tensorboard=False)
-    assert_same_weights(weights(full), weights(resumed))
+    assert_same_tensors(weights(full), weights(resumed))
     again = train(config, resume=True, tensorboard=False)  # a finished run: nothing changes
-    assert_same_weights(weights(full), weights(again))
+    assert_same_tensors(weights(full), weights(again))
     assert (full / "metrics.csv").read_text() == (resumed / "metrics.csv").read_text()
 
 
@@ -254,7 +250,7 @@ def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path, tmp_
     cold = train(quick(toy_path, tmp_path / "cold", trunk_warmup=0, trunk_epochs=8),
                  tensorboard=False)
     warm, plain = weights(full), weights(cold)
-    assert not all(torch.equal(warm[k], plain[k]) for k in warm)
+    assert warm.keys() == plain.keys() and not same_tensors(warm, plain)
 
     def stop_in_epoch_2(done: int, total: int, metrics: dict) -> None:
         if done == 5:
@@ -263,4 +259,4 @@ def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path, tmp_
     config = quick(toy_path, tmp_path / "cut", trunk_warmup=5, trunk_epochs=8)
     with pytest.raises(KeyboardInterrupt):
         train(config, progress=stop_in_epoch_2, tensorboard=False)
-    assert_same_weights(weights(full), weights(train(config, resume=True, tensorboard=False)))
+    assert_same_tensors(weights(full), weights(train(config, resume=True, tensorboard=False)))

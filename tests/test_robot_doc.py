@@ -44,7 +44,7 @@ def test_the_robot_walkthrough_runs_as_written(tmp_path: Path) -> None:
         done = subprocess.run([sys.executable, "-m", "daor.cli", *argv[1:]], cwd=tmp_path,
                               env=ENV, capture_output=True, text=True, timeout=600)
         assert done.returncode == 0, f"{' '.join(argv)}:\n{done.stderr}"
-    assert node[:2] == ["daor", "ros"]
+    assert node[:3] == ["daor", "ros", "node"]
     proc = subprocess.Popen([sys.executable, "-m", "daor.cli", *node[1:]], cwd=tmp_path, env=ENV,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     timer = threading.Timer(120, proc.kill)

@@ -157,7 +157,7 @@ def stop(proc: subprocess.Popen) -> str:
 
 
 def test_the_node_decides_as_the_recognizer_does(run: Path, toy_path: Path) -> None:
-    proc = start(str(run), "--joint", "wrist")
+    proc = start("node", str(run), "--joint", "wrist")
     probe = Probe()
     try:
         probe.connected()
@@ -314,7 +314,7 @@ def test_the_sim_turns_once_per_command(ros_context) -> None:
 def test_a_folder_that_is_no_run_is_one_line_and_exit_2_at_once(kind: str,
                                                                 tmp_path: Path) -> None:
     folder = tmp_path / "missing" if kind == "missing" else tmp_path
-    proc = start(str(folder))
+    proc = start("node", str(folder))
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 2, out
     words = "no such run directory" if kind == "missing" else "not a run directory"
@@ -347,7 +347,7 @@ def test_one_signal_stops_it_within_2_seconds(which: str, signal_name: str, run:
     with exit code 0 and no traceback."""
     import signal
 
-    proc = start(*([str(run)] if which == "node" else ["sim", "--preset", "tiny"]))
+    proc = start(*(["node", str(run)] if which == "node" else ["sim", "--preset", "tiny"]))
     try:
         lines = wait_for_line(proc, "ready")
         began = time.monotonic()
@@ -485,7 +485,7 @@ def test_hostile_messages_are_never_fused_and_the_next_good_view_is_answered(
         for _ in range(200):  # a flood of views whose states never come
             ns += 10**6
             node.on_image(stamped(image_message(images[1]), ns))
-            assert len(node.waiting) <= 8
+            assert len(node.pairing.waiting) <= 8
         assert len(sent) == 1 and len(node.recognizer.seen_angles) == 1
         assert all(np.isfinite(node.recognizer.seen_angles))
         ns += 10**9
@@ -554,7 +554,7 @@ def test_the_simulated_robot_closes_the_loop(run: Path) -> None:
         # no node yet: this view reaches none. ~/next_object may not be asked twice, so its
         # effect, the views, is awaited rather than its reply, which may be lost (`call`)
         next_object.call_async(Trigger.Request())
-        node = start(str(run), "--joint", "wrist", "--command-topic", "/daor/command")
+        node = start("node", str(run), "--joint", "wrist", "--command-topic", "/daor/command")
         probe.spin_until(lambda: len(views) >= 4, timeout=2 * WAIT)  # the loop closed
         probe.spin_until(lambda: probe.reset_client.service_is_ready() and
                          all(sub.get_publisher_count() > 0 for sub in probe.outputs))

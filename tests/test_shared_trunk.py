@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 import torch
 from safetensors.torch import load_file
+from same_tensors import assert_same_tensors
 
 from daor.env.rotation import RotationEnv
 from daor.errors import RunError
@@ -23,7 +24,7 @@ from daor.experiments.reproduce import reproduce
 from daor.model.trunk import VisualTrunk
 from daor.train import preset, train
 from daor.train.frame_cache import read_frame_outputs, trunk_digest
-from daor.train.recipes import trunk_run_config
+from daor.train.run import trunk_run_config
 
 SMALL = {"trunk_epochs": 2, "trunk_batch": 16, "head_iterations": 3, "head_batch": 16,
          "head_members": 2}
@@ -36,12 +37,6 @@ def config(toy_path: Path, out: Path, **kw):
 def trunk_weights(run: Path) -> dict[str, torch.Tensor]:
     return {k: v for k, v in load_file(str(run / "model.safetensors")).items()
             if k.startswith("trunk.")}
-
-
-def assert_same(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> None:
-    assert a.keys() == b.keys()
-    for k in a:
-        assert torch.equal(a[k], b[k]), k
 
 
 class TrunkCounter:
@@ -66,7 +61,7 @@ def test_a_run_on_a_shared_trunk_equals_one_that_trains_its_own(toy_path: Path,
                   tensorboard=False)
     shared = train(config(toy_path, tmp_path / "shared", encoding="dirichlet",
                           no_revisit=True), tensorboard=False, trunk_from=trunk)
-    assert_same(load_file(str(own / "model.safetensors")),
+    assert_same_tensors(load_file(str(own / "model.safetensors")),
                 load_file(str(shared / "model.safetensors")))
     assert (own / "metrics.csv").read_text() == (shared / "metrics.csv").read_text()
     a, b = (json.loads((r / "summary.json").read_text()) for r in (own, shared))
@@ -98,7 +93,7 @@ def test_the_grid_trains_one_trunk_per_arm_and_seed(toy_path: Path, tmp_path: Pa
     for seed in (0, 1):
         runs = [exp / "runs" / f"{v}-left-s{seed}" for v in ("NB", "DR", "DN")]
         for run in runs[1:]:
-            assert_same(trunk_weights(runs[0]), trunk_weights(run))
+            assert_same_tensors(trunk_weights(runs[0]), trunk_weights(run))
         for run in runs:
             summary = json.loads((run / "summary.json").read_text())
             assert summary["trunk"]["shared_from"] == f"../../trunks/left-s{seed}"

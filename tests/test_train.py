@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file
+from same_tensors import assert_same_tensors, same_tensors
 
 from daor.data.store import write_store
 from daor.data.toy import make_toy
@@ -24,7 +25,6 @@ from daor.train.algorithm import epsilon_greedy, lr_at
 from daor.train.checkpoint import load_checkpoint
 from daor.train.config import TrainConfig, epsilon_at
 from daor.train.metrics import read_metrics
-from daor.train.value_phase import ALPHA_PARAMETERS_PER_BELIEF
 
 
 def tiny(toy_path: Path, out: Path, **kw) -> object:
@@ -131,8 +131,8 @@ def test_same_seed_same_model_and_metrics(toy_path: Path, tmp_path: Path) -> Non
     b = train(tiny(toy_path, tmp_path / "b"), tensorboard=False)
     c = train(tiny(toy_path, tmp_path / "c", seed=1), tensorboard=False)
     wa, wb, wc = (load_file(str(r / "model.safetensors")) for r in (a, b, c))
-    assert all(torch.equal(wa[k], wb[k]) for k in wa)
-    assert not all(torch.equal(wa[k], wc[k]) for k in wa)
+    assert_same_tensors(wa, wb)
+    assert wa.keys() == wc.keys() and not same_tensors(wa, wc)
     assert (a / "metrics.csv").read_text() == (b / "metrics.csv").read_text()
 
 
@@ -150,7 +150,7 @@ def test_resume_equals_an_uninterrupted_run(toy_path: Path, tmp_path: Path) -> N
     assert not (tmp_path / "cut" / "model.safetensors").exists()
     resumed = train(config, resume=True)
     w_full, w_res = (load_file(str(r / "model.safetensors")) for r in (full, resumed))
-    assert all(torch.equal(w_full[k], w_res[k]) for k in w_full)
+    assert_same_tensors(w_full, w_res)
     assert (full / "metrics.csv").read_text() == (resumed / "metrics.csv").read_text()
 
 
@@ -159,8 +159,7 @@ def test_checkpoint_round_trip(toy_path: Path, tmp_path: Path) -> None:
     ckpt = load_checkpoint(run)
     assert ckpt["iteration"] == 3 and ckpt["format"] == "daor-checkpoint"  # 3 trunk epochs
     net = TrainedRun.load(run).net
-    for k, v in net.state_dict().items():
-        assert torch.equal(v, ckpt["model"][k])
+    assert_same_tensors(net.state_dict(), ckpt["model"])
     config = json.loads((run / "config.json").read_text())
     assert config["trunk_epochs"] == 3 and config["encoding"] == "dirichlet"
 
@@ -198,7 +197,7 @@ def test_cached_head_step_equals_the_full_step(toy_path: Path) -> None:
     gradients."""
     from daor.env.rotation import RotationEnv
     from daor.train.algorithm import train_iteration
-    from daor.train.cached_q import head_iteration
+    from daor.train.heads import head_iteration
     from daor.train.random_state import RandomState
 
     env = RotationEnv(toy_path, "train", "left", no_revisit=True)
@@ -294,10 +293,11 @@ def test_alpha_with_too_few_held_out_beliefs_stays_naive_bayes(tmp_path: Path, c
     summary = json.loads((run / "summary.json").read_text())
     net = TrainedRun.load(run).net
     beliefs, parameters = 12 * 8, net.fusion.log_alpha.numel()
-    assert parameters > ALPHA_PARAMETERS_PER_BELIEF * beliefs
+    per_belief = TrainConfig().alpha_parameters_per_belief
+    assert parameters > per_belief * beliefs
     assert summary["fitted"]["alpha"] == (
         f"not fitted: {beliefs:,} held-out beliefs for {parameters:,} parameters, fewer than "
-        f"one per {ALPHA_PARAMETERS_PER_BELIEF} (set to the Naive Bayes point)")
+        f"one per {per_belief:g} (set to the Naive Bayes point)")
     assert summary["fitted"]["temperature"] == "validation tracks"  # one number: still fitted
     assert "alpha_fit" not in summary
     naive = init_alpha(net.num_classes, net.num_actions)
@@ -307,11 +307,12 @@ def test_alpha_with_too_few_held_out_beliefs_stays_naive_bayes(tmp_path: Path, c
 
 def test_a_trunk_at_chance_is_said(caplog) -> None:
     """Under twice chance on its own training frames, one warning line; above, none."""
-    from daor.train.value_phase import LEARNED_OVER_CHANCE, check_trunk_learned
+    from daor.train.value_phase import check_trunk_learned
 
+    over = TrainConfig().learned_over_chance
     with caplog.at_level("WARNING", logger="daor"):
-        assert not check_trunk_learned(0.9 * LEARNED_OVER_CHANCE / 136, 136)
-        assert check_trunk_learned(1.1 * LEARNED_OVER_CHANCE / 136, 136)
+        assert not check_trunk_learned(0.9 * over / 136, 136, over)
+        assert check_trunk_learned(1.1 * over / 136, 136, over)
     lines = [r.getMessage() for r in caplog.records]
     assert len(lines) == 1 and "has learned next to nothing" in lines[0]
     assert "(chance 0.7%)" in lines[0]

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from same_tensors import assert_same_tensors
 
 from daor.bts.plan import PlanConfig, fuse_with, plan
 from daor.bts.policy import load_policy
@@ -165,7 +166,7 @@ def test_an_interrupted_plan_resumes_to_the_same_policy(planned_run: Path,
     assert not (bts_dir(run) / BTS_WEIGHTS).exists()
     plan(run, config, resume=True)
     resumed, whole = load_policy(run).net.state_dict(), load_policy(planned_run).net.state_dict()
-    assert all(torch.equal(resumed[k], whole[k]) for k in whole)
+    assert_same_tensors(resumed, whole)
     assert load_policy(run).net.constructor_args["hidden"] == config.hidden
 
 
@@ -228,13 +229,13 @@ def test_plan_and_reproduce_leave_the_same_bts_files(toy_path: Path, tmp_path: P
     (wmeta_a, w_a), (wmeta_b, w_b) = read_safetensors(a / BTS_WEIGHTS), read_safetensors(
         b / BTS_WEIGHTS)
     assert wmeta_a == wmeta_b and w_a.keys() == w_b.keys()
-    assert all(torch.equal(w_a[k], w_b[k]) for k in w_a)
+    assert_same_tensors(w_a, w_b)
     assert (a / "config.json").read_text() == (b / "config.json").read_text()
     assert _without_timings((a / BTS_SUMMARY).read_text()) == _without_timings(
         (b / BTS_SUMMARY).read_text())
     (meta_a, ex_a), (meta_b, ex_b) = read_safetensors(a / BTS_EXAMPLES), read_safetensors(
         b / BTS_EXAMPLES)
-    assert ex_a.keys() == ex_b.keys() and all(torch.equal(ex_a[k], ex_b[k]) for k in ex_a)
+    assert_same_tensors(ex_a, ex_b)
     assert meta_a.keys() == meta_b.keys()
     for name in oracle_train:
         assert json.loads((ran / EVAL_DIR / name).read_text()) == json.loads(

@@ -25,7 +25,7 @@ import dataclasses
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +47,7 @@ from daor.env.rotation import RotationEnv
 from daor.errors import InputError, RunError
 from daor.folder_lock import folder_lock
 from daor.model.network import DAORNetwork
-from daor.options import from_values
+from daor.options import check_fields, from_values, option
 from daor.train.checkpoint import (
     load_checkpoint,
     load_network,
@@ -79,71 +79,37 @@ PLAN_TRACKS = ("train", "validation")
 class PlanConfig:
     """The search and the training of the recurrent policy. Field docs are the CLI's help."""
 
-    depth: int = field(default=5, metadata={"help": "actions per searched sequence"})
-    budget: int = field(
-        default=4000,
-        metadata={"help": "nodes expanded per start: exhaustive while H^k fits, then a beam"},
-    )
-    objective: str = field(
-        default="reward",
-        metadata={"help": "value of a sequence: eq. 11 summed with γ (reward) or the true "
-                          "label's log posterior summed with γ (posterior)",
-                  "choices": OBJECTIVES},
-    )
-    tracks: str = field(
-        default="train",
-        metadata={"help": "tracks searched: the whole training split (train), or only the run's "
-                          "validation tracks, which Algorithm 1 did not train on (validation)",
-                  "choices": PLAN_TRACKS},
-    )
-    beliefs: str = field(
-        default="in_fold",
-        metadata={"help": "beliefs searched: the run's trunk's on its own training tracks "
-                          "(in_fold), or the run's out-of-fold table (out_of_fold: each frame "
-                          "scored by a fold trunk that did not train on it; needs a run "
-                          "trained with folds)",
-                  "choices": BELIEF_SOURCES},
-    )
-    off_path: int = field(
-        default=8, metadata={"help": "nodes off the best path per start and level to imitate"}
-    )
-    hidden: int = field(default=64, metadata={"help": "GRU hidden units"})
-    iterations: int = field(default=400, metadata={"help": "Adam steps of the policy"})
-    batch_size: int = field(default=256, metadata={"help": "examples per step"})
-    lr: float = field(default=3e-3, metadata={"help": "Adam learning rate of the policy"})
-    seed: int = field(default=0, metadata={"help": "fixes every random choice of the plan"})
-    max_starts: int = field(
-        default=4096,
-        metadata={"help": "starts searched at most: every frame of the tracks, or every k-th "
-                          "frame in store order where there are more (neighbouring frames of a "
-                          "track are near copies)"},
-    )
-    chunk: int = field(default=128, metadata={"help": "starts searched at once, at most "
-                                                      "(fewer where their states would pass "
-                                                      "512 MiB a level)"})
-    checkpoint_every: int = field(default=100, metadata={"help": "steps between checkpoints"})
+    depth: int = option(5, None, "actions per searched sequence", minimum=1)
+    budget: int = option(4000, None, "nodes expanded per start: exhaustive while H^k fits, "
+                         "then a beam", minimum=1)
+    objective: str = option("reward", None, "value of a sequence: eq. 11 summed with γ "
+                            "(reward) or the true label's log posterior summed with γ "
+                            "(posterior)", choices=OBJECTIVES)
+    tracks: str = option("train", None, "tracks searched: the whole training split (train), "
+                         "or only the run's validation tracks, which Algorithm 1 did not "
+                         "train on (validation)", choices=PLAN_TRACKS)
+    beliefs: str = option("in_fold", None, "beliefs searched: the run's trunk's on its own "
+                          "training tracks (in_fold), or the run's out-of-fold table "
+                          "(out_of_fold: each frame scored by a fold trunk that did not train "
+                          "on it; needs a run trained with folds)", choices=BELIEF_SOURCES)
+    off_path: int = option(8, None, "nodes off the best path per start and level to imitate",
+                           minimum=0)
+    hidden: int = option(64, None, "GRU hidden units", minimum=1)
+    iterations: int = option(400, None, "Adam steps of the policy", minimum=1)
+    batch_size: int = option(256, None, "examples per step", minimum=1)
+    lr: float = option(3e-3, None, "Adam learning rate of the policy")
+    seed: int = option(0, None, "fixes every random choice of the plan")
+    max_starts: int = option(4096, None, "starts searched at most: every frame of the tracks, "
+                             "or every k-th frame in store order where there are more "
+                             "(neighbouring frames of a track are near copies)", minimum=1)
+    chunk: int = option(128, None, "starts searched at once, at most (fewer where their "
+                        "states would pass 512 MiB a level)", minimum=1)
+    checkpoint_every: int = option(100, None, "steps between checkpoints", minimum=1)
 
     def validate(self) -> None:
-        checks = [
-            (self.depth >= 1, f"`depth` must be at least 1, got {self.depth}"),
-            (self.budget >= 1, f"`budget` must be at least 1, got {self.budget}"),
-            (self.objective in OBJECTIVES,
-             f"unknown `objective` {self.objective!r} ({'|'.join(OBJECTIVES)})"),
-            (self.tracks in PLAN_TRACKS,
-             f"unknown `tracks` {self.tracks!r} ({'|'.join(PLAN_TRACKS)})"),
-            (self.beliefs in BELIEF_SOURCES,
-             f"unknown `beliefs` {self.beliefs!r} ({'|'.join(BELIEF_SOURCES)})"),
-            (self.off_path >= 0, f"`off_path` must be non-negative, got {self.off_path}"),
-            (self.max_starts >= 1, f"`max_starts` must be at least 1, got {self.max_starts}"),
-            (self.hidden >= 1 and self.iterations >= 1 and self.batch_size >= 1 and
-             self.chunk >= 1 and self.checkpoint_every >= 1,
-             "`hidden`, `iterations`, `batch_size`, `chunk` and `checkpoint_every` must be "
-             "at least 1"),
-            (self.lr > 0, f"`lr` must be positive, got {self.lr}"),
-        ]
-        for ok, message in checks:
-            if not ok:
-                raise InputError(message)
+        check_fields(self)
+        if not self.lr > 0:
+            raise InputError(f"`lr` must be positive, got {self.lr}")
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> PlanConfig:

@@ -117,7 +117,7 @@ def _notes_on_stderr(name: str = "daor.train") -> Iterator[None]:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from daor.train.recipes import train
+    from daor.train.run import train
 
     config = config_from_args(args)
     config.validate()

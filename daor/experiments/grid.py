@@ -32,7 +32,7 @@ from daor.experiments.directory import TRUNKS_DIR, run_path
 from daor.experiments.planning import plan_run
 from daor.train.config import TWO_PHASE, TrainConfig, preset
 from daor.train.frame_cache import frame_outputs
-from daor.train.recipes import check_same_run, train, trunk_run_config
+from daor.train.run import check_same_run, train, trunk_run_config
 from daor.train.run_dir import (
     CONFIG_NAME,
     EVAL_DIR,

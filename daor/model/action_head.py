@@ -46,7 +46,7 @@ class ActionEnsemble(nn.Module):
     """K action heads as one module: weights (K, in, out), Q(s, a) the members' mean.
 
     `members_forward` gives every member's values on its own inputs (K, B, ·), which is how
-    the members are trained apart in one batched step (`daor.train.cached_q`).
+    the members are trained apart in one batched step (`daor.train.heads`).
     """
 
     def __init__(self, state_dim: int, feature_dim: int, num_actions: int, members: int,

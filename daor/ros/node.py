@@ -1,17 +1,13 @@
-"""`daor ros RUN`: a ROS 2 node that tells a robot's wrist where to turn next.
+"""`daor ros node RUN`: a ROS 2 node that tells a robot's wrist where to turn next.
 
 It subscribes to a camera (`sensor_msgs/Image`: rgb8, bgr8 or mono8, any size) and to the
-joint states (`sensor_msgs/JointState`). Each image is paired with the wrist angle nearest in
-time (within `tolerance` seconds; the joint is `joint`, or the only one the states name; an
-image that comes before its state waits for it, in order, up to `WAITING_IMAGES` of them),
-turned into the network's input by `daor.data.images.camera_image` (as the importers do),
-and fused by an `ActiveRecognizer`. A view is fused once: an image with the stamp of the last
-view fused is a repeat (a view published again, as `daor ros sim` does while it waits), and
-gets the last joint command again rather than a second decision; one older than it is
-skipped. Every image is a view unless `settle` > 0: then, for a camera that streams, an
-image is a view only once the wrist has been still (within `STILL` radians) for `settle`
-seconds after the last view, and has moved from that view's angle, unless the last decision
-asked for no move (a turn clipped at the joint's end). After each view it publishes:
+joint states (`sensor_msgs/JointState`; the joint is `joint`, or the only one the states
+name). Which images are views, and at what wrist angle, is `daor/ros/pairing.py`'s
+`ViewPairing` (within `tolerance` seconds, in order, once each; with `settle` > 0, a
+streaming camera's image once the wrist is still). A view is turned into the network's input
+by `daor.data.images.camera_image` (as the importers do) and fused by an `ActiveRecognizer`;
+a repeat of the last view (as `daor ros sim` publishes while it waits) gets the last joint
+command again rather than a second decision. After each view it publishes:
 
 - ``~/belief`` (`std_msgs/Float32MultiArray`): P(object | views so far), in the class order
   its layout's first dimension names (comma-separated, also the ``classes`` parameter);
@@ -27,20 +23,17 @@ the node stays up; nothing a message holds can crash it. A joint state whose nam
 positions differ in number, whose wrist position is not finite, or that is unstamped or
 stamped more than `FUTURE_STAMP` seconds ahead of the node's clock, is never kept; an
 image stamped so is never fused. Memory is bounded however fast messages come: ROS keeps at
-most 10 images and 50 joint states per subscription (keep-last), the node at most
+most 10 images and 50 joint states per subscription (keep-last), the pairing at most
 `WAITING_IMAGES` images waiting for their state and `JOINT_HISTORY` states.
 """
 
 from __future__ import annotations
 
-import bisect
 import math
 import signal
 import threading
-from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from types import FrameType
 
 import rclpy
@@ -53,34 +46,10 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from daor.data.images import camera_image
 from daor.data.rosbag_import import joint_index
 from daor.errors import DaorError
-from daor.recognizer import BACKENDS, TORCH, ActiveRecognizer
-from daor.vocabulary import PROGRAM
-
-JOINT_HISTORY = 256  # joint states kept for pairing
-#: Images kept, in order, while their joint state is on its way: two topics are not
-#: delivered in order, so a view may come before the state stamped with it.
-WAITING_IMAGES = 8
-STILL = 0.01  # radians: a wrist that moves less than this over `settle` seconds is still
-#: Seconds a message's stamp may lie ahead of the node's clock (clocks of two machines
-#: differ): one further ahead, or unstamped (0), is never paired, lest it stall pairing.
-FUTURE_STAMP = 5.0
-
-
-@dataclass
-class NodeOptions:
-    """The node's parameters (ROS parameters of the same names; these are the defaults)."""
-
-    run: str = ""
-    image_topic: str = "/camera/image_raw"
-    joint_topic: str = "/joint_states"
-    joint: str = ""  # "" : the only joint the states name
-    tolerance: float = 0.05  # seconds from an image to its joint state
-    no_revisit: bool = False  # or the run's own rule, whichever forbids more
-    joint_range: tuple[float, float] | None = None
-    command_topic: str = ""  # "": publish no joint command
-    backend: str = TORCH
-    threads: int = 0
-    settle: float = 0.0  # seconds the wrist is still before a view; 0: every image is a view
+from daor.recognizer import ActiveRecognizer
+from daor.ros.options import NodeOptions
+from daor.ros.pairing import JOINT_HISTORY, Outcome, ViewPairing, bad_stamp
+from daor.vocabulary import BACKENDS, PROGRAM
 
 
 def stamp_ns(msg) -> int:
@@ -94,11 +63,7 @@ class RecognizerNode(Node):
         super().__init__(name)
         self.opts = self._declare_options(options)
         self.recognizer: ActiveRecognizer | None = None
-        self.joints: deque[tuple[int, float]] = deque(maxlen=JOINT_HISTORY)
-        self.waiting: deque[Image] = deque()
-        self.fused_ns = -1  # the stamp of the last view fused since ~/reset
-        self.fused_angle = 0.0  # and its wrist angle
-        self.target: float | None = None  # the angle the last decision turns to
+        self.pairing = ViewPairing(self.opts.tolerance, self.opts.settle)
         self.command: JointTrajectory | None = None  # the last one published
         self._warned: set[str] = set()
         self.belief_pub = self.create_publisher(Float32MultiArray, "~/belief", 10)
@@ -113,7 +78,7 @@ class RecognizerNode(Node):
 
     def _declare_options(self, defaults: NodeOptions) -> NodeOptions:
         """The options as ROS parameters, the CLI's values as their defaults."""
-        low, high = defaults.joint_range or (0.0, 0.0)
+        low, high = defaults.wrist_range or (0.0, 0.0)
         values = {
             "run": defaults.run, "image_topic": defaults.image_topic,
             "joint_topic": defaults.joint_topic, "joint": defaults.joint,
@@ -124,7 +89,7 @@ class RecognizerNode(Node):
         }
         got = {k: self.declare_parameter(k, v).value for k, v in values.items()}
         lo, hi = got.pop("joint_range")
-        return NodeOptions(**got, joint_range=(lo, hi) if lo < hi else None)
+        return NodeOptions(**got, joint_range=(lo, hi) if lo < hi else ())
 
     def _once(self, key: str, message: str) -> None:
         """Log `message` as an error the first time `key` comes up (not at every image)."""
@@ -138,7 +103,7 @@ class RecognizerNode(Node):
             if self.opts.backend not in BACKENDS:
                 raise DaorError(f"unknown backend {self.opts.backend!r} ({'|'.join(BACKENDS)})")
             self.recognizer = ActiveRecognizer.load(
-                self.opts.run, joint_range=self.opts.joint_range, backend=self.opts.backend,
+                self.opts.run, joint_range=self.opts.wrist_range, backend=self.opts.backend,
                 threads=self.opts.threads)
         except DaorError as err:
             self.recognizer = None
@@ -159,9 +124,8 @@ class RecognizerNode(Node):
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         ok = self.recognizer is not None or self.load()
-        while self.waiting:  # views of the last object
-            self._skip(self.waiting.popleft())
-        self.fused_ns, self.target, self.command = -1, None, None
+        self.act_on(self.pairing.reset())  # views of the last object are skipped
+        self.command = None
         if ok:
             self.recognizer.reset()
         response.success = ok
@@ -170,12 +134,7 @@ class RecognizerNode(Node):
 
     def bad_stamp(self, ns: int) -> str | None:
         """Why a message stamped `ns` cannot be paired (None: it can)."""
-        if ns <= 0:
-            return "no stamp (0)"
-        ahead = (ns - self.get_clock().now().nanoseconds) / 1e9
-        if ahead > FUTURE_STAMP:
-            return f"a stamp {ahead:.0f} s ahead of this node's clock"
-        return None
+        return bad_stamp(ns, self.get_clock().now().nanoseconds)
 
     def on_joints(self, msg: JointState) -> None:
         """Keep the wrist's angle of a well-formed joint state; one log line (per kind) for
@@ -197,26 +156,7 @@ class RecognizerNode(Node):
             self._once(f"state {why}" if why.startswith("the wrist") else f"state {why[:8]}",
                        f"daor: a joint state with {why}; ignored")
             return
-        state = (stamp_ns(msg), angle)
-        if not self.joints or state[0] >= self.joints[-1][0]:
-            self.joints.append(state)
-        else:  # a state that comes late goes to its place: `angle_at` searches by time
-            if len(self.joints) == self.joints.maxlen:
-                self.joints.popleft()
-            self.joints.insert(bisect.bisect_right([t for t, _ in self.joints], state[0]), state)
-        self.fuse_waiting()
-
-    def angle_at(self, ns: int) -> float | None:
-        """The paired joint angle: the state nearest to `ns`, within the tolerance."""
-        if not self.joints:
-            return None
-        times = [t for t, _ in self.joints]
-        i = bisect.bisect_left(times, ns)
-        near = min((j for j in (i - 1, i) if 0 <= j < len(times)),
-                   key=lambda j: abs(times[j] - ns))
-        if abs(times[near] - ns) > self.opts.tolerance * 1e9:
-            return None
-        return self.joints[near][1]
+        self.act_on(self.pairing.add_state(stamp_ns(msg), angle))
 
     def on_image(self, msg: Image) -> None:
         if self.recognizer is None:
@@ -226,62 +166,25 @@ class RecognizerNode(Node):
         if why is not None:
             self._once(f"image {why[:8]}", f"daor: an image with {why}; skipped")
             return
-        self.waiting.append(msg)
-        self.fuse_waiting()
+        self.act_on(self.pairing.add_image(stamp_ns(msg), msg))
 
-    def fuse_waiting(self) -> None:
-        """Fuse the waiting images in order, each once a joint state lies within the
-        tolerance; skip one whose state can no longer come (a later state is already past
-        it) or that is pushed out of the queue."""
-        while self.waiting:
-            msg = self.waiting[0]
-            ns = stamp_ns(msg)
-            if ns <= self.fused_ns:
-                self.waiting.popleft()
-                self.repeated(ns)
-                continue
-            angle = self.angle_at(ns)
-            if angle is None:
-                passed = bool(self.joints) and self.joints[-1][0] > ns + self.opts.tolerance * 1e9
-                if not passed and len(self.waiting) <= WAITING_IMAGES:
-                    return
-                self._skip(self.waiting.popleft())
-                continue
-            self.waiting.popleft()
-            if self.opts.settle > 0 and not self.settled(ns, angle):
-                continue  # a frame of a stream while the wrist moves, or again at the last view
-            self.fused_ns, self.fused_angle = ns, angle
-            self.fuse(msg, angle)
-
-    def settled(self, ns: int, angle: float) -> bool:
-        """Whether an image at `ns` is the next view of a stream: the wrist still for `settle`
-        seconds, all after the last view, at a new angle unless no move was asked for."""
-        start = ns - int(self.opts.settle * 1e9)
-        times = [t for t, _ in self.joints]
-        first = bisect.bisect_right(times, start) - 1  # the state in force at `start`
-        if first < 0 and len(self.joints) == self.joints.maxlen:
-            self._once("settle", f"daor: settle {self.opts.settle} s is longer than the "
-                       f"{JOINT_HISTORY} joint states kept; no image can be a view")
-        if start <= self.fused_ns or first < 0:
-            return False
-        window = [a for _, a in list(self.joints)[first:bisect.bisect_right(times, ns)]]
-        if max(window) - min(window) > STILL:
-            return False
-        stay = self.target is None or abs(self.target - self.fused_angle) <= STILL
-        return stay or abs(angle - self.fused_angle) > STILL
-
-    def repeated(self, ns: int) -> None:
-        """A view not newer than the last one fused: the last command again for a repeat
-        (should the first have been lost), a log line for an older view."""
-        if ns < self.fused_ns:
-            self.get_logger().warning(f"daor: an image (stamp {ns / 1e9:.3f} s) older than the "
-                                      "last view fused: skipped")
-        elif self.command is not None:
-            self.command_pub.publish(self.command)
-
-    def _skip(self, msg: Image) -> None:
-        self.get_logger().warning(f"daor: an image (stamp {stamp_ns(msg) / 1e9:.3f} s) with no "
-                                  f"joint state within {self.opts.tolerance} s: skipped")
+    def act_on(self, outcomes: list[Outcome]) -> None:
+        """Each image's outcome: fused, answered again, logged or dropped."""
+        for o in outcomes:
+            if o.kind == "view":
+                self.fuse(o.image, o.angle)
+            elif o.kind == "repeat" and self.command is not None:
+                self.command_pub.publish(self.command)  # should the first have been lost
+            elif o.kind == "stale":
+                self.get_logger().warning(f"daor: an image (stamp {o.ns / 1e9:.3f} s) older "
+                                          "than the last view fused: skipped")
+            elif o.kind == "skipped":
+                self.get_logger().warning(f"daor: an image (stamp {o.ns / 1e9:.3f} s) with no "
+                                          f"joint state within {self.opts.tolerance} s: "
+                                          "skipped")
+            elif o.kind == "moving" and self.pairing.settle_outlasts_history(o.ns):
+                self._once("settle", f"daor: settle {self.opts.settle} s is longer than the "
+                           f"{JOINT_HISTORY} joint states kept; no image can be a view")
 
     def fuse(self, msg: Image, angle: float) -> None:
         """One view into the recogniser, and its decision out."""
@@ -298,9 +201,9 @@ class RecognizerNode(Node):
     def publish(self, decision, angle: float) -> None:
         """The decision out; the turn's target kept, for `settled`."""
         target = angle + decision.rotation
-        if self.opts.joint_range is not None:
-            target = min(max(target, self.opts.joint_range[0]), self.opts.joint_range[1])
-        self.target = target
+        if self.opts.wrist_range is not None:
+            target = min(max(target, self.opts.wrist_range[0]), self.opts.wrist_range[1])
+        self.pairing.decided(target)
         names = self.recognizer.class_names
         belief = Float32MultiArray()
         belief.layout.dim = [MultiArrayDimension(label=",".join(names), size=len(names),

@@ -21,7 +21,6 @@ unstamped one, as `ros2 topic pub` sends, is always obeyed).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from rclpy.node import Node
@@ -31,22 +30,10 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from daor.env.live import LiveRotationEnv
-from daor.ros.node import FUTURE_STAMP, spin_node, stamp_ns
+from daor.ros.node import spin_node, stamp_ns
+from daor.ros.options import SimOptions
+from daor.ros.pairing import bad_stamp
 from daor.vocabulary import PROGRAM
-
-
-@dataclass
-class SimOptions:
-    """The simulated robot's parameters (ROS parameters of the same names)."""
-
-    preset: str = "small"
-    seed: int = 0
-    image_topic: str = "/camera/image_raw"
-    joint_topic: str = "/joint_states"
-    command_topic: str = "/daor/command"
-    joint: str = "wrist"
-    max_moves: int = 5
-    repeat: float = 1.0  # seconds between repeats of a view that waits; 0: never
 
 
 class SimulatedRobot(Node):
@@ -97,9 +84,9 @@ class SimulatedRobot(Node):
             self.get_logger().warning("daor sim: a command to a non-finite angle, ignored")
             return
         stamp = stamp_ns(msg)
-        if stamp - self.get_clock().now().nanoseconds > FUTURE_STAMP * 1e9:
-            self.get_logger().warning("daor sim: a command stamped far ahead of this clock, "
-                                      "ignored")
+        why = bad_stamp(stamp, self.get_clock().now().nanoseconds) if stamp else None
+        if why is not None:  # an unstamped command (0) is obeyed
+            self.get_logger().warning(f"daor sim: a command with {why}, ignored")
             return
         if 0 < stamp <= self.obeyed_ns:
             return  # a repeat of a command already obeyed (0: unstamped, always obeyed)

@@ -14,7 +14,7 @@ __all__ = ["TrainConfig", "preset", "train"]
 
 def __getattr__(name: str) -> Any:
     if name == "train":
-        from daor.train.recipes import train
+        from daor.train.run import train
 
         return train
     raise AttributeError(f"module 'daor.train' has no attribute {name!r}")

@@ -14,7 +14,7 @@ moves on the training tracks of one arm. At every move t:
    routed as the paper says: ReLU3, ReLU4 and LU see only C_RL; Conv1-3, ReLU1-2 and Softmax
    see C_RL + C_CL; α sees only the likelihood of the observed beliefs.
 
-This is the `algorithm1` recipe (the `paper` preset); `daor/train/recipes.py` runs it, or the
+This is the `algorithm1` recipe (the `paper` preset); `daor/train/run.py` runs it, or the
 two-phase recipe, and the value phase after either.
 """
 

@@ -21,13 +21,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from daor.checks import check_angles, check_device, check_number
 from daor.env.actions import PAPER_ACTIONS
 from daor.errors import InputError
-from daor.options import from_values
+from daor.options import check_fields, from_values, option
 from daor.vocabulary import ARMS, DIRICHLET_ENCODING, ENCODINGS
 
 ALGORITHM1, TWO_PHASE = "algorithm1", "two-phase"
@@ -49,102 +49,125 @@ GROUP_TITLES = {
 _RECIPE_GROUP = {ALGORITHM1: ALGORITHM1_GROUP, TWO_PHASE: TRUNK_GROUP}
 
 
-def _opt(default: Any, group: str, help_text: str, choices: tuple[str, ...] | None = None,
-         minimum: float | None = None) -> Any:
-    """A field with its CLI help, its group and the checks `validate` applies to it."""
-    meta: dict[str, Any] = {"help": help_text, "group": group}
-    if choices is not None:
-        meta["choices"] = choices
-    if minimum is not None:
-        meta["minimum"] = minimum
-    return field(default=default, metadata=meta)
-
-
 @dataclass
 class TrainConfig:
     """One training run; the defaults are the `quick` preset. Field docs are the CLI's help."""
 
-    data: str = _opt("", RUN, "track store (.h5)")
-    out: str = _opt("", RUN, "run directory")
-    recipe: str = _opt(TWO_PHASE, RUN, "two-phase (the quick preset) or algorithm1 (the "
-                       "paper's joint training; the paper preset)", RECIPES)
-    encoding: str = _opt(DIRICHLET_ENCODING, RUN, "state encoding: nb|dirichlet", ENCODINGS)
-    no_revisit: bool = _opt(False, RUN, "take only actions to unseen frames")
-    arm: str = _opt(ARMS[0], RUN, "arm whose tracks to train on", ARMS)
-    seed: int = _opt(0, RUN, "fixes every random choice")
-    device: str = _opt("cpu", RUN, "cpu|cuda")
-    threads: int = _opt(0, RUN, "CPU threads (0: torch's default)", minimum=0)
-    moves: int = _opt(5, RUN, "moves per interaction sequence", minimum=1)
-    gamma: float = _opt(0.9, RUN, "discount factor")
-    actions: tuple[float, ...] = _opt(PAPER_ACTIONS, RUN,
-                                      "rotations in radians (default: the paper's 10)")
-    dropout: float = _opt(0.0, RUN, "dropout of ReLU1 and ReLU2 (the paper: 0.5)")
-    augment: bool = _opt(True, RUN, "shift and relight training images")
-    grad_clip: float = _opt(10.0, RUN, "max gradient norm of the network (0: none)", minimum=0)
-    validation_tracks: int = _opt(1, RUN, "tracks per object held out of training, for "
-                                  "model selection and the value phase", minimum=0)
+    data: str = option("", RUN, "track store (.h5)")
+    out: str = option("", RUN, "run directory")
+    recipe: str = option(TWO_PHASE, RUN, "two-phase (the quick preset) or algorithm1 (the "
+                         "paper's joint training; the paper preset)", RECIPES)
+    encoding: str = option(DIRICHLET_ENCODING, RUN, "state encoding: nb|dirichlet", ENCODINGS)
+    no_revisit: bool = option(False, RUN, "take only actions to unseen frames")
+    arm: str = option(ARMS[0], RUN, "arm whose tracks to train on", ARMS)
+    seed: int = option(0, RUN, "fixes every random choice")
+    device: str = option("cpu", RUN, "cpu|cuda")
+    threads: int = option(0, RUN, "CPU threads (0: torch's default)", minimum=0)
+    moves: int = option(5, RUN, "moves per interaction sequence", minimum=1)
+    gamma: float = option(0.9, RUN, "discount factor")
+    actions: tuple[float, ...] = option(PAPER_ACTIONS, RUN,
+                                        "rotations in radians (default: the paper's 10)")
+    dropout: float = option(0.0, RUN, "dropout of ReLU1 and ReLU2 (the paper: 0.5)")
+    augment: bool = option(True, RUN, "shift and relight training images")
+    grad_clip: float = option(10.0, RUN, "max gradient norm of the network (0: none)", minimum=0)
+    validation_tracks: int = option(1, RUN, "tracks per object held out of training, for "
+                                    "model selection and the value phase", minimum=0)
 
-    iterations: int = _opt(4000, ALGORITHM1_GROUP, "training iterations", minimum=1)
-    batch_size: int = _opt(128, ALGORITHM1_GROUP, "episodes per iteration", minimum=1)
-    optimizer: str = _opt("sgd", ALGORITHM1_GROUP, "sgd|adam", OPTIMIZERS)
-    lr: float = _opt(0.1, ALGORITHM1_GROUP, "learning rate of the network")
-    momentum: float = _opt(0.0, ALGORITHM1_GROUP, "SGD momentum", minimum=0)
-    lr_milestones: tuple[int, ...] = _opt((400, 800, 1200, 1500), ALGORITHM1_GROUP,
-                                          "iterations after which lr is multiplied")
-    lr_decay: float = _opt(0.5, ALGORITHM1_GROUP, "lr factor at each milestone")
-    alpha_lr: float = _opt(0.01, ALGORITHM1_GROUP, "learning rate of the Dirichlet α",
-                           minimum=0)
-    epsilon_start: float = _opt(0.9, ALGORITHM1_GROUP, "ε at the first iteration")
-    epsilon_end: float = _opt(0.1, ALGORITHM1_GROUP, "ε at the last stage")
-    epsilon_stages: int = _opt(9, ALGORITHM1_GROUP, "steps of the ε schedule", minimum=1)
-    checkpoint_every: int = _opt(100, ALGORITHM1_GROUP, "iterations between checkpoints",
-                                 minimum=1)
+    iterations: int = option(4000, ALGORITHM1_GROUP, "training iterations", minimum=1)
+    batch_size: int = option(128, ALGORITHM1_GROUP, "episodes per iteration", minimum=1)
+    optimizer: str = option("sgd", ALGORITHM1_GROUP, "sgd|adam", OPTIMIZERS)
+    lr: float = option(0.1, ALGORITHM1_GROUP, "learning rate of the network")
+    momentum: float = option(0.0, ALGORITHM1_GROUP, "SGD momentum", minimum=0)
+    lr_milestones: tuple[int, ...] = option((400, 800, 1200, 1500), ALGORITHM1_GROUP,
+                                            "iterations after which lr is multiplied")
+    lr_decay: float = option(0.5, ALGORITHM1_GROUP, "lr factor at each milestone")
+    alpha_lr: float = option(0.01, ALGORITHM1_GROUP, "learning rate of the Dirichlet α",
+                             minimum=0)
+    epsilon_start: float = option(0.9, ALGORITHM1_GROUP, "ε at the first iteration")
+    epsilon_end: float = option(0.1, ALGORITHM1_GROUP, "ε at the last stage")
+    epsilon_stages: int = option(9, ALGORITHM1_GROUP, "steps of the ε schedule", minimum=1)
+    checkpoint_every: int = option(100, ALGORITHM1_GROUP, "iterations between checkpoints",
+                                   minimum=1)
 
-    trunk_epochs: int = _opt(0, TRUNK_GROUP, "passes over the training frames (0: 4, or more "
-                             "where 4 give under 12 steps per class)", minimum=0)
-    trunk_batch: int = _opt(16, TRUNK_GROUP, "images per step", minimum=1)
-    trunk_lr: float = _opt(1e-3, TRUNK_GROUP, "Adam learning rate of the trunk")
-    trunk_lr_milestones: tuple[int, ...] = _opt((2, 3), TRUNK_GROUP,
-                                                "epochs after which trunk_lr is halved (of 4; "
-                                                "at the same fractions of the phase where "
-                                                "trunk_epochs is 0)")
-    trunk_warmup: int = _opt(300, TRUNK_GROUP, "steps over which the trunk's learning rate "
-                             "rises linearly to trunk_lr, at most a quarter of the phase (0: "
-                             "none; keeps Adam's first steps from silencing every Conv3 unit, "
-                             "docs/results.md)", minimum=0)
-    folds: int = _opt(0, TRUNK_GROUP, "fold trunks, each trained on all folds of the training "
-                      "tracks but one and scoring that one, for out-of-fold beliefs (0: none)",
-                      minimum=0)
+    trunk_epochs: int = option(0, TRUNK_GROUP, "passes over the training frames (0: "
+                               "trunk_default_epochs, within the steps per class below)",
+                               minimum=0)
+    trunk_batch: int = option(16, TRUNK_GROUP, "images per step", minimum=1)
+    trunk_lr: float = option(1e-3, TRUNK_GROUP, "Adam learning rate of the trunk")
+    trunk_lr_milestones: tuple[int, ...] = option((2, 3), TRUNK_GROUP,
+                                                  "epochs after which trunk_lr is halved (of 4; "
+                                                  "at the same fractions of the phase where "
+                                                  "trunk_epochs is 0)")
+    trunk_warmup: int = option(300, TRUNK_GROUP, "steps over which the trunk's learning rate "
+                               "rises linearly to trunk_lr, at most a quarter of the phase (0: "
+                               "none; keeps Adam's first steps from silencing every Conv3 unit, "
+                               "docs/results.md)", minimum=0)
+    trunk_default_epochs: int = option(4, TRUNK_GROUP, "with trunk_epochs 0: the phase's "
+                                       "epochs, raised to give trunk_min_steps_per_class steps "
+                                       "per class, or cut to trunk_max_steps_per_class",
+                                       minimum=1)
+    trunk_min_steps_per_class: int = option(12, TRUNK_GROUP, "with trunk_epochs 0: steps per "
+                                            "class at least (a turntable's epochs are short: "
+                                            "COIL-100 needs 1200 steps, docs/results.md)",
+                                            minimum=0)
+    trunk_max_steps_per_class: int = option(32, TRUNK_GROUP, "with trunk_epochs 0: steps per "
+                                            "class at most, where trunk_default_epochs give "
+                                            "more (a track's frames are near copies: the "
+                                            "136-object store plateaus sooner, docs/results.md)",
+                                            minimum=1)
+    # Neighbouring frames of a track are near copies: half the frames halve the selection's
+    # cost.
+    validation_stride: int = option(2, TRUNK_GROUP, "every k-th validation frame is scored "
+                                    "after each trunk epoch (model selection); the value "
+                                    "phase takes these scores", minimum=1)
+    folds: int = option(0, TRUNK_GROUP, "fold trunks, each trained on all folds of the training "
+                        "tracks but one and scoring that one, for out-of-fold beliefs (0: none)",
+                        minimum=0)
 
-    calibrate: bool = _opt(True, VALUES_GROUP, "fit a belief temperature on held-out beliefs "
-                           "(the validation tracks, else the out-of-fold table)")
-    alpha_fit: str = _opt("validation", VALUES_GROUP, "Dirichlet α from training beliefs as "
-                          "they come in Algorithm 1 (online), refitted on held-out beliefs "
-                          "(validation: the validation tracks, else the out-of-fold table), "
-                          "or set to the Naive Bayes point (none)", ALPHA_FITS)
-    alpha_fit_steps: int = _opt(300, VALUES_GROUP, "Adam steps of the validation fit of α",
-                                minimum=0)
-    head_iterations: int = _opt(150, VALUES_GROUP, "Q-learning iterations of the action "
-                                "heads on cached trunk outputs (0: none)", minimum=0)
-    head_batch: int = _opt(256, VALUES_GROUP, "episodes per head iteration and member",
-                           minimum=1)
-    head_lr: float = _opt(1e-3, VALUES_GROUP, "Adam learning rate of the value phase")
-    head_beliefs: str = _opt(IN_FOLD, VALUES_GROUP, "beliefs the action heads learn on: the "
-                             "final trunk's on its own training tracks (in_fold), or the fold "
-                             "trunks' (out_of_fold, needs folds)", BELIEF_SOURCES)
-    head_members: int = _opt(5, VALUES_GROUP, "action heads trained together from fresh "
-                             "weights; Q is their mean (1: the paper's one head)", minimum=1)
+    calibrate: bool = option(True, VALUES_GROUP, "fit a belief temperature on held-out beliefs "
+                             "(the validation tracks, else the out-of-fold table)")
+    alpha_fit: str = option("validation", VALUES_GROUP, "Dirichlet α from training beliefs as "
+                            "they come in Algorithm 1 (online), refitted on held-out beliefs "
+                            "(validation: the validation tracks, else the out-of-fold table), "
+                            "or set to the Naive Bayes point (none)", ALPHA_FITS)
+    alpha_fit_steps: int = option(300, VALUES_GROUP, "Adam steps of the validation fit of α",
+                                  minimum=0)
+    alpha_fit_lr: float = option(0.05, VALUES_GROUP, "Adam learning rate of the fit of α")
+    alpha_fit_episodes: int = option(512, VALUES_GROUP, "random episodes whose beliefs α is "
+                                     "fitted on", minimum=1)
+    # A guard between measurements (docs/results.md): 1,355 beliefs for 4,000 parameters (2.9
+    # each; the `small` store, 20 classes) where the fit helps DAOR; 20,517 for 184,960 (9.0;
+    # the `paper` store, 136 classes) and 600 for 100,000 (167; COIL-100) where it breaks
+    # the fusion.
+    alpha_parameters_per_belief: float = option(5.0, VALUES_GROUP, "α is fitted only where "
+                                                "there is a held-out belief for every this "
+                                                "many of its parameters (else Naive Bayes)",
+                                                minimum=0)
+    # On COIL-100 with occluders, Adam's first steps at full learning rate left every Conv3
+    # unit silent on every frame, and the run went on to fit heads on constant features
+    # (docs/results.md). It is said, not hidden.
+    learned_over_chance: float = option(2.0, VALUES_GROUP, "a trunk reading under this many "
+                                        "times chance of its training frames is said (one "
+                                        "line) to have learned next to nothing", minimum=0)
+    head_iterations: int = option(150, VALUES_GROUP, "Q-learning iterations of the action "
+                                  "heads on cached trunk outputs (0: none)", minimum=0)
+    head_batch: int = option(256, VALUES_GROUP, "episodes per head iteration and member",
+                             minimum=1)
+    head_lr: float = option(1e-3, VALUES_GROUP, "Adam learning rate of the value phase")
+    head_epsilon: tuple[float, ...] = option((0.5, 0.05), VALUES_GROUP, "START END: ε of the "
+                                             "head iterations, from START at the first to END "
+                                             "at the last")
+    head_beliefs: str = option(IN_FOLD, VALUES_GROUP, "beliefs the action heads learn on: the "
+                               "final trunk's on its own training tracks (in_fold), or the fold "
+                               "trunks' (out_of_fold, needs folds)", BELIEF_SOURCES)
+    head_members: int = option(5, VALUES_GROUP, "action heads trained together from fresh "
+                               "weights; Q is their mean (1: the paper's one head)", minimum=1)
 
     def validate(self) -> None:
         """Raise InputError for impossible values: choices and minimums from the fields'
         metadata, then the checks that involve several fields."""
         check_angles(self.actions, "actions")
-        for f in dataclasses.fields(self):
-            value, meta = getattr(self, f.name), f.metadata
-            if "choices" in meta and value not in meta["choices"]:
-                raise InputError(f"unknown `{f.name}` {value!r} ({'|'.join(meta['choices'])})")
-            if "minimum" in meta and not value >= meta["minimum"]:
-                raise InputError(f"`{f.name}` must be at least {meta['minimum']:g}, got {value}")
+        check_fields(self)
         check_device(self.device, available=False)  # whether it exists: where it is used
         for name in ("gamma", "lr", "trunk_lr", "head_lr", "alpha_lr", "momentum", "lr_decay",
                      "epsilon_start", "epsilon_end", "dropout", "grad_clip"):
@@ -160,6 +183,8 @@ class TrainConfig:
              "alpha_fit online needs recipe algorithm1: the two-phase recipe learns α in "
              "its value phase (validation) or leaves it at Naive Bayes (none)"),
             (self.folds != 1, "folds must be 0 (none) or at least 2"),
+            (len(self.head_epsilon) == 2 and all(0.0 <= e <= 1.0 for e in self.head_epsilon),
+             f"head_epsilon must be START END in [0, 1], got {self.head_epsilon}"),
             (self.folds == 0 or self.recipe == TWO_PHASE,
              "folds are trained by the trunk phase: they need recipe two-phase"),
             (self.head_beliefs == IN_FOLD or self.folds >= 2,

@@ -49,8 +49,8 @@ The trunk phase (one row per epoch):
                           ``out_of_fold_accuracy``: the table's accuracy on every training
                           frame, and ``folds_seconds``
 - ``in_fold_accuracy``    the final trunk's accuracy on every training frame of the arm
-                          (validation tracks included); a warning where it is under twice
-                          chance (`value_phase.LEARNED_OVER_CHANCE`)
+                          (validation tracks included); a warning where it is under
+                          ``learned_over_chance`` times chance
 - ``validation_tracks``   the held-out training tracks (store track ids)
 - ``calibration``         on the held-out beliefs (the validation frames, else the
                           out-of-fold table): ``accuracy`` of the single-frame beliefs,

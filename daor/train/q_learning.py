@@ -1,5 +1,5 @@
 """The reinforcement-learning pieces of Algorithm 1, shared by the full training step and
-the value phase on cached outputs (`daor/train/cached_q.py`): ε-greedy exploration and the
+the value phase on cached outputs (`daor/train/heads.py`): ε-greedy exploration and the
 target of C_RL (eq. 2). The correct-label reward (eq. 11) is `daor.env.reward`."""
 
 from __future__ import annotations

@@ -51,11 +51,6 @@ class CheckpointClock:
         return False
 
 
-#: The trunk phase scores every other validation frame after each epoch: neighbouring frames
-#: of a track are near copies, and half the frames halve the cost of the selection.
-VALIDATION_STRIDE = 2
-
-
 class Frames(Protocol):
     """What the trunk phase reads of its frames: a `RotationEnv`, or `FrameSubset`."""
 
@@ -91,7 +86,7 @@ class FrameSubset:
 @dataclass
 class TrunkSelection:
     """The validation-best epoch so far, the trunk's weights after it, and its unscaled
-    scores and features of the scored validation frames (every `VALIDATION_STRIDE`-th; the
+    scores and features of the scored validation frames (every `validation_stride`-th; the
     value phase reuses them)."""
 
     epoch: int = 0
@@ -131,16 +126,6 @@ class TrunkSelection:
         return cls(int(state["epoch"]), float(state["nll"]), weights, outputs)
 
 
-#: With `trunk_epochs` 0, the trunk phase runs DEFAULT_EPOCHS epochs, or more where those
-#: would give fewer than STEPS_PER_CLASS steps per class: a store with few frames per class
-#: (a turntable: 6 views of each of 100 objects) has short epochs, and a trunk that takes 150
-#: steps on it reads 2% of its test views (COIL-100; 1200 steps: 92%, docs/results.md). It
-#: stops after MAX_STEPS_PER_CLASS steps per class where epochs are long: the frames of a
-#: track are near copies, and on the simulator's 136-object store single-view validation
-#: accuracy is on its plateau well before 4 epochs (docs/results.md, "trunk steps").
-DEFAULT_EPOCHS = 4
-STEPS_PER_CLASS = 12
-MAX_STEPS_PER_CLASS = 32
 
 
 @dataclass(frozen=True)
@@ -167,24 +152,25 @@ class TrunkSchedule:
 
 def trunk_schedule(config: TrainConfig, frames: Frames, num_classes: int) -> TrunkSchedule:
     """The config's epochs and milestones (in epochs), or, with `trunk_epochs` 0,
-    DEFAULT_EPOCHS, raised to whole epochs that give `num_classes` × STEPS_PER_CLASS steps or
-    cut to `num_classes` × MAX_STEPS_PER_CLASS steps, with the milestones at the same
-    fractions of the phase. The warm-up is `trunk_warmup` steps, or a quarter of the phase
-    where that is shorter (a short phase would otherwise be spent warming up)."""
+    `trunk_default_epochs`, raised to whole epochs that give `num_classes` ×
+    `trunk_min_steps_per_class` steps or cut to `num_classes` × `trunk_max_steps_per_class`
+    steps, with the milestones at the same fractions of the phase. The warm-up is
+    `trunk_warmup` steps, or a quarter of the phase where that is shorter (a short phase
+    would otherwise be spent warming up)."""
     per_epoch = steps_per_epoch(frames, config)
     if config.trunk_epochs:
         epochs, steps = config.trunk_epochs, config.trunk_epochs * per_epoch
         milestones = tuple(m * per_epoch for m in config.trunk_lr_milestones)
     else:
-        epochs = max(DEFAULT_EPOCHS, -(-STEPS_PER_CLASS * num_classes // per_epoch))
+        default = config.trunk_default_epochs
+        epochs = max(default, -(-config.trunk_min_steps_per_class * num_classes // per_epoch))
         steps = epochs * per_epoch
-        milestones = tuple(round(m * epochs / DEFAULT_EPOCHS) * per_epoch
+        milestones = tuple(round(m * epochs / default) * per_epoch
                            for m in config.trunk_lr_milestones)
-        most = MAX_STEPS_PER_CLASS * num_classes
-        if epochs == DEFAULT_EPOCHS and steps > most:
+        most = config.trunk_max_steps_per_class * num_classes
+        if epochs == default and steps > most:
             epochs, steps = -(-most // per_epoch), most
-            milestones = tuple(round(m * most / DEFAULT_EPOCHS)
-                               for m in config.trunk_lr_milestones)
+            milestones = tuple(round(m * most / default) for m in config.trunk_lr_milestones)
     return TrunkSchedule(epochs, steps, milestones, min(config.trunk_warmup, steps // 4))
 
 
@@ -282,8 +268,8 @@ def train_trunk(
             outputs = None
             if val_env is not None:
                 nll, accuracy, outputs = validation_scores(
-                    net, val_env.observations[::VALIDATION_STRIDE],
-                    val_env.frame_label[::VALIDATION_STRIDE])
+                    net, val_env.observations[::config.validation_stride],
+                    val_env.frame_label[::config.validation_stride])
             selection.offer(epoch + 1, nll, net.trunk, outputs, latest=val_env is None)
             metrics.update({"trunk/val_nll": nll, "trunk/val_accuracy": accuracy,
                             "schedule/lr": lr})
@@ -302,6 +288,7 @@ def train_trunk(
         "train_frames": env.num_frames,
         "validation_frames": 0 if val_env is None else val_env.num_frames,
         "validation_frames_scored": 0 if val_env is None else
-                                    len(range(0, val_env.num_frames, VALIDATION_STRIDE)),
+                                    len(range(0, val_env.num_frames,
+                                                              config.validation_stride)),
         "seconds_this_session": time.perf_counter() - began,
     }

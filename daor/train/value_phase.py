@@ -3,12 +3,12 @@
 Readable top to bottom. With the trunk fixed, every training frame of the arm goes through
 it once; then, each step switched by the config and seeded from it alone:
 
-1. the belief temperature, on held-out beliefs (`daor/train/calibrate.py`);
+1. the belief temperature, on held-out beliefs (`daor/train/belief_fit.py`);
 2. the Dirichlet α (eq. 9), on held-out beliefs of random episodes, from the Naive Bayes
    point (`alpha_fit` validation), or set to that point (`alpha_fit` none, or where the
-   held-out beliefs are too few for α's parameters: `ALPHA_PARAMETERS_PER_BELIEF`);
+   held-out beliefs are too few for α's parameters: `alpha_parameters_per_belief`);
 3. `head_members` action heads from fresh weights, trained together by Q-learning on all
-   training tracks, the validation tracks among them (`daor/train/cached_q.py`); Q is their
+   training tracks, the validation tracks among them (`daor/train/heads.py`); Q is their
    mean. They learn on the final trunk's beliefs of those tracks (`head_beliefs` in_fold) or
    on the out-of-fold table (out_of_fold); their other input, the features, is always the
    final trunk's, the one they are deployed on (a fold trunk's features are in a basis of
@@ -33,34 +33,19 @@ import torch
 from daor.data.store import TrackStore
 from daor.env.rotation import RotationEnv
 from daor.model.network import DAORNetwork
-from daor.train.cached_q import train_heads
-from daor.train.calibrate import calibrate_temperature, fit_alpha
+from daor.train.belief_fit import calibrate_temperature, fit_alpha
 from daor.train.config import ALGORITHM1, OUT_OF_FOLD, TrainConfig
 from daor.train.frame_cache import frame_outputs
+from daor.train.heads import train_heads
 from daor.train.random_state import (
     ALPHA_FIT_SEED_OFFSET,
     HEAD_EPISODES_SEED_OFFSET,
     HEAD_INIT_SEED_OFFSET,
     RandomState,
 )
-from daor.train.trunk_phase import VALIDATION_STRIDE
 from daor.vocabulary import DIRICHLET_ENCODING
 
 log = logging.getLogger(__name__)
-
-#: α (C·H·C parameters) is fitted only where there is at least one held-out belief per
-#: this many of them; else it stays at the Naive Bayes point. A guard between measurements
-#: (docs/results.md): 1,355 beliefs for 4,000 parameters (2.9 each; the simulator's `small`
-#: store, 20 classes) where the fit helps DAOR; 20,517 for 184,960 (9.0; its `paper` store,
-#: 136 classes) and 600 for 100,000 (167; COIL-100) where it breaks the fusion.
-ALPHA_PARAMETERS_PER_BELIEF = 5
-
-#: A trunk that reads its own training frames less than this many times as often as chance
-#: has learned (next to) nothing: on COIL-100 with occluders, Adam's first steps at full
-#: learning rate left every Conv3 unit silent on every frame, and the run went on to fit
-#: heads on constant features (docs/results.md). It is said, not hidden.
-LEARNED_OVER_CHANCE = 2.0
-
 
 NAIVE_BAYES_POINT = "the Naive Bayes point"
 
@@ -90,11 +75,11 @@ def fitted_line(fitted: dict[str, str]) -> str:
     return "daor: value phase: " + "; ".join(part(k, v) for k, v in fitted.items())
 
 
-def check_trunk_learned(accuracy: float, num_classes: int) -> bool:
-    """Whether the trunk's accuracy on its own training frames is well above chance; one
-    warning line where it is not."""
+def check_trunk_learned(accuracy: float, num_classes: int, over_chance: float) -> bool:
+    """Whether the trunk's accuracy on its own training frames is at least `over_chance`
+    times chance; one warning line where it is not."""
     chance = 1.0 / num_classes
-    if accuracy >= LEARNED_OVER_CHANCE * chance:
+    if accuracy >= over_chance * chance:
         return True
     log.warning("daor: the trunk reads %.1f%% of its own training frames (chance %.1f%%): it "
                 "has learned next to nothing, and so will the rest of the run; a longer "
@@ -118,7 +103,7 @@ def training_frame_outputs(
         val_env = RotationEnv(store, "train", config.arm, config.actions, config.no_revisit,
                               device, only_tracks=held_out)
         val = local_frames(env, val_env.global_frame)
-    known = None if val is None else val[::VALIDATION_STRIDE]
+    known = None if val is None else val[::config.validation_stride]
     scores, features = frame_outputs(net, env, run_dir, known, validation_outputs)
     return env, val_env, val, scores, features
 
@@ -135,7 +120,7 @@ def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
 
     The training frames' trunk outputs are read from, or added to, `run_dir`'s kept outputs
     (`daor/train/frame_cache.py`). `validation_outputs`: the trunk's unscaled scores and
-    features of every `VALIDATION_STRIDE`-th validation frame, where the trunk phase has them
+    features of every `validation_stride`-th validation frame, where the trunk phase has them
     (they are not computed again). `out_of_fold`: (store frames, their out-of-fold unscaled
     scores) of the training frames outside the validation tracks, where the run has fold
     trunks."""
@@ -144,7 +129,7 @@ def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
     env, val_env, val, scores, features = training_frame_outputs(
         net, config, store, held_out, device, validation_outputs, run_dir)
     out["in_fold_accuracy"] = float((scores.argmax(-1) == env.frame_label).float().mean())
-    check_trunk_learned(out["in_fold_accuracy"], net.num_classes)
+    check_trunk_learned(out["in_fold_accuracy"], net.num_classes, config.learned_over_chance)
     oof_scores = None
     if out_of_fold is not None:  # the validation frames keep the final trunk's: it never saw them
         oof_scores = scores.clone()
@@ -199,19 +184,18 @@ def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
     held_out = len(val) if val is not None else (
         len(oof_log_beliefs) if oof_log_beliefs is not None else 0)
     parameters = net.fusion.log_alpha.numel()
-    if held_out and parameters > ALPHA_PARAMETERS_PER_BELIEF * held_out:
+    per_belief = config.alpha_parameters_per_belief
+    if held_out and parameters > per_belief * held_out:
         net.fusion.reset_to_naive_bayes()
         _skip(fitted, "alpha", f"{held_out:,} held-out beliefs for {parameters:,} parameters, "
-              f"fewer than one per {ALPHA_PARAMETERS_PER_BELIEF} (set to the Naive Bayes point)")
+              f"fewer than one per {per_belief:g} (set to the Naive Bayes point)")
         return
     generator = torch.Generator().manual_seed(config.seed + ALPHA_FIT_SEED_OFFSET)
     if val is not None:
-        out["alpha_fit"] = fit_alpha(net, val_env, log_beliefs[val], config.moves,
-                                     config.alpha_fit_steps, generator)
+        out["alpha_fit"] = fit_alpha(net, val_env, log_beliefs[val], config, generator)
         fitted["alpha"] = "validation tracks"
     elif oof_log_beliefs is not None:
-        out["alpha_fit"] = fit_alpha(net, env, oof_log_beliefs, config.moves,
-                                     config.alpha_fit_steps, generator)
+        out["alpha_fit"] = fit_alpha(net, env, oof_log_beliefs, config, generator)
         fitted["alpha"] = "out-of-fold beliefs of the training tracks"
     else:
         kept = "what Algorithm 1 learned" if config.recipe == ALGORITHM1 else \
@@ -236,7 +220,7 @@ def _fit_heads(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
     head = train_heads(
         net, env, log_beliefs, features, iterations=config.head_iterations,
         batch_size=config.head_batch, moves=config.moves, gamma=config.gamma,
-        lr=config.head_lr, rngs=rngs,
+        lr=config.head_lr, rngs=rngs, epsilon=config.head_epsilon,
     )
     head["seconds"] = time.perf_counter() - began
     return head

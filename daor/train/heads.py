@@ -26,7 +26,6 @@ from daor.train.adam import adam
 from daor.train.q_learning import epsilon_greedy, td_target
 from daor.train.random_state import RandomState
 
-HEAD_EPSILON = (0.5, 0.05)
 """ε of the value phase: from 0.5 to 0.05."""
 
 
@@ -110,7 +109,7 @@ def train_heads(
     gamma: float,
     lr: float,
     rngs: list[RandomState],
-    epsilon: tuple[float, float] = HEAD_EPSILON,
+    epsilon: tuple[float, ...],
 ) -> dict[str, float]:
     """Q-learning of `net`'s head (all its members) on `env`'s cached outputs; the first and
     last iteration's metrics. `log_beliefs`, `features`: (N, ·) for `env`'s N frames."""

@@ -21,9 +21,7 @@ from daor.env.allowed import random_allowed
 from daor.env.rotation import RotationEnv
 from daor.model.calibration import expected_calibration_error, fit_temperature
 from daor.model.network import DAORNetwork
-
-ALPHA_FIT_LR = 0.05
-ALPHA_FIT_EPISODES = 512
+from daor.train.config import TrainConfig
 
 
 def calibrate_temperature(
@@ -63,17 +61,20 @@ def fit_alpha(
     net: DAORNetwork,
     env: RotationEnv,
     log_beliefs: torch.Tensor,
-    moves: int,
-    steps: int,
+    config: TrainConfig,
     generator: torch.Generator,
 ) -> dict[str, float]:
-    """Maximum-likelihood α (eq. 9) on the beliefs of random episodes in `env`.
+    """Maximum-likelihood α (eq. 9) on the beliefs of `alpha_fit_episodes` random episodes
+    of `moves` in `env`.
 
     `log_beliefs` (N, C) are `env`'s per-frame beliefs. Full-batch Adam on log α, from the
-    Naive Bayes point. Returns the mean negative log-likelihood before and after.
+    Naive Bayes point (`alpha_fit_steps` at `alpha_fit_lr`). Returns the mean negative
+    log-likelihood before and after.
     """
+    moves, steps = config.moves, config.alpha_fit_steps
     fusion = net.fusion
-    frames, actions, labels = random_episode_beliefs(env, moves, ALPHA_FIT_EPISODES, generator)
+    frames, actions, labels = random_episode_beliefs(env, moves, config.alpha_fit_episodes,
+                                                     generator)
     samples = [(log_beliefs[frames[:, 0]], labels[:, 0], None)] + [
         (log_beliefs[frames[:, t]], labels[:, t], actions[:, t]) for t in range(1, moves + 1)
     ]
@@ -86,7 +87,7 @@ def fit_alpha(
     fusion.reset_to_naive_bayes()
     with torch.no_grad():
         before = float(nll())
-    optimizer = torch.optim.Adam([fusion.log_alpha], lr=ALPHA_FIT_LR)
+    optimizer = torch.optim.Adam([fusion.log_alpha], lr=config.alpha_fit_lr)
     for _ in range(steps):
         optimizer.zero_grad(set_to_none=True)
         loss = nll()

@@ -1,0 +1,70 @@
+"""The options of `daor ros node` and `daor ros sim`: each node's ROS parameters, their
+defaults and their flags, spelled once (`daor.options`). Free of rclpy and torch, so that
+the CLI can list the flags of a machine without ROS."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from daor.data.sim_config import PRESETS
+from daor.errors import InputError
+from daor.options import check_fields, option
+from daor.vocabulary import BACKENDS, TORCH
+
+
+@dataclass
+class NodeOptions:
+    """The node's parameters (ROS parameters of the same names; these are the defaults) and
+    `daor ros node`'s flags."""
+
+    run: str = option("", None, "a trained run folder")
+    image_topic: str = option("/camera/image_raw", None, "the camera's images")
+    joint_topic: str = option("/joint_states", None, "the wrist's joint states")
+    joint: str = option("", None, "the wrist joint's name (default: the only one the states "
+                        "name)")
+    tolerance: float = option(0.05, None, "seconds from an image to its joint state",
+                              minimum=0)
+    no_revisit: bool = option(False, None, "avoid turns back to angles already seen (the "
+                              "run's own rule applies too)")
+    joint_range: tuple[float, ...] = option((), None, "LOW HIGH: the joint's range in "
+                                            "radians (turns past it stay at its end)")
+    command_topic: str = option("", None, "publish the absolute target as a JointTrajectory "
+                                "here (default: none)")
+    backend: str = option(TORCH, None, "what runs the network", choices=BACKENDS)
+    threads: int = option(0, None, "CPU threads (0: the backend's default)", minimum=0)
+    settle: float = option(0.0, None, "for a camera that streams: take an image as a view "
+                           "only once the wrist has been still this many seconds, at a new "
+                           "angle (0: every image is a view)", minimum=0)
+
+    def validate(self) -> None:
+        """InputError for impossible values, before ROS starts."""
+        check_fields(self)
+        if self.joint_range and not (len(self.joint_range) == 2
+                                     and self.joint_range[0] < self.joint_range[1]):
+            raise InputError(f"`joint_range` must be LOW HIGH with LOW < HIGH, got "
+                             f"{' '.join(map(str, self.joint_range))}")
+
+    @property
+    def wrist_range(self) -> tuple[float, float] | None:
+        """`joint_range` as (low, high), or None where it is not given."""
+        return (self.joint_range[0], self.joint_range[1]) if self.joint_range else None
+
+
+@dataclass
+class SimOptions:
+    """The simulated robot's parameters (ROS parameters of the same names) and `daor ros
+    sim`'s flags."""
+
+    preset: str = option("small", None, "the simulator's preset", choices=tuple(PRESETS))
+    seed: int = option(0, None, "the objects' sequence")
+    image_topic: str = option("/camera/image_raw", None, "where the camera's images go")
+    joint_topic: str = option("/joint_states", None, "where the wrist's joint states go")
+    command_topic: str = option("/daor/command", None, "the JointTrajectory commands it obeys")
+    joint: str = option("wrist", None, "the wrist joint's name")
+    max_moves: int = option(5, None, "turns per object", minimum=1)
+    repeat: float = option(1.0, None, "seconds between repeats of a view that waits for its "
+                           "command (0: never)", minimum=0)
+
+    def validate(self) -> None:
+        """InputError for impossible values, before ROS starts."""
+        check_fields(self)
