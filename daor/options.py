@@ -16,6 +16,7 @@ import typing
 from collections.abc import Iterable
 from typing import Any
 
+from daor.checks import check_count, check_number
 from daor.errors import InputError
 
 _TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
@@ -36,13 +37,17 @@ def option(default: Any, group: str | None, help_text: str,
 
 
 def check_fields(config: Any) -> None:
-    """InputError for the first field of `config` outside its choices or below its minimum."""
+    """InputError for the first field of `config` outside its choices, or, where it has a
+    minimum, not a whole number (an int field) or a finite number (a float field) at least
+    that minimum (`daor.checks`)."""
+    types = field_types(type(config))
     for f in dataclasses.fields(config):
         value, meta = getattr(config, f.name), f.metadata
         if "choices" in meta and value not in meta["choices"]:
             raise InputError(f"unknown `{f.name}` {value!r} ({'|'.join(meta['choices'])})")
-        if "minimum" in meta and not value >= meta["minimum"]:
-            raise InputError(f"`{f.name}` must be at least {meta['minimum']:g}, got {value}")
+        if "minimum" in meta:
+            check = check_count if types[f.name] is int else check_number
+            check(value, f.name, meta["minimum"])
 
 
 def field_types(cls: type) -> dict[str, Any]:

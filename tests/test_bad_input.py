@@ -460,6 +460,8 @@ OPTION_CASES: dict[str, tuple[Callable[[Workspace], list[str]], tuple[str, ...]]
         ("--train-every",),
     ),
     "ros-sim-negative-repeat": (lambda w: ["ros", "sim", "--repeat", "-1"], ("repeat",)),
+    "ros-infinite-tolerance": (lambda w: ["ros", "node", str(w.out), "--tolerance", "inf"],
+                               ("--tolerance", "finite")),
     "ros-negative-settle": (lambda w: ["ros", "node", str(w.out), "--settle", "-1"], ("settle",)),
     "ros-joint-range-reversed": (lambda w: ["ros", "node", str(w.out), "--joint-range", "1",
                                             "0"], ("--joint-range", "LOW < HIGH")),
