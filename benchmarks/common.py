@@ -1,4 +1,5 @@
-"""Shared pieces of the benchmarks: synthetic stores, timing, the training set-ups."""
+"""Shared pieces of the benchmarks: the run's sizes, synthetic stores, timing, the training
+set-ups."""
 
 from __future__ import annotations
 
@@ -17,14 +18,46 @@ from daor.data.store import TrackArrays, TrackStore, write_store
 from daor.env.rotation import RotationEnv
 from daor.model.network import DAORNetwork
 from daor.model.trunk import preprocess
-from daor.train.algorithm import build_network, build_optimizer, train_iteration
+from daor.train.algorithm import build_optimizer, train_iteration
 from daor.train.config import TrainConfig, preset
+from daor.train.context import build_network
 from daor.train.random_state import RandomState
 
 IMAGE_DEFINITION = (
     "images = batch x moves x 2 per training iteration: each move passes one image "
     "forward+backward (the step) and one forward (the look-ahead)"
 )
+#: Classes of the synthetic store that training, environment and latency run on.
+TRAIN_CLASSES = 10
+
+
+@dataclass(frozen=True, kw_only=True)
+class Sizes:
+    """Repeat counts and problem sizes of one run: `PRESETS["quick"]` or `PRESETS["full"]`."""
+
+    train_repeats: int  # rounds of the interleaved training steps
+    matmul_n: int  # side of the square matrices of the matmul
+    env_episodes: int  # episodes in each timed call of the environment benchmark
+    decisions: int  # timed decisions of each latency backend
+    store_frames_per_track: int  # frames of each of the store benchmark's 81 tracks
+    sim_objects: int  # objects the simulator makes
+    scaling_batches: tuple[int, ...]  # batch sizes of the full step
+    scaling_classes: tuple[int, ...]  # class counts of the belief layer alone
+    scaling_full_classes: tuple[int, ...]  # class counts also run as a full step
+    scaling_repeats: int  # timed repeats of each scaling setting
+    live_episodes: int  # episodes of the live environment in one process
+
+
+PRESETS = {
+    "quick": Sizes(train_repeats=1, matmul_n=2048, env_episodes=100, decisions=100,
+                   store_frames_per_track=50, sim_objects=2, scaling_batches=(16, 32, 64),
+                   scaling_classes=(10, 100, 1000), scaling_full_classes=(10, 100),
+                   scaling_repeats=1, live_episodes=60),
+    "full": Sizes(train_repeats=4, matmul_n=4096, env_episodes=1000, decisions=400,
+                  store_frames_per_track=250, sim_objects=6, scaling_batches=(16, 32, 64, 128),
+                  scaling_classes=(10, 100, 1000), scaling_full_classes=(10, 100, 1000),
+                  scaling_repeats=2, live_episodes=400),
+}
 
 
 def synthetic_arrays(

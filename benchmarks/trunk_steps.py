@@ -21,9 +21,10 @@ from daor.data.store import open_store
 from daor.data.validation import validation_tracks
 from daor.env.rotation import RotationEnv
 from daor.train import trunk_phase
-from daor.train.algorithm import build_network
 from daor.train.config import TrainConfig
+from daor.train.context import build_network
 from daor.train.random_state import RandomState
+from daor.train.schedules import trunk_schedule
 
 
 def probe(store_path: str, arm: str, budget: int, seed: int, store=None,
@@ -35,7 +36,7 @@ def probe(store_path: str, arm: str, budget: int, seed: int, store=None,
     held = validation_tracks(store.arrays, arm, config.validation_tracks, seed)
     env = RotationEnv(store, "train", arm, exclude_tracks=held)
     val = RotationEnv(store, "train", arm, only_tracks=held)
-    schedule = trunk_phase.trunk_schedule(config, env, env.num_classes)
+    schedule = trunk_schedule(config, env.num_frames, env.num_classes)
     rng = RandomState.from_seed(seed)
     net = build_network(config, env)
     optimizer = trunk_phase.build_trunk_optimizer(config, net)
@@ -51,7 +52,7 @@ def probe(store_path: str, arm: str, budget: int, seed: int, store=None,
                                    trunk_phase.TrunkSelection(), end_of_epoch)
     return {"budget_steps_per_class": budget, "steps": schedule.steps, "seed": seed,
             "warmup": warmup,
-            "train_frames": env.num_frames, "selected_epoch": kept["selected_epoch"],
+            "train_frames": env.num_frames, "selected_epoch": kept.selected_epoch,
             "seconds": time.perf_counter() - began, "epochs": epochs}
 
 

@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 
 PACKAGE = Path(__file__).resolve().parents[1] / "daor"
-#: The chain, lowest first. The package root, errors, atomic writes, value checks, folder locks,
-#: output paths, the vocabulary and the dataclass options sit below all; the robot API beside
-#: evaluation.
+#: The chain, lowest first. The package root, errors, atomic writes, value checks, folder locks
+#: and resuming, output paths, the vocabulary and the dataclass options sit below all; the
+#: robot API beside evaluation.
 LAYERS = (
     ("daor", "daor.errors", "daor.atomic", "daor.vocabulary", "daor.options", "daor.checks",
-     "daor.folder_lock", "daor.output_paths"),
+     "daor.folder_lock", "daor.resume", "daor.output_paths"),
     ("daor.data",),
     ("daor.env",),
     ("daor.model",),

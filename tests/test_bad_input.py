@@ -323,7 +323,7 @@ def _write_config(ws: Workspace, data: Path | None = None) -> None:
 def _fake_run(ws: Workspace, data: Path | None = None, version: str | None = "1") -> Path:
     """A run folder as `daor train` leaves it, with freshly initialised weights."""
     from daor.env.rotation import RotationEnv
-    from daor.train.algorithm import build_network
+    from daor.train.context import build_network
 
     _write_config(ws, data)
     env = RotationEnv(str(ws.toy), "train", "left")

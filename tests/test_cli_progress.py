@@ -1,11 +1,13 @@
-"""Every command of the CLI that draws a progress bar runs to the end with it on.
+"""The progress a user sees: a bar for each phase of a training run, named after it, and the
+bars of the other long commands.
 
-`daor demo` draws the bars of `daor data sim` and `daor reproduce` (the same code) and is
-left out: it simulates the whole `small` store.
+`daor demo` draws the bars of `daor data sim` and `daor reproduce` (the same code as `daor
+train`'s, one set of bars per model) and is checked for stray output below.
 """
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 from pathlib import Path
@@ -13,40 +15,47 @@ from pathlib import Path
 import pytest
 
 from daor.cli import main
+from daor.cli.train import training_bars
 
 
-def run_with_bar(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
-    """Run `daor ARGV`; its stderr, which must show a progress bar."""
-    code = main(argv)
+def bars_on(err: str) -> dict[str, str]:
+    """The last drawing of each bar on stderr: its name → its count ("done/total")."""
+    drawn = re.findall(r"([a-z][\w -]*?): *\d+%\|[^|]*\| *(\d+/\d+)", err)
+    return dict(drawn)
+
+
+def test_each_phase_has_a_bar_of_its_own(capsys: pytest.CaptureFixture[str]) -> None:
+    """A bar per phase, with the phase's own total, closed when the next phase begins."""
+    bars, update = training_bars("train dirichlet")
+    for done in (1, 2, 3):
+        update("trunk", done, 3, {"losses/cl": 1.5})
+    for done in (1, 2):
+        update("values", done, 2, {"head/rl": 0.25})
+    bars.close()
     err = capsys.readouterr().err
-    assert code == 0, err
-    assert "|" in err and ("it/s" in err or "s/it" in err or "frame" in err), err
-    return err
+    assert bars_on(err) == {"train dirichlet trunk": "3/3", "train dirichlet values": "2/2"}
+    assert "cl=1.5" in err and "rl=0.25" in err
 
 
-def test_every_command_runs_with_its_progress_bar(toy_path: Path, tmp_path: Path,
-                                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_training_shows_every_phase_and_other_commands_their_bar(
+        toy_path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     run = tmp_path / "run"
-    sized = ["--trunk-epochs", "2", "--head-iterations", "2", "--head-batch", "16"]
-    err = run_with_bar(["train", "--data", str(toy_path), "--out", str(run), "--no-revisit",
-                        *sized], capsys)
-    assert "cl=" in err  # the trunk phase shows its loss
+    code = main(["train", "--data", str(toy_path), "--out", str(run), "--no-revisit",
+                 "--trunk-epochs", "2", "--head-iterations", "2", "--head-batch", "16"])
+    err = capsys.readouterr().err
+    assert code == 0, err[-2000:]
+    steps = json.loads((run / "summary.json").read_text())["trunk"]["steps"]
+    assert bars_on(err) == {"train dirichlet trunk": f"{steps}/{steps}",  # α's 300, 2 heads'
+                            "train dirichlet values": "302/302"}, err[-2000:]
     said = [line for line in err.splitlines() if line.startswith("daor: value phase: ")]
     assert said == ["daor: value phase: temperature fitted on validation tracks; alpha fitted "
                     "on validation tracks; action heads fitted on all training tracks "
                     "(validation tracks among them)"], err
-    paper = tmp_path / "paper"
-    err = run_with_bar(["train", "--preset", "paper", "--data", str(toy_path), "--out",
-                        str(paper), "--iterations", "2", "--batch-size", "4"], capsys)
-    assert "loss=" in err and "eps=" in err
-    err = run_with_bar(["plan", str(run), "--depth", "2", "--iterations", "5"], capsys)
-    assert "loss=" in err
-    err = run_with_bar(["reproduce", "--data", str(toy_path), "--out", str(tmp_path / "exp"),
-                        "--arms", "left", "--variants", "NB", "--set", "trunk_epochs=1",
-                        "--set", "head_iterations=1", "--set", "head_batch=8"], capsys)
-    assert "value phase" not in err  # everything fitted: said in each run's summary.json
-    run_with_bar(["data", "sim", str(tmp_path / "sim.h5"), "--preset", "tiny", "--objects",
-                  "3", "--frames", "8", "--workers", "1"], capsys)
+    assert main(["plan", str(run), "--depth", "2", "--iterations", "5"]) == 0
+    assert bars_on(capsys.readouterr().err) == {"plan bts": "5/5"}
+    assert main(["data", "sim", str(tmp_path / "sim.h5"), "--preset", "tiny", "--objects", "3",
+                 "--frames", "8", "--workers", "1"]) == 0
+    assert "frame" in capsys.readouterr().err
 
 
 #: A tqdm bar as it is drawn: its elapsed time in brackets.

@@ -109,16 +109,18 @@ def test_killed_in_the_fold_loop_resumes_to_the_same_run(toy_path: Path, tmp_pat
     monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", 0.0)  # every epoch: resume mid-fold
     full = train(quick(toy_path, tmp_path / "full"), tensorboard=False)
 
-    def stop_in_fold_1(done: int, total: int, metrics: dict) -> None:
-        # 9 steps of the final trunk, 6 of fold 0, then fold 1's second epoch begins
-        if done == 9 + 6 + 3:
+    def stop_in_fold_1(phase: str, done: int, total: int, metrics: dict) -> None:
+        # 6 steps of fold 0, then fold 1's second epoch begins
+        if phase == "out_of_fold" and done == 6 + 3:
             raise KeyboardInterrupt
 
     config = quick(toy_path, tmp_path / "cut")
     with pytest.raises(KeyboardInterrupt):
         train(config, progress=stop_in_fold_1, tensorboard=False)
     assert not (tmp_path / "cut" / "out_of_fold.safetensors").exists()
-    state = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)["folds"]
+    ckpt = torch.load(tmp_path / "cut" / "checkpoint.pt", weights_only=True)
+    assert ckpt["phase"] == "out_of_fold" and list(ckpt["results"]) == ["trunk"]
+    state = ckpt["state"]
     assert list(state["scores"]) == [0] and (state["current"]["fold"],
                                              state["current"]["epoch"]) == (1, 1)
     resumed = train(config, resume=True, tensorboard=False)

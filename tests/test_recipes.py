@@ -122,7 +122,9 @@ def test_trunk_phase_keeps_the_validation_best_epoch(toy_path: Path, tmp_path: P
     from daor.train import trunk_phase
 
     scripted = iter([3.0, 1.0, 2.0])
-    monkeypatch.setattr(trunk_phase, "validation_scores", lambda *a: (next(scripted), 0.5, None))
+    real_scores = trunk_phase.validation_scores
+    monkeypatch.setattr(trunk_phase, "validation_scores",
+                        lambda *a: (next(scripted), 0.5, real_scores(*a)[2]))
     seen: dict[int, dict[str, torch.Tensor]] = {}
     real = trunk_phase.train_epoch
 
@@ -147,33 +149,42 @@ def test_killed_in_the_trunk_phase_resumes_to_the_same_run(toy_path: Path, tmp_p
     monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", 0.0)  # a checkpoint every epoch
     full = train(quick(toy_path, tmp_path / "full"), tensorboard=False)
 
-    def stop_in_epoch_2(done: int, total: int, metrics: dict) -> None:
-        if done == 5:  # the second of 3 steps of epoch 2: epoch 1's checkpoint is the last
+    def stop_in_epoch_2(phase: str, done: int, total: int, metrics: dict) -> None:
+        if phase == "trunk" and done == 5:  # step 2 of 3 of epoch 2: epoch 1's checkpoint
             raise KeyboardInterrupt
 
     config = quick(toy_path, tmp_path / "cut")
     with pytest.raises(KeyboardInterrupt):
         train(config, progress=stop_in_epoch_2, tensorboard=False)
     assert not (tmp_path / "cut" / "model.safetensors").exists()
-    assert load_checkpoint(tmp_path / "cut")["iteration"] == 1
+    ckpt = load_checkpoint(tmp_path / "cut")
+    assert (ckpt["phase"], ckpt["state"]["epoch"]) == ("trunk", 1)
     resumed = train(config, resume=True, tensorboard=False)
     assert_same_tensors(weights(full), weights(resumed))
     assert (full / "metrics.csv").read_text() == (resumed / "metrics.csv").read_text()
 
 
-def test_checkpoints_are_spaced_in_time(toy_path: Path, tmp_path: Path, monkeypatch) -> None:
-    """Short epochs are checkpointed once the clock says so, and the last one always."""
+@pytest.mark.parametrize("seconds", [3600.0, 0.0])
+def test_checkpoints_are_spaced_in_time(toy_path: Path, tmp_path: Path, monkeypatch,
+                                        seconds: float) -> None:
+    """Within the trunk phase, an epoch is checkpointed once the clock says so (never the
+    last: the phase's end is); after each phase, the run is, with the results so far."""
     from daor.train import trunk_phase
+    from daor.train.context import Context
 
-    monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", 3600.0)
-    saved: list[int] = []
-    import daor.train.run as run_module
+    monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", seconds)
+    saved: list[tuple] = []
+    real = Context.save
 
-    real = run_module._checkpoint
-    monkeypatch.setattr(run_module, "_checkpoint", lambda *a, **k: (saved.append(a[4]),
-                                                                 real(*a, **k)))
+    def spy(self, phase=None, state=None) -> None:
+        saved.append((phase, (state or {}).get("epoch"), tuple(self.results)))
+        real(self, phase, state)
+
+    monkeypatch.setattr(Context, "save", spy)
     train(quick(toy_path, tmp_path / "r"), tensorboard=False)
-    assert saved == [3, 3]  # the trunk phase's last epoch, then the finished run
+    between = [(None, None, ("trunk",)), (None, None, ("trunk", "values"))]
+    within = [] if seconds else [("trunk", 1, ()), ("trunk", 2, ())]  # of 3 epochs
+    assert saved == within + between
 
 
 def test_killed_in_the_value_phase_resumes_to_the_same_run(toy_path: Path, tmp_path: Path,
@@ -204,28 +215,28 @@ def test_short_epochs_get_more_of_them_and_long_ones_stop_early(toy_path: Path) 
     class, or stops after 32 steps per class, the milestones at the same fractions of the
     phase; a given `trunk_epochs` is used as it is."""
     from daor.train.config import TrainConfig
-    from daor.train.trunk_phase import TrunkSchedule, trunk_schedule
+    from daor.train.schedules import TrunkSchedule, trunk_schedule
 
-    env = RotationEnv(str(toy_path), "train", "left")  # 4 classes, 192 frames
+    frames = RotationEnv(str(toy_path), "train", "left").num_frames  # 4 classes, 192
     big = TrainConfig(trunk_batch=8)  # 24 steps per epoch: 4 epochs give 96 ≥ 48, ≤ 128
-    assert trunk_schedule(big, env, 4) == TrunkSchedule(4, 96, (48, 72), 24)  # warm-up ≤ 1/4
+    assert trunk_schedule(big, frames, 4) == TrunkSchedule(4, 96, (48, 72), 24)  # warm-up ≤ 1/4
     short = TrainConfig(trunk_batch=64)  # 3 steps per epoch: 48 steps need 16 epochs
-    schedule = trunk_schedule(short, env, 4)
+    schedule = trunk_schedule(short, frames, 4)
     assert schedule == TrunkSchedule(16, 48, (24, 36), 12)
     assert [schedule.lr_at(short, s) for s in (23, 24, 35, 36)] == [1e-3, 5e-4, 5e-4, 2.5e-4]
     long = TrainConfig(trunk_batch=4)  # 48 steps per epoch: 4 epochs would be 192 > 128
-    cut = trunk_schedule(long, env, 4)
+    cut = trunk_schedule(long, frames, 4)
     assert cut == TrunkSchedule(3, 128, (64, 96), 32)
     assert [cut.steps_in_epoch(e, 48) for e in range(4)] == [48, 48, 32, 0]
     given = TrainConfig(trunk_batch=64, trunk_epochs=3, trunk_warmup=1)
-    assert trunk_schedule(given, env, 4) == TrunkSchedule(3, 9, (6, 9), 1)
+    assert trunk_schedule(given, frames, 4) == TrunkSchedule(3, 9, (6, 9), 1)
     long_phase = TrainConfig(trunk_batch=1, trunk_epochs=8)  # 1,536 steps: all 300 of it
-    assert trunk_schedule(long_phase, env, 4).warmup_steps == 300
+    assert trunk_schedule(long_phase, frames, 4).warmup_steps == 300
 
 
 def test_warm_up_raises_the_rate_linearly_then_keeps_the_schedule() -> None:
     from daor.train.config import TrainConfig
-    from daor.train.trunk_phase import TrunkSchedule
+    from daor.train.schedules import TrunkSchedule
 
     schedule = TrunkSchedule(16, 48, (24, 36), 10)
     config = TrainConfig()
@@ -252,8 +263,8 @@ def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path, tmp_
     warm, plain = weights(full), weights(cold)
     assert warm.keys() == plain.keys() and not same_tensors(warm, plain)
 
-    def stop_in_epoch_2(done: int, total: int, metrics: dict) -> None:
-        if done == 5:
+    def stop_in_epoch_2(phase: str, done: int, total: int, metrics: dict) -> None:
+        if phase == "trunk" and done == 5:
             raise KeyboardInterrupt
 
     config = quick(toy_path, tmp_path / "cut", trunk_warmup=5, trunk_epochs=8)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E
 
 from daor.data.images import camera_image  # noqa: E402
 from daor.data.store import TrackStore  # noqa: E402
+from daor.errors import InputError  # noqa: E402
 from daor.recognizer import ActiveRecognizer  # noqa: E402
 from daor.ros.node import NodeOptions, RecognizerNode  # noqa: E402
 from daor.ros.sim_robot import SimOptions, SimulatedRobot  # noqa: E402
@@ -156,8 +158,54 @@ def stop(proc: subprocess.Popen) -> str:
     return out
 
 
+class Output:
+    """The output of a process that `start` started, read line by line as it comes (in a
+    thread), so that a test can wait for what the process says."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.proc = proc
+        self.lines: list[str] = []
+        self._said = threading.Condition()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            with self._said:
+                self.lines.append(line)
+                self._said.notify_all()
+
+    def wait_for(self, words: str, after: int = 0, seconds: float = WAIT) -> None:
+        """Until a line from the `after`th on holds `words`; AssertionError (with all the
+        process said) where none does within `seconds`."""
+        def said() -> bool:
+            return any(words in line for line in self.lines[after:])
+
+        with self._said:
+            assert self._said.wait_for(said, seconds), f"never said {words!r}: {self.text()}"
+
+    def text(self) -> str:
+        with self._said:
+            return "".join(self.lines)
+
+    def end(self) -> str:
+        """All the process said, once it has ended and its output is read."""
+        self._reader.join(timeout=20)
+        return self.text()
+
+    def stop(self) -> str:
+        """SIGTERM (SIGKILL should it outlast 20 s); all it said."""
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        return self.end()
+
+
 def test_the_node_decides_as_the_recognizer_does(run: Path, toy_path: Path) -> None:
-    proc = start("node", str(run), "--joint", "wrist")
+    out = Output(start("node", str(run), "--joint", "wrist"))
     probe = Probe()
     try:
         probe.connected()
@@ -183,27 +231,31 @@ def test_the_node_decides_as_the_recognizer_does(run: Path, toy_path: Path) -> N
                     assert probe.rotations[-1] == pytest.approx(expected.rotation)
             assert probe.classes.split(",") == offline.class_names
 
-            # the last view again (a repeat), and one older than it: neither is decided
-            count = len(probe.rotations)
+            # the last view again (a repeat), and one older than it, which the node says it
+            # skips (after the repeat: one topic's messages come in order); then a malformed
+            # image, and a state without the wrist: the node says it skips each
+            count, mark = len(probe.rotations), len(out.lines)
             probe.send(image, angle, stamp)
             probe.send(image, angle, stamp - 100_000_000)
-            probe.spin_for(1.0)
-            assert len(probe.rotations) == count
-
-            # a malformed image, then states without the wrist: the node logs, and stays up
-            count = len(probe.rotations)
+            out.wait_for("older than the last view fused", after=mark)
             probe.send(image, 0.0, stamp + 10**9, data=b"\x00" * 10)
+            out.wait_for("image skipped", after=mark)
             probe.send(image, 0.0, stamp + 2 * 10**9, joints=("elbow",))
-            probe.spin_for(1.5)
-            assert len(probe.rotations) == count and proc.poll() is None
+            out.wait_for("no joint 'wrist' in the joint states", after=mark)
+            # and it is still up: it answers ~/reset, and a good view is its next decision,
+            # as the recogniser's (none of the skipped messages was decided)
             assert probe.call(probe.reset_client).success
-            probe.send(image, 0.1, stamp + 3 * 10**9)  # a good view again is decided
-            probe.spin_until(lambda: len(probe.rotations) > count)
+            offline.reset()
+            probe.send(image, 0.1, stamp + 3 * 10**9)
+            probe.spin_until(lambda: len(probe.rotations) > count and len(probe.beliefs) > count)
+            expected = offline.observe(image, 0.1)
+            assert len(probe.rotations) == count + 1
+            np.testing.assert_allclose(probe.beliefs[count], expected.belief, atol=1e-5)
+            assert probe.rotations[count] == pytest.approx(expected.rotation)
     finally:
         probe.close()
-        log = stop(proc)
-    assert "image skipped" in log and "no joint state within" in log
-    assert "older than the last view fused" in log
+        log = out.stop()
+    assert "no joint state within" in log  # the image of the state without the wrist, at reset
 
 
 @pytest.fixture
@@ -216,6 +268,117 @@ def ros_context():
 def stamped(msg, ns: int):
     msg.header.stamp = rclpy.time.Time(nanoseconds=ns).to_msg()
     return msg
+
+
+#: The ROS parameters (type, default) of `daor ros node` and of `daor ros sim`, as declared
+#: from NodeOptions and SimOptions; beside them only rclpy's own (and, once a run is loaded,
+#: the node's `classes`).
+NODE_PARAMETERS = {
+    "run": ("STRING", ""), "image_topic": ("STRING", "/camera/image_raw"),
+    "joint_topic": ("STRING", "/joint_states"), "joint": ("STRING", ""),
+    "tolerance": ("DOUBLE", 0.05), "no_revisit": ("BOOL", False),
+    "joint_range": ("DOUBLE_ARRAY", [0.0, 0.0]), "command_topic": ("STRING", ""),
+    "backend": ("STRING", "torch"), "threads": ("INTEGER", 0), "settle": ("DOUBLE", 0.0)}
+SIM_PARAMETERS = {
+    "preset": ("STRING", "tiny"), "seed": ("INTEGER", 0),
+    "image_topic": ("STRING", "/camera/image_raw"), "joint_topic": ("STRING", "/joint_states"),
+    "command_topic": ("STRING", "/daor/command"), "joint": ("STRING", "wrist"),
+    "max_moves": ("INTEGER", 5), "repeat": ("DOUBLE", 2.0)}
+ROS_OWN = {"use_sim_time", "start_type_description_service"}
+
+
+def parameters(node) -> dict[str, tuple[str, object]]:
+    """A node's ROS parameters but rclpy's own: name → (type, value)."""
+    names = set(node.list_parameters([], 0).names) - ROS_OWN
+    return {n: (node.get_parameter(n).type_.name, node.get_parameter(n).value) for n in names}
+
+
+def test_the_options_are_ros_parameters_of_their_fields_types(ros_context) -> None:
+    """Each field of NodeOptions and SimOptions is a ROS parameter of its annotation's type
+    (a double even where the value is whole; no range is two zeros, a double array), the
+    options' values its default."""
+    node = RecognizerNode(NodeOptions())  # no run: it logs, and stays up
+    sim = SimulatedRobot(SimOptions(preset="tiny", repeat=2))
+    ranged = RecognizerNode(NodeOptions(joint_range=(-1.0, 2.0), tolerance=1, threads=3),
+                            name="daor_ranged")
+    try:
+        assert parameters(node) == NODE_PARAMETERS
+        assert parameters(sim) == SIM_PARAMETERS
+        assert parameters(ranged) == {**NODE_PARAMETERS, "joint_range": ("DOUBLE_ARRAY",
+                                      [-1.0, 2.0]), "tolerance": ("DOUBLE", 1.0),
+                                      "threads": ("INTEGER", 3)}
+        assert node.opts == NodeOptions() and sim.opts == SimOptions(preset="tiny", repeat=2.0)
+        assert ranged.opts.wrist_range == (-1.0, 2.0)
+    finally:
+        for n in (node, sim, ranged):
+            n.destroy_node()
+
+
+@pytest.mark.parametrize(("ros_range", "joint_range"), [("[-1.0, 1.0]", (-1.0, 1.0)),
+                                                         ("[0.0, 0.0]", ()),
+                                                         ("[0.5, 0.25]", None),
+                                                         ("[0.5, 0.7, 0.9]", None)])
+def test_ros_arguments_set_the_options(ros_range: str, joint_range: tuple | None) -> None:
+    """Parameters set with --ros-args are the options, typed; a range that is not LOW < HIGH
+    is refused in one line (None), as the flag is."""
+    rclpy.init(args=["--ros-args", "-p", "tolerance:=0.2", "-p", f"joint_range:={ros_range}",
+                     "-p", "threads:=2", "-p", "no_revisit:=true", "-p", "seed:=4",
+                     "-p", "repeat:=0.5"])
+    try:
+        if joint_range is None:
+            with pytest.raises(InputError, match="`joint_range` must be LOW HIGH"):
+                RecognizerNode(NodeOptions())
+            return
+        node, sim = RecognizerNode(NodeOptions()), SimulatedRobot(SimOptions(preset="tiny"))
+        assert node.opts == NodeOptions(tolerance=0.2, joint_range=joint_range, threads=2,
+                                        no_revisit=True)
+        assert sim.opts == SimOptions(preset="tiny", seed=4, repeat=0.5)
+        node.destroy_node()
+        sim.destroy_node()
+    finally:
+        rclpy.shutdown()
+
+
+def test_each_kind_of_refused_message_is_one_line(run: Path, ros_context) -> None:
+    """In process: one log line for each kind of joint state or image that is refused,
+    however often it comes and whatever its numbers say (two stamps far ahead are one
+    kind), each kept apart from the others."""
+    node = RecognizerNode(NodeOptions(str(run), joint="wrist"))
+    log = Log()
+    node.get_logger = lambda: log
+    now = node.get_clock().now().nanoseconds
+    stamps = (0, now + 10 * 10**9, now + 3600 * 10**9)  # unstamped, ahead, far ahead
+    image = image_message(np.zeros((8, 8, 3), np.uint8))
+
+    def state(names: list[str], position: list[float], ns: int = now) -> JointState:
+        return stamped(JointState(name=names, position=position), ns)
+
+    try:
+        for _ in range(2):
+            for position in (float("nan"), float("inf"), float("-inf")):
+                node.on_joints(state(["wrist"], [position]))
+            for ns in stamps:
+                node.on_joints(state(["wrist"], [0.1], ns))
+                node.on_image(stamped(image, ns))
+            node.on_joints(state(["wrist"], [0.1, 0.2]))
+            node.on_joints(state(["wrist", "elbow"], [0.1]))
+            node.on_joints(state(["elbow"], [0.1]))
+            node.on_joints(state(["shoulder"], [0.1]))
+    finally:
+        node.destroy_node()
+    ahead = "a stamp 10 s ahead of this node's clock"
+    assert log.lines == [
+        "daor: a joint state with the wrist's position nan; ignored",
+        "daor: a joint state with the wrist's position inf; ignored",
+        "daor: a joint state with the wrist's position -inf; ignored",
+        "daor: a joint state with no stamp (0); ignored",
+        "daor: an image with no stamp (0); skipped",
+        f"daor: a joint state with {ahead}; ignored",
+        f"daor: an image with {ahead}; skipped",
+        "daor: a joint state with 1 names and 2 positions; ignored",
+        "daor: a joint state with 2 names and 1 positions; ignored",
+        "daor: no joint 'wrist' in the joint states (they name elbow); images wait for the "
+        "wrist's angle"]
 
 
 def test_a_repeated_view_is_answered_by_the_same_command(run: Path, toy_path: Path,
@@ -322,24 +485,6 @@ def test_a_folder_that_is_no_run_is_one_line_and_exit_2_at_once(kind: str,
                                         ("" if kind == "missing" else " (no config.json)")]
 
 
-def wait_for_line(proc: subprocess.Popen, words: str, seconds: float = 60.0) -> list[str]:
-    """The output lines of `proc` up to the first holding `words` (read in a thread)."""
-    import threading
-
-    lines: list[str] = []
-    seen = threading.Event()
-
-    def read() -> None:
-        for line in proc.stdout:
-            lines.append(line)
-            if words in line:
-                seen.set()
-
-    threading.Thread(target=read, daemon=True).start()
-    assert seen.wait(seconds), f"never said {words!r}: {''.join(lines)}"
-    return lines
-
-
 @pytest.mark.parametrize("signal_name", ["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("which", ["node", "sim"])
 def test_one_signal_stops_it_within_2_seconds(which: str, signal_name: str, run: Path) -> None:
@@ -348,8 +493,9 @@ def test_one_signal_stops_it_within_2_seconds(which: str, signal_name: str, run:
     import signal
 
     proc = start(*(["node", str(run)] if which == "node" else ["sim", "--preset", "tiny"]))
+    out = Output(proc)
     try:
-        lines = wait_for_line(proc, "ready")
+        out.wait_for("ready", seconds=60)
         began = time.monotonic()
         proc.send_signal(getattr(signal, signal_name))
         proc.wait(timeout=10)
@@ -358,10 +504,10 @@ def test_one_signal_stops_it_within_2_seconds(which: str, signal_name: str, run:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    time.sleep(0.2)  # the reader thread takes the last lines
+    log = out.end()
     assert took < 2.0, f"{took:.2f} s"
-    assert proc.returncode == 0, "".join(lines)
-    assert not any("Traceback" in line for line in lines), "".join(lines)
+    assert proc.returncode == 0, log
+    assert "Traceback" not in log, log
 
 
 SIGNAL_WHILE_ROS_RUNS = """

@@ -25,7 +25,7 @@ from daor.data.germs_frames import import_germs_frames, safe_join
 from daor.data.store import write_store
 from daor.data.toy import make_toy
 from daor.errors import InputError, RunError
-from daor.train.checkpoint import CHECKPOINT_NAME, load_checkpoint
+from daor.train.checkpoint import CHECKPOINT_NAME, CHECKPOINT_VERSION, load_checkpoint
 from daor.train.config import preset
 
 
@@ -113,7 +113,7 @@ def test_malicious_checkpoint_is_refused(tmp_path: Path, where: str,
     marker = tmp_path / "ran"
     payload: object = Payload(marker)
     if where == "nested":  # hidden inside an otherwise well-formed checkpoint
-        payload = {"format": "daor-checkpoint", "version": 1, "iteration": 1,
+        payload = {"format": "daor-checkpoint", "version": CHECKPOINT_VERSION, "iteration": 1,
                    "model": {"w": torch.zeros(2)}, "rng": {"x": payload}}
     torch.save(payload, run / CHECKPOINT_NAME)  # torch.save pickles whatever it is given
     with pytest.raises(RunError, match="not a readable daor checkpoint"):
@@ -130,7 +130,7 @@ def test_plain_checkpoint_still_loads(tmp_path: Path) -> None:
     """Tensors, numbers, strings, lists and dicts (what train() saves) load fine."""
     run = tmp_path / "run"
     run.mkdir()
-    payload = {"format": "daor-checkpoint", "version": 1, "iteration": 3,
+    payload = {"format": "daor-checkpoint", "version": CHECKPOINT_VERSION, "iteration": 3,
                "model": {"w": torch.arange(3.0)}, "optimizer": {"state": {}, "lr": [0.1]},
                "rng": {"torch": torch.get_rng_state()}}
     torch.save(payload, run / CHECKPOINT_NAME)

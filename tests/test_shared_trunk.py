@@ -24,7 +24,7 @@ from daor.experiments.reproduce import reproduce
 from daor.model.trunk import VisualTrunk
 from daor.train import preset, train
 from daor.train.frame_cache import read_frame_outputs, trunk_digest
-from daor.train.run import trunk_run_config
+from daor.train.shared_trunk import trunk_run_config
 
 SMALL = {"trunk_epochs": 2, "trunk_batch": 16, "head_iterations": 3, "head_batch": 16,
          "head_members": 2}

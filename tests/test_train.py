@@ -14,6 +14,7 @@ from same_tensors import assert_same_tensors, same_tensors
 
 from daor.data.store import write_store
 from daor.data.toy import make_toy
+from daor.env.rotation import RotationEnv
 from daor.errors import InputError
 from daor.evaluation.accuracy import evaluate
 from daor.evaluation.trained_run import TrainedRun
@@ -21,10 +22,11 @@ from daor.model import DAORNetwork
 from daor.model.dirichlet import init_alpha
 from daor.recognizer import ActiveRecognizer
 from daor.train import preset, train
-from daor.train.algorithm import epsilon_greedy, lr_at
+from daor.train.algorithm import epsilon_greedy
 from daor.train.checkpoint import load_checkpoint
-from daor.train.config import TrainConfig, epsilon_at
+from daor.train.config import TrainConfig
 from daor.train.metrics import read_metrics
+from daor.train.schedules import epsilon_at, lr_at
 
 
 def tiny(toy_path: Path, out: Path, **kw) -> object:
@@ -67,9 +69,12 @@ def test_paper_preset_is_the_papers_protocol() -> None:
 
 def test_options_of_the_other_recipe_are_refused() -> None:
     with pytest.raises(InputError, match=r"iterations.*two-phase"):
-        preset("quick", iterations=10)
+        preset("quick", iterations=10).validate()
     with pytest.raises(InputError, match=r"trunk_epochs.*algorithm1"):
-        preset("paper", trunk_epochs=2)
+        preset("paper", trunk_epochs=2).validate()
+    with pytest.raises(InputError, match=r"trunk_batch.*algorithm1"):  # however it is built
+        TrainConfig(recipe="algorithm1", alpha_fit="online", trunk_batch=8).validate()
+    preset("paper", iterations=10).validate()  # its own recipe's options are its to set
     with pytest.raises(InputError, match="alpha_fit online"):
         preset("quick", alpha_fit="online").validate()
     with pytest.raises(InputError, match="unknown `optimizer`"):
@@ -139,14 +144,15 @@ def test_same_seed_same_model_and_metrics(toy_path: Path, tmp_path: Path) -> Non
 def test_resume_equals_an_uninterrupted_run(toy_path: Path, tmp_path: Path) -> None:
     full = train(tiny_paper(toy_path, tmp_path / "full", encoding="dirichlet", no_revisit=True))
 
-    def stop_after_3(done: int, total: int, metrics: dict) -> None:
+    def stop_after_3(phase: str, done: int, total: int, metrics: dict) -> None:
         if done == 3:  # one iteration past the checkpoint at 2: that work is lost
             raise KeyboardInterrupt
 
     config = tiny_paper(toy_path, tmp_path / "cut", encoding="dirichlet", no_revisit=True)
     with pytest.raises(KeyboardInterrupt):
         train(config, progress=stop_after_3)
-    assert load_checkpoint(tmp_path / "cut")["iteration"] == 2
+    ckpt = load_checkpoint(tmp_path / "cut")
+    assert (ckpt["phase"], ckpt["state"]["iteration"]) == ("algorithm1", 2)
     assert not (tmp_path / "cut" / "model.safetensors").exists()
     resumed = train(config, resume=True)
     w_full, w_res = (load_file(str(r / "model.safetensors")) for r in (full, resumed))
@@ -157,7 +163,9 @@ def test_resume_equals_an_uninterrupted_run(toy_path: Path, tmp_path: Path) -> N
 def test_checkpoint_round_trip(toy_path: Path, tmp_path: Path) -> None:
     run = train(tiny(toy_path, tmp_path / "r"), tensorboard=False)
     ckpt = load_checkpoint(run)
-    assert ckpt["iteration"] == 3 and ckpt["format"] == "daor-checkpoint"  # 3 trunk epochs
+    assert ckpt["format"] == "daor-checkpoint" and ckpt["phase"] is None  # finished
+    assert ckpt["results"]["trunk"]["epochs"] == 3 and list(ckpt["results"]) == ["trunk",
+                                                                                "values"]
     net = TrainedRun.load(run).net
     assert_same_tensors(net.state_dict(), ckpt["model"])
     config = json.loads((run / "config.json").read_text())
@@ -195,7 +203,6 @@ def test_recognizer_api_for_a_robot(toy_store, toy_path: Path, tmp_path: Path) -
 def test_cached_head_step_equals_the_full_step(toy_path: Path) -> None:
     """One move on cached trunk outputs gives Algorithm 1's episodes, targets and head
     gradients."""
-    from daor.env.rotation import RotationEnv
     from daor.train.algorithm import train_iteration
     from daor.train.heads import head_iteration
     from daor.train.random_state import RandomState
@@ -316,3 +323,33 @@ def test_a_trunk_at_chance_is_said(caplog) -> None:
     lines = [r.getMessage() for r in caplog.records]
     assert len(lines) == 1 and "has learned next to nothing" in lines[0]
     assert "(chance 0.7%)" in lines[0]
+
+
+def test_epsilon_falls_in_the_stages_the_config_gives() -> None:
+    c = TrainConfig(recipe="algorithm1", iterations=6, epsilon_start=0.9, epsilon_end=0.1,
+                    epsilon_stages=3, alpha_fit="online")
+    assert [epsilon_at(c, i) for i in range(6)] == pytest.approx([0.9, 0.9, 0.5, 0.5, 0.1, 0.1])
+    one = TrainConfig(recipe="algorithm1", epsilon_stages=1, alpha_fit="online")
+    assert {epsilon_at(one, i) for i in (0, 2000, 3999)} == {one.epsilon_end}
+
+
+def test_alpha_fit_steps_set_how_far_alpha_moves_from_naive_bayes(toy_path: Path) -> None:
+    """No steps leave α at the Naive Bayes point; some steps lower the NLL from there, one
+    reported step at a time."""
+    from daor.train.belief_fit import fit_alpha
+
+    env = RotationEnv(str(toy_path), "train", "left")
+    torch.manual_seed(0)
+    net = DAORNetwork(env.num_classes, env.num_actions, "dirichlet", 64)
+    with torch.no_grad():
+        log_b = net.perceive_frames(env.observations)[0]
+    net.fusion.reset_to_naive_bayes()
+    naive_bayes = net.fusion.log_alpha.detach().clone()
+    none = fit_alpha(net, env, log_b, TrainConfig(alpha_fit_steps=0),
+                     torch.Generator().manual_seed(0))
+    assert none["nll"] == none["nll_before"] and torch.equal(net.fusion.log_alpha, naive_bayes)
+    steps: list[int] = []
+    some = fit_alpha(net, env, log_b, TrainConfig(alpha_fit_steps=20),
+                     torch.Generator().manual_seed(0), steps.append)
+    assert steps == list(range(1, 21)) and some["nll_before"] == none["nll_before"]
+    assert some["nll"] < some["nll_before"]

@@ -31,7 +31,7 @@ from typing import Any
 
 import torch
 
-from daor.atomic import remove_stale_temporaries, write_text_atomic
+from daor.atomic import write_text_atomic
 from daor.bts.policy import RecurrentPolicyNet
 from daor.bts.search import (
     OBJECTIVES,
@@ -43,11 +43,12 @@ from daor.bts.search import (
 )
 from daor.data.store import open_store
 from daor.data.validation import validation_tracks
+from daor.env.frame_index import positions
 from daor.env.rotation import RotationEnv
 from daor.errors import InputError, RunError
-from daor.folder_lock import folder_lock
 from daor.model.network import DAORNetwork
 from daor.options import check_fields, from_values, option
+from daor.resume import writing
 from daor.train.checkpoint import (
     load_checkpoint,
     load_network,
@@ -277,10 +278,7 @@ def out_of_fold_log_beliefs(run_dir: Path, net: DAORNetwork, env: RotationEnv) -
         raise RunError(f"{path}: unreadable out-of-fold beliefs ({type(err).__name__})") from None
     if meta.get("format") != OUT_OF_FOLD_FORMAT:
         raise RunError(f"{path}: not a table of out-of-fold beliefs")
-    row = torch.full((int(max(global_frame.max(), env.global_frame.max())) + 1,), -1,
-                     dtype=torch.long)
-    row[global_frame] = torch.arange(global_frame.shape[0])
-    picked = row[env.global_frame.cpu()]
+    picked = positions(global_frame, env.global_frame.cpu())
     if (picked < 0).any():
         raise RunError(f"{path}: has no beliefs for some of the searched frames")
     with torch.no_grad():
@@ -289,29 +287,48 @@ def out_of_fold_log_beliefs(run_dir: Path, net: DAORNetwork, env: RotationEnv) -
 
 def plan(run_dir: str | Path, config: PlanConfig | None = None, resume: bool = False,
          progress: Callable[[int, int, dict[str, float]], None] | None = None,
-         train_log_beliefs: torch.Tensor | None = None) -> Path:
+         network: DAORNetwork | None = None,
+         training: tuple[RotationEnv, torch.Tensor] | None = None) -> Path:
     """Search on the run's training split and train its BTS policy; return RUN/policies/bts.
 
     With `resume`, an interrupted plan carries on; without it, a finished or started plan of
-    the run is an error. `train_log_beliefs`: the run's per-frame log beliefs of its arm's
-    training split, where the caller has them (`tracks` train), so the trunk is not run again.
+    the run is an error. `network` and `training` (the run's arm's training split, with its
+    per-frame log beliefs, from a store checked to be the run's): where the caller has them
+    (`daor.experiments.planning`), so that neither the network nor the store is read again.
     """
     config = config or PlanConfig()
     config.validate()
     run_dir = Path(run_dir)
     run_config = read_config(run_dir)
-    net = load_network(run_dir)
+    net = load_network(run_dir) if network is None else network
     if config.beliefs == OUT_OF_FOLD and not (run_dir / OUT_OF_FOLD_NAME).exists():
         raise InputError(f"{run_dir}: no out-of-fold beliefs ({OUT_OF_FOLD_NAME}); train the "
                          "run with `folds` of at least 2")
-    with folder_lock(run_dir):
-        return _plan(run_dir, run_config, net, config, resume, progress, train_log_beliefs)
+    out = bts_dir(run_dir)
+    with writing(out, config, resume, lambda: _plan_parts(out), lambda: _saved_plan(out),
+                 "plan", "pass `resume` to carry it on", lock=run_dir) as config:
+        return _plan(run_dir, run_config, net, config, progress, training)
+
+
+def _plan_parts(out: Path) -> list[str]:
+    """What of a plan `out` holds (empty for a new plan)."""
+    return sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+
+
+def _saved_plan(out: Path) -> PlanConfig | None:
+    """The config the plan in `out` was started with (None: none yet)."""
+    path = out / BTS_CONFIG
+    return PlanConfig.from_dict(json.loads(path.read_text())) if path.exists() else None
 
 
 def _searched(run_dir: Path, run_config: TrainConfig, net: DAORNetwork, config: PlanConfig,
-              train_log_beliefs: torch.Tensor | None) -> tuple[RotationEnv, torch.Tensor]:
-    """(the environment of the searched tracks, their per-frame log beliefs), from the run's
-    store, checked to be the one it was trained on."""
+              training: tuple[RotationEnv, torch.Tensor] | None,
+              ) -> tuple[RotationEnv, torch.Tensor]:
+    """(the environment of the searched tracks, their per-frame log beliefs): `training`
+    where it is what is searched, else from the run's store, checked to be the one it was
+    trained on."""
+    if training is not None and config.tracks == "train" and config.beliefs != OUT_OF_FOLD:
+        return training
     store = open_store(run_config.data, in_memory=True)
     check_store_fits(run_dir, store)
     held_out = validation_tracks(store.arrays, run_config.arm, run_config.validation_tracks,
@@ -322,28 +339,19 @@ def _searched(run_dir: Path, run_config: TrainConfig, net: DAORNetwork, config: 
                       only_tracks=held_out if config.tracks == "validation" else None)
     if config.beliefs == OUT_OF_FOLD:
         return env, out_of_fold_log_beliefs(run_dir, net, env)
-    if train_log_beliefs is not None and config.tracks == "train":
-        return env, train_log_beliefs
     return env, frame_beliefs(net, env, run_dir)[0]
 
 
 def _plan(run_dir: Path, run_config: TrainConfig, net: DAORNetwork, config: PlanConfig,
-          resume: bool, progress: Callable[[int, int, dict[str, float]], None] | None,
-          train_log_beliefs: torch.Tensor | None) -> Path:
-    """`plan`, with the run directory's writer lock held."""
+          progress: Callable[[int, int, dict[str, float]], None] | None,
+          training: tuple[RotationEnv, torch.Tensor] | None) -> Path:
+    """`plan`, with the run directory's writer lock held and the plan checked to carry on
+    (or start) in RUN/policies/bts."""
     out = bts_dir(run_dir)
-    if out.exists() and any(out.iterdir()) and not resume:
-        raise RunError(f"{out}: already holds a plan; pass `resume` to carry it on")
-    if resume and (out / BTS_CONFIG).exists():
-        saved = PlanConfig.from_dict(json.loads((out / BTS_CONFIG).read_text()))
-        if saved != config:
-            diff = [k for k in vars(config) if getattr(config, k) != getattr(saved, k)]
-            raise RunError(f"{out}: `resume` with other options than the plan's ({diff[0]})")
     searched = None  # what is needed is read before anything is written
     if not (out / BTS_EXAMPLES).exists():
-        searched = _searched(run_dir, run_config, net, config, train_log_beliefs)
+        searched = _searched(run_dir, run_config, net, config, training)
     out.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(out)
     write_text_atomic(out / BTS_CONFIG, json.dumps(dataclasses.asdict(config), indent=2,
                                                    sort_keys=True))
     if searched is None:
@@ -357,7 +365,7 @@ def _plan(run_dir: Path, run_config: TrainConfig, net: DAORNetwork, config: Plan
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr)
     generator = torch.Generator().manual_seed(config.seed)
     start = 0
-    if resume and (out / BTS_CHECKPOINT).exists():
+    if (out / BTS_CHECKPOINT).exists():  # `writing` let only a resume reach a started plan
         ckpt = load_checkpoint(out)
         policy.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])

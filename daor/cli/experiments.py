@@ -75,10 +75,10 @@ def parse_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def progress_factory(disable: bool):
-    from daor.cli.train import progress_bar
+    from daor.cli.train import training_bars
 
     def make(spec):
-        return progress_bar(0, f"train {spec.name}", disable)
+        return training_bars(f"train {spec.name}", disable)
 
     return make
 

@@ -1,5 +1,6 @@
-"""`daor train`: one model by its recipe (the two-phase `quick` by default, Algorithm 1 with
-`--preset paper`). Every field of TrainConfig is an option."""
+"""`daor train`: one model by its recipe (the two-phase recipe by default, preset `quick`;
+Algorithm 1 with `--preset paper`). Every field of TrainConfig is an option; a run's
+progress is a bar for each of its phases."""
 
 from __future__ import annotations
 
@@ -16,13 +17,13 @@ from daor.train.config import GROUP_TITLES, PRESETS, TrainConfig, preset
 _REQUIRED = ("data", "out")
 #: What the training bar shows, label → metric key, where the step's metrics have the key.
 TRAIN_BAR = {"loss": "losses/total", "cl": "losses/cl", "acc": "train/accuracy",
-             "eps": "schedule/epsilon"}
+             "eps": "schedule/epsilon", "rl": "head/rl"}
 
 
 def register(commands: argparse._SubParsersAction) -> None:
     p = commands.add_parser(
         "train",
-        help="train one model (the two-phase quick recipe; --preset paper: Algorithm 1)",
+        help="train one model (the two-phase recipe, preset quick; --preset paper: Algorithm 1)",
         description="Train the DAOR network on the training tracks of one arm. Options left "
         "out take the preset's value. Options of the recipe the run does not follow are "
         "refused.",
@@ -79,6 +80,38 @@ def progress_bar(total: int, desc: str, disable: bool = False,
     return bar, bar.update
 
 
+class _PhaseBars:
+    """A training run's bars: one per phase, named after it, with the phase's own total; a
+    phase's bar is closed at its last step (so what the run says next starts a line of its
+    own), or when the next phase begins."""
+
+    def __init__(self, desc: str, disable: bool) -> None:
+        self.desc, self.disable = desc, disable
+        self._phase: str | None = None
+        self._bar: _LazyBar | None = None
+
+    def update(self, phase: str, done: int, total: int, metrics: dict[str, float]) -> None:
+        if phase != self._phase or self._bar is None:
+            self.close()
+            self._phase = phase
+            self._bar = _LazyBar(total, f"{self.desc} {phase}", self.disable, TRAIN_BAR)
+        self._bar.update(done, total, metrics)
+        if done >= total:
+            self.close()
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+def training_bars(desc: str, disable: bool = False):
+    """(bars, update): a bar on stderr for each phase of a training run, for `train`'s
+    `progress(phase, done, total, metrics)`; `bars.close()` ends the last."""
+    bars = _PhaseBars(desc, disable)
+    return bars, bars.update
+
+
 def check_resume(config: TrainConfig) -> None:
     """`--resume` needs a run to carry on: a folder that `daor train` started (config.json).
 
@@ -119,11 +152,10 @@ def _notes_on_stderr(name: str = "daor.train") -> Iterator[None]:
 def run_train(args: argparse.Namespace) -> int:
     from daor.train.run import train
 
-    config = config_from_args(args)
-    config.validate()
+    config = config_from_args(args)  # `train` validates it first thing
     if args.resume:
         check_resume(config)
-    bar, update = progress_bar(0, f"train {config.encoding}", args.no_progress)
+    bar, update = training_bars(f"train {config.encoding}", args.no_progress)
     try:
         with _notes_on_stderr():
             run = train(config, resume=args.resume, progress=update)

@@ -170,6 +170,20 @@ def start_frames(env: RotationEnv, episodes: int | None, seed: int) -> torch.Ten
     return torch.randperm(env.num_frames, generator=g)[:episodes].sort().values.to(env.device)
 
 
+class SplitOutputs:
+    """Per-frame (log beliefs, features) of a run's splits, each read from the run's kept
+    outputs (or computed) once: the evaluations and the plan of one process share them."""
+
+    def __init__(self) -> None:
+        self._by_split: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+
+    def of(self, run: TrainedRun, env: RotationEnv) -> tuple[torch.Tensor, torch.Tensor]:
+        """(log beliefs, features) of every frame of `env` (a split of the run's arm)."""
+        if env.split not in self._by_split:
+            self._by_split[env.split] = per_frame_outputs(run.net, env, run.path)
+        return self._by_split[env.split]
+
+
 def evaluate(
     run: TrainedRun,
     policies: list[str],
@@ -179,13 +193,13 @@ def evaluate(
     episodes: int | None = None,
     seed: int = 0,
     chunk: int = 4096,
-    cache: dict[str, tuple[torch.Tensor, torch.Tensor]] | None = None,
+    cache: SplitOutputs | None = None,
 ) -> tuple[list[Evaluation], RotationEnv]:
     """Evaluate `policies` on `split` of the run's arm; the trunk runs once per frame.
 
     The trunk's outputs are read from the run's kept outputs, and those it lacks are added
-    there (`daor/train/frame_cache.py`); `cache` (split → per-frame log beliefs and features)
-    lets several calls in one process skip reading them again.
+    there (`daor/train/frame_cache.py`); `cache` lets several calls in one process skip
+    reading them again.
     """
     if steps < 0:
         raise ValueError("steps must be non-negative")
@@ -194,21 +208,15 @@ def evaluate(
     env = RotationEnv(
         store_path, split, run.config.arm, run.config.actions, no_revisit, device=device
     )
-    cache = {} if cache is None else cache
-
-    def outputs(e: RotationEnv) -> tuple[torch.Tensor, torch.Tensor]:
-        if e.split not in cache:
-            cache[e.split] = per_frame_outputs(run.net, e, run.path)
-        return cache[e.split]
-
-    log_b, feat = outputs(env)
+    cache = SplitOutputs() if cache is None else cache
+    log_b, feat = cache.of(run, env)
     ece = expected_calibration_error(log_b, env.frame_label)
     train_env = train_b = None
     if INFOGAIN in policies:
         train_env = RotationEnv(
             store_path, "train", run.config.arm, run.config.actions, device=device
         )
-        train_b, _ = outputs(train_env)
+        train_b, _ = cache.of(run, train_env)
     starts = start_frames(env, episodes, seed)
     results = []
     for name in policies:

@@ -25,14 +25,14 @@ import torch
 from daor.atomic import remove_stale_temporaries, write_text_atomic
 from daor.bts.plan import PlanConfig
 from daor.env.rotation import RotationEnv
-from daor.evaluation.accuracy import evaluate
+from daor.evaluation.accuracy import SplitOutputs, evaluate
 from daor.evaluation.results import read_evaluation, write_evaluation
 from daor.evaluation.trained_run import TrainedRun
 from daor.experiments.directory import TRUNKS_DIR, run_path
 from daor.experiments.planning import plan_run
 from daor.train.config import TWO_PHASE, TrainConfig, preset
 from daor.train.frame_cache import frame_outputs
-from daor.train.run import check_same_run, train, trunk_run_config
+from daor.train.run import check_same_run, train
 from daor.train.run_dir import (
     CONFIG_NAME,
     EVAL_DIR,
@@ -42,6 +42,7 @@ from daor.train.run_dir import (
     planned,
     read_config,
 )
+from daor.train.shared_trunk import trunk_run_config
 from daor.vocabulary import BTS, DAOR, POLICY_KEYS, VARIANT_NAMES, VARIANTS, RunName
 
 #: The policies of Table 3 first, then the extra baselines.
@@ -184,7 +185,7 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
             train(config, resume=True, progress=progress,
                   trunk_from=None if trunk is None else trunk.run_dir)
             timings["train"] = _lap(timings, began)
-        cache: dict = {}  # the kept trunk outputs, read once here for the plan and evaluations
+        cache = SplitOutputs()  # the kept trunk outputs, read once for the plan and evaluations
         if BTS in spec.policies and not planned(spec.run_dir):
             plan_run(spec.run_dir, PlanConfig(seed=spec.seed), resume=True, cache=cache)
             timings["plan"] = _lap(timings, began)

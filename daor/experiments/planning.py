@@ -15,7 +15,7 @@ from typing import Any
 
 from daor.atomic import write_text_atomic
 from daor.bts.plan import PlanConfig, plan
-from daor.evaluation.accuracy import evaluate
+from daor.evaluation.accuracy import SplitOutputs, evaluate
 from daor.evaluation.results import write_evaluation
 from daor.evaluation.trained_run import TrainedRun
 from daor.train.run_dir import BTS_SUMMARY
@@ -24,18 +24,19 @@ from daor.vocabulary import ORACLE
 
 def plan_run(run_dir: str | Path, config: PlanConfig, resume: bool = False,
              progress: Callable[[int, int, dict[str, float]], None] | None = None,
-             cache: dict | None = None) -> tuple[Path, dict[str, Any]]:
+             cache: SplitOutputs | None = None) -> tuple[Path, dict[str, Any]]:
     """Plan the run's BTS policy and record the oracle's reference; (its folder, summary).
 
-    `cache` (split → per-frame outputs, as `evaluate` keeps it) lets the caller's later
-    evaluations reuse the training frames' trunk outputs, which the search reads too.
+    The run and its store are read once: the oracle's evaluation on the training split gives
+    the plan its network, environment and per-frame beliefs. `cache` lets the caller's later
+    evaluations reuse the training frames' trunk outputs.
     """
     run = TrainedRun.load(run_dir)  # fails early, with one line, on a run that is not one
-    cache = {} if cache is None else cache
+    cache = SplitOutputs() if cache is None else cache
     oracle, env = evaluate(run, [ORACLE], run.config.no_revisit, config.depth, "train",
                            cache=cache)
-    out = plan(run_dir, config, resume=resume, progress=progress,
-               train_log_beliefs=cache["train"][0])
+    out = plan(run_dir, config, resume=resume, progress=progress, network=run.net,
+               training=(env, cache.of(run, env)[0]))
     write_evaluation(run.path, oracle[0].to_json(env, env.num_actions))
     return out, reference_accuracy(out, oracle[0].accuracy)
 

@@ -34,6 +34,7 @@ import signal
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from enum import Enum
 from types import FrameType
 
 import rclpy
@@ -47,8 +48,8 @@ from daor.data.images import camera_image
 from daor.data.rosbag_import import joint_index
 from daor.errors import DaorError
 from daor.recognizer import ActiveRecognizer
-from daor.ros.options import NodeOptions
-from daor.ros.pairing import JOINT_HISTORY, Outcome, ViewPairing, bad_stamp
+from daor.ros.options import NodeOptions, Options, from_ros, ros_values
+from daor.ros.pairing import JOINT_HISTORY, Outcome, Refusal, ViewPairing, stamp_refusal
 from daor.vocabulary import BACKENDS, PROGRAM
 
 
@@ -56,16 +57,36 @@ def stamp_ns(msg) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
+def declare_options(node: Node, defaults: Options) -> Options:
+    """The fields of `defaults` as ROS parameters of `node` (`ros_values`: names, types and
+    these defaults), and the options they hold (a parameter set with --ros-args, else the
+    default)."""
+    got = {k: node.declare_parameter(k, v).value for k, v in ros_values(defaults).items()}
+    return from_ros(type(defaults), got)
+
+
+class Once(Enum):
+    """What the node logs once (`RecognizerNode._once`), each its own key; a detail (a
+    `Refusal`'s kind, the numbers of names and positions) gives each variant its line."""
+
+    NO_RUN = "no run"
+    UNKNOWN_JOINT = "unknown joint"
+    LENGTHS = "names and positions"
+    STATE = "joint state"
+    IMAGE_STAMP = "image stamp"
+    SETTLE = "settle"
+
+
 class RecognizerNode(Node):
     """The ROS 2 node around an `ActiveRecognizer` (see the module's docstring)."""
 
     def __init__(self, options: NodeOptions, name: str = PROGRAM) -> None:
         super().__init__(name)
-        self.opts = self._declare_options(options)
+        self.opts = declare_options(self, options)
         self.recognizer: ActiveRecognizer | None = None
         self.pairing = ViewPairing(self.opts.tolerance, self.opts.settle)
         self.command: JointTrajectory | None = None  # the last one published
-        self._warned: set[str] = set()
+        self._warned: set[tuple[Once, str]] = set()
         self.belief_pub = self.create_publisher(Float32MultiArray, "~/belief", 10)
         self.label_pub = self.create_publisher(String, "~/label", 10)
         self.rotation_pub = self.create_publisher(Float64, "~/rotation", 10)
@@ -76,25 +97,11 @@ class RecognizerNode(Node):
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.load()
 
-    def _declare_options(self, defaults: NodeOptions) -> NodeOptions:
-        """The options as ROS parameters, the CLI's values as their defaults."""
-        low, high = defaults.wrist_range or (0.0, 0.0)
-        values = {
-            "run": defaults.run, "image_topic": defaults.image_topic,
-            "joint_topic": defaults.joint_topic, "joint": defaults.joint,
-            "tolerance": float(defaults.tolerance), "no_revisit": defaults.no_revisit,
-            "joint_range": [float(low), float(high)], "command_topic": defaults.command_topic,
-            "backend": defaults.backend, "threads": int(defaults.threads),
-            "settle": float(defaults.settle),
-        }
-        got = {k: self.declare_parameter(k, v).value for k, v in values.items()}
-        lo, hi = got.pop("joint_range")
-        return NodeOptions(**got, joint_range=(lo, hi) if lo < hi else ())
-
-    def _once(self, key: str, message: str) -> None:
-        """Log `message` as an error the first time `key` comes up (not at every image)."""
-        if key not in self._warned:
-            self._warned.add(key)
+    def _once(self, kind: Once, message: str, detail: str = "") -> None:
+        """Log `message` as an error the first time `kind` (with `detail`) comes up, not at
+        every message."""
+        if (kind, detail) not in self._warned:
+            self._warned.add((kind, detail))
             self.get_logger().error(message)
 
     def load(self) -> bool:
@@ -110,7 +117,7 @@ class RecognizerNode(Node):
             self.get_logger().error(f"daor: cannot load the run: {err}")
             return False
         self.recognizer.no_revisit = self.recognizer.no_revisit or self.opts.no_revisit
-        self._warned.discard("run")
+        self._warned.discard((Once.NO_RUN, ""))
         self.declare_or_set("classes", ",".join(self.recognizer.class_names))
         self.get_logger().info(f"daor: ready, {len(self.recognizer.class_names)} classes, "
                                f"run {self.opts.run}")
@@ -132,9 +139,16 @@ class RecognizerNode(Node):
         response.message = "a new object" if ok else "the run could not be loaded"
         return response
 
-    def bad_stamp(self, ns: int) -> str | None:
+    def stamp_refusal(self, ns: int) -> Refusal | None:
         """Why a message stamped `ns` cannot be paired (None: it can)."""
-        return bad_stamp(ns, self.get_clock().now().nanoseconds)
+        return stamp_refusal(ns, self.get_clock().now().nanoseconds)
+
+    def state_refusal(self, angle: float, ns: int) -> Refusal | None:
+        """Why a joint state with the wrist at `angle`, stamped `ns`, is not kept (None: it
+        is): a non-finite angle (its kind 'nan', 'inf' or '-inf'), or the stamp."""
+        if not math.isfinite(angle):
+            return Refusal(str(angle), f"the wrist's position {angle}")
+        return self.stamp_refusal(ns)
 
     def on_joints(self, msg: JointState) -> None:
         """Keep the wrist's angle of a well-formed joint state; one log line (per kind) for
@@ -142,29 +156,30 @@ class RecognizerNode(Node):
         try:
             index = joint_index(list(msg.name), self.opts.joint)
         except DaorError as err:
-            self._once("joint", f"daor: {err}; images wait for the wrist's angle")
+            self._once(Once.UNKNOWN_JOINT, f"daor: {err}; images wait for the wrist's angle")
             return
-        if len(msg.position) != len(msg.name):
-            self._once(f"position {len(msg.name)}/{len(msg.position)}",
-                       f"daor: a joint state with {len(msg.name)} names and "
-                       f"{len(msg.position)} positions; ignored")
+        names, positions = len(msg.name), len(msg.position)
+        if positions != names:
+            self._once(Once.LENGTHS, f"daor: a joint state with {names} names and "
+                       f"{positions} positions; ignored", f"{names}/{positions}")
             return
-        angle, why = float(msg.position[index]), self.bad_stamp(stamp_ns(msg))
-        if not math.isfinite(angle):
-            why = f"the wrist's position {angle}"
-        if why is not None:  # one line for each kind: nan, inf, unstamped, ahead
-            self._once(f"state {why}" if why.startswith("the wrist") else f"state {why[:8]}",
-                       f"daor: a joint state with {why}; ignored")
+        angle = float(msg.position[index])
+        refusal = self.state_refusal(angle, stamp_ns(msg))
+        if refusal is not None:  # one line for each kind: nan, inf, -inf, unstamped, ahead
+            self._once(Once.STATE, f"daor: a joint state with {refusal.why}; ignored",
+                       refusal.kind)
             return
         self.act_on(self.pairing.add_state(stamp_ns(msg), angle))
 
     def on_image(self, msg: Image) -> None:
         if self.recognizer is None:
-            self._once("run", "daor: no run loaded: images are ignored until ~/reset loads one")
+            self._once(Once.NO_RUN,
+                       "daor: no run loaded: images are ignored until ~/reset loads one")
             return
-        why = self.bad_stamp(stamp_ns(msg))
-        if why is not None:
-            self._once(f"image {why[:8]}", f"daor: an image with {why}; skipped")
+        refusal = self.stamp_refusal(stamp_ns(msg))
+        if refusal is not None:
+            self._once(Once.IMAGE_STAMP, f"daor: an image with {refusal.why}; skipped",
+                       refusal.kind)
             return
         self.act_on(self.pairing.add_image(stamp_ns(msg), msg))
 
@@ -183,7 +198,7 @@ class RecognizerNode(Node):
                                           f"joint state within {self.opts.tolerance} s: "
                                           "skipped")
             elif o.kind == "moving" and self.pairing.settle_outlasts_history(o.ns):
-                self._once("settle", f"daor: settle {self.opts.settle} s is longer than the "
+                self._once(Once.SETTLE, f"daor: settle {self.opts.settle} s is longer than the "
                            f"{JOINT_HISTORY} joint states kept; no image can be a view")
 
     def fuse(self, msg: Image, angle: float) -> None:

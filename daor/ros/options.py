@@ -1,15 +1,26 @@
 """The options of `daor ros node` and `daor ros sim`: each node's ROS parameters, their
 defaults and their flags, spelled once (`daor.options`). Free of rclpy and torch, so that
-the CLI can list the flags of a machine without ROS."""
+the CLI can list the flags of a machine without ROS.
+
+Each field's ROS parameter has the type its annotation names (`ros_values`, `from_ros`): a
+string, a bool, an integer, a double, or for `tuple[float, ...]` a double array.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 from daor.data.sim_config import PRESETS
 from daor.errors import InputError
-from daor.options import check_fields, option
+from daor.options import check_fields, field_types, option
 from daor.vocabulary import BACKENDS, TORCH
+
+#: An empty `tuple[float, ...]` as its ROS parameter holds it. ROS types a parameter by its
+#: default's value, and an empty list has no element type (rclpy makes it a byte array);
+#: two zeros make it a double array, and read back as no range.
+NO_RANGE = (0.0, 0.0)
+SCALARS = (str, bool, int, float)  # the field types whose ROS parameter is of the same type
 
 
 @dataclass
@@ -68,3 +79,40 @@ class SimOptions:
     def validate(self) -> None:
         """InputError for impossible values, before ROS starts."""
         check_fields(self)
+
+
+Options = TypeVar("Options", NodeOptions, SimOptions)
+
+
+def ros_values(options: Options) -> dict[str, Any]:
+    """Each field of `options` as its ROS parameter's value, of the type its annotation
+    names (so a float field is a double parameter even where its value is whole)."""
+    return {name: _to_ros(kind, getattr(options, name))
+            for name, kind in field_types(type(options)).items()}
+
+
+def from_ros(cls: type[Options], values: dict[str, Any]) -> Options:
+    """The options that ROS parameters' `values` hold (`ros_values`' inverse; NO_RANGE is
+    the empty tuple), checked (`validate`): a range set with --ros-args that is not LOW <
+    HIGH is refused in one line, as the flag is."""
+    kinds = field_types(cls)
+    options = cls(**{name: _from_ros(kinds[name], value) for name, value in values.items()})
+    options.validate()
+    return options
+
+
+def _to_ros(kind: Any, value: Any) -> Any:
+    """One field's value as a ROS parameter of the type its annotation `kind` names."""
+    if kind == tuple[float, ...]:
+        return [float(v) for v in value or NO_RANGE]
+    if kind in SCALARS:
+        return kind(value)
+    raise TypeError(f"no ROS parameter type for a field of type {kind}")
+
+
+def _from_ros(kind: Any, value: Any) -> Any:
+    """One ROS parameter's value as a field of annotation `kind` holds it."""
+    if kind == tuple[float, ...]:
+        values = tuple(float(v) for v in value)
+        return () if values == NO_RANGE else values
+    return kind(value)

@@ -10,7 +10,7 @@ streams, an image is a view only once the wrist has been still (within `STILL` r
 `settle` seconds after the last view, and has moved from that view's angle, unless the last
 decision asked for no move (a turn clipped at the joint's end).
 
-Stamps are integer nanoseconds; the caller checks them (`bad_stamp`) before they come here.
+Stamps are integer nanoseconds; the caller checks them (`stamp_refusal`) before they come here.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from __future__ import annotations
 import bisect
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 JOINT_HISTORY = 256  # joint states kept for pairing
 WAITING_IMAGES = 8  # images kept, in order, while their joint state is on its way
@@ -28,14 +28,33 @@ STILL = 0.01  # radians: a wrist that moves less than this over `settle` seconds
 FUTURE_STAMP = 5.0
 
 
-def bad_stamp(ns: int, now_ns: int) -> str | None:
-    """Why a message stamped `ns` cannot be paired at `now_ns` (None: it can)."""
+#: The kinds of `Refusal` of a stamp.
+UNSTAMPED, AHEAD = "unstamped", "ahead"
+
+
+class Refusal(NamedTuple):
+    """Why a message is never paired: its `kind` (a constant, for one log line per kind) and
+    `why`, in words for that line."""
+
+    kind: str
+    why: str
+
+
+def stamp_refusal(ns: int, now_ns: int) -> Refusal | None:
+    """Why a message stamped `ns` cannot be paired at `now_ns`, UNSTAMPED or AHEAD (None:
+    it can)."""
     if ns <= 0:
-        return "no stamp (0)"
+        return Refusal(UNSTAMPED, "no stamp (0)")
     ahead = (ns - now_ns) / 1e9
     if ahead > FUTURE_STAMP:
-        return f"a stamp {ahead:.0f} s ahead of this node's clock"
+        return Refusal(AHEAD, f"a stamp {ahead:.0f} s ahead of this node's clock")
     return None
+
+
+def bad_stamp(ns: int, now_ns: int) -> str | None:
+    """Why a message stamped `ns` cannot be paired at `now_ns`, in words (None: it can)."""
+    refusal = stamp_refusal(ns, now_ns)
+    return None if refusal is None else refusal.why
 
 
 @dataclass(frozen=True)

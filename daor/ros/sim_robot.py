@@ -30,7 +30,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from daor.env.live import LiveRotationEnv
-from daor.ros.node import spin_node, stamp_ns
+from daor.ros.node import declare_options, spin_node, stamp_ns
 from daor.ros.options import SimOptions
 from daor.ros.pairing import bad_stamp
 from daor.vocabulary import PROGRAM
@@ -41,8 +41,7 @@ class SimulatedRobot(Node):
 
     def __init__(self, options: SimOptions, name: str = f"{PROGRAM}_sim") -> None:
         super().__init__(name)
-        got = {k: self.declare_parameter(k, v).value for k, v in vars(options).items()}
-        self.opts = SimOptions(**got)
+        self.opts = declare_options(self, options)
         self.env = LiveRotationEnv(self.opts.preset, seed=self.opts.seed, continuous=True,
                                    max_turn=2 * math.pi, max_moves=self.opts.max_moves)
         self.image_pub = self.create_publisher(Image, self.opts.image_topic, 10)

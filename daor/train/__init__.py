@@ -1,5 +1,6 @@
-"""Training: the two recipes (Algorithm 1; the trunk phase), the value phase, their
-configuration, checkpoints, metrics and run directories.
+"""Training: the two recipes and their phases (Algorithm 1; the trunk phase, the fold trunks
+and the value phase), their configuration and schedules, checkpoints, metrics, summaries and
+run directories. `train` (daor/train/run.py) runs a recipe.
 
 `train` is imported on first use, so that reading a run's config (`daor.train.run_dir`)
 does not import torch.

@@ -14,37 +14,34 @@ moves on the training tracks of one arm. At every move t:
    routed as the paper says: ReLU3, ReLU4 and LU see only C_RL; Conv1-3, ReLU1-2 and Softmax
    see C_RL + C_CL; α sees only the likelihood of the observed beliefs.
 
-This is the `algorithm1` recipe (the `paper` preset); `daor/train/run.py` runs it, or the
-two-phase recipe, and the value phase after either.
+This is the `algorithm1` recipe (the `paper` preset), as `Algorithm1Phase` to the run
+(`daor/train/run.py`); the value phase may follow it. Its learning rate and ε are
+`daor.train.schedules.lr_at` and `epsilon_at`.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
 
 from daor.env.reward import correct_label_reward
 from daor.env.rotation import RotationEnv
-from daor.errors import InputError
 from daor.model.network import DAORNetwork
 from daor.train.adam import adam
 from daor.train.augment import augment_images
-from daor.train.config import TrainConfig, epsilon_at
+from daor.train.config import TrainConfig
 from daor.train.metrics import ALGORITHM1_METRICS
 from daor.train.q_learning import epsilon_greedy, td_target
 from daor.train.random_state import RandomState
+from daor.train.schedules import epsilon_at, lr_at
 
-
-def build_network(config: TrainConfig, env: RotationEnv) -> DAORNetwork:
-    """The network for `config` on `env`'s store (images or beliefs)."""
-    image_size = int(env.observations.shape[1]) if env.is_image_store else None
-    if env.is_image_store and env.observations.shape[1] != env.observations.shape[2]:
-        raise InputError("the network needs square images")
-    return DAORNetwork(
-        env.num_classes, env.num_actions, config.encoding, image_size, config.dropout
-    )
+if TYPE_CHECKING:
+    from daor.train.context import Context
 
 
 def build_optimizer(config: TrainConfig, net: DAORNetwork) -> torch.optim.Optimizer:
@@ -63,12 +60,6 @@ def build_optimizer(config: TrainConfig, net: DAORNetwork) -> torch.optim.Optimi
     if config.optimizer == "sgd":
         return torch.optim.SGD(groups, lr=config.lr, momentum=config.momentum, foreach=True)
     return adam(groups, config.lr)
-
-
-def lr_at(config: TrainConfig, iteration: int) -> float:
-    """The network's learning rate: multiplied by `lr_decay` after each milestone."""
-    passed = sum(1 for m in config.lr_milestones if iteration >= m)
-    return config.lr * config.lr_decay**passed
 
 
 def _seen(images: torch.Tensor, env: RotationEnv, config: TrainConfig,
@@ -163,3 +154,40 @@ def run_algorithm1(
         metrics = train_iteration(net, env, optimizer, config, epsilon, rng)
         metrics.update({"schedule/epsilon": epsilon, "schedule/lr": lr_at(config, iteration)})
         end_of_iteration(iteration + 1, metrics)
+
+
+@dataclass
+class Algorithm1Result:
+    """What Algorithm 1 did: summary.json's ``algorithm1`` (daor/train/summary.py)."""
+
+    iterations: int
+    seconds_this_session: float
+
+
+class Algorithm1Phase:
+    """Algorithm 1 as the one step of its recipe (daor/train/run.py). Its checkpoint state,
+    every `checkpoint_every` iterations, is the optimiser's and the iterations done; the run
+    saves once more when it ends."""
+
+    name = "algorithm1"
+    timed_as = "trunk"
+
+    def run(self, ctx: Context) -> Algorithm1Result:
+        config, net = ctx.config, ctx.net
+        optimizer = build_optimizer(config, net)
+        start = 0
+        if (state := ctx.state_of(self.name)) is not None:
+            optimizer.load_state_dict(state["optimizer"])
+            start = int(state["iteration"])
+        report = ctx.reporter(self.name, config.iterations)
+        began = time.perf_counter()
+
+        def end_of_iteration(done: int, metrics: dict[str, float]) -> None:
+            log.log(done, metrics)
+            if done % config.checkpoint_every == 0 and done < config.iterations:
+                ctx.save(self.name, {"optimizer": optimizer.state_dict(), "iteration": done})
+            report(done, metrics)
+
+        with ctx.metrics_log(ALGORITHM1_METRICS, start) as log:
+            run_algorithm1(net, ctx.env, optimizer, config, ctx.rng, start, end_of_iteration)
+        return Algorithm1Result(config.iterations, time.perf_counter() - began)

@@ -15,6 +15,8 @@ sure. So, after training, two things are fitted on the validation tracks
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 from daor.env.allowed import random_allowed
@@ -63,13 +65,14 @@ def fit_alpha(
     log_beliefs: torch.Tensor,
     config: TrainConfig,
     generator: torch.Generator,
+    on_step: Callable[[int], None] | None = None,
 ) -> dict[str, float]:
     """Maximum-likelihood α (eq. 9) on the beliefs of `alpha_fit_episodes` random episodes
     of `moves` in `env`.
 
     `log_beliefs` (N, C) are `env`'s per-frame beliefs. Full-batch Adam on log α, from the
     Naive Bayes point (`alpha_fit_steps` at `alpha_fit_lr`). Returns the mean negative
-    log-likelihood before and after.
+    log-likelihood before and after; `on_step(steps done)` after each step.
     """
     moves, steps = config.moves, config.alpha_fit_steps
     fusion = net.fusion
@@ -88,10 +91,12 @@ def fit_alpha(
     with torch.no_grad():
         before = float(nll())
     optimizer = torch.optim.Adam([fusion.log_alpha], lr=config.alpha_fit_lr)
-    for _ in range(steps):
+    for step in range(steps):
         optimizer.zero_grad(set_to_none=True)
         loss = nll()
         loss.backward()
         optimizer.step()
+        if on_step is not None:
+            on_step(step + 1)
     with torch.no_grad():
         return {"nll_before": before, "nll": float(nll())}

@@ -1,7 +1,8 @@
 """Checkpoints that load without running code, written atomically.
 
-`checkpoint.pt` holds the model, the optimiser, the learning-rate schedule, every random
-generator's state and the iteration, saved with torch.save and read back with
+`checkpoint.pt` holds the network's constructor arguments and weights, every random
+generator's state, the results of the phases done and the state of the phase under way (its
+optimiser, its step; daor/train/context.py), saved with torch.save and read back with
 ``torch.load(weights_only=True)``, which refuses anything but tensors and plain containers.
 The final weights are also written as `model.safetensors` for other tools, with the metadata
 ``format=daor-weights, version=1`` and the network's constructor arguments (``network``, JSON,
@@ -27,7 +28,7 @@ from daor.model.network import DAORNetwork
 from daor.train.run_dir import CHECKPOINT_NAME, NETWORK_METADATA, WEIGHTS_NAME, network_args
 
 CHECKPOINT_FORMAT = "daor-checkpoint"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: the phases' results and the state of the phase under way
 WEIGHTS_FORMAT = "daor-weights"
 WEIGHTS_VERSION = "1"  # safetensors metadata are strings
 

@@ -28,6 +28,7 @@ from daor.checks import check_angles, check_device, check_number
 from daor.env.actions import PAPER_ACTIONS
 from daor.errors import InputError
 from daor.options import check_fields, from_values, option
+from daor.train.schedules import scale_milestones
 from daor.vocabulary import ARMS, DIRICHLET_ENCODING, ENCODINGS
 
 ALGORITHM1, TWO_PHASE = "algorithm1", "two-phase"
@@ -193,6 +194,7 @@ class TrainConfig:
         for ok, message in checks:
             if not ok:
                 raise InputError(message)
+        check_recipe_fields(self)
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
@@ -221,20 +223,15 @@ def trunk_options(config: TrainConfig) -> dict[str, Any]:
             if f.metadata["group"] in keep and f.name not in NOT_READ_BY_THE_TRUNK}
 
 
-def field_group(name: str) -> str:
-    """The group of TrainConfig field `name`."""
-    return {f.name: f.metadata["group"] for f in dataclasses.fields(TrainConfig)}[name]
-
-
-def check_recipe_fields(recipe: str, names: list[str] | tuple[str, ...]) -> None:
-    """InputError if one of `names` (fields a user set) belongs to the other recipe: it would
-    be silently ignored."""
-    other = {g for r, g in _RECIPE_GROUP.items() if r != recipe}
-    for name in names:
-        if field_group(name) in other:
+def check_recipe_fields(config: TrainConfig) -> None:
+    """InputError if a field of the other recipe's group is set (differs from its default):
+    the run would silently ignore it."""
+    other = {g for r, g in _RECIPE_GROUP.items() if r != config.recipe}
+    for f in dataclasses.fields(config):
+        if f.metadata["group"] in other and getattr(config, f.name) != f.default:
             raise InputError(
-                f"`{name}` belongs to {GROUP_TITLES[field_group(name)]}; this run follows "
-                f"recipe {recipe}"
+                f"`{f.name}` belongs to {GROUP_TITLES[f.metadata['group']]}; this run follows "
+                f"recipe {config.recipe}"
             )
 
 
@@ -260,23 +257,11 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
         base = TrainConfig()
     else:
         raise InputError(f"unknown preset {name!r} ({'|'.join(PRESETS)})")
-    recipe = overrides.get("recipe", base.recipe)
-    check_recipe_fields(recipe, [k for k in overrides if k in TrainConfig.__dataclass_fields__])
     if "iterations" in overrides and "lr_milestones" not in overrides:
         n = int(overrides["iterations"])
-        overrides["lr_milestones"] = tuple(
-            max(1, round(m * n / base.iterations)) for m in base.lr_milestones
-        )
+        overrides["lr_milestones"] = scale_milestones(base.lr_milestones, base.iterations, n)
     try:
         return dataclasses.replace(base, **overrides)
     except TypeError as err:
         raise InputError(f"unknown training option ({err})") from None
 
-
-def epsilon_at(config: TrainConfig, iteration: int) -> float:
-    """ε falls step-wise from `epsilon_start` to `epsilon_end` in equal stages."""
-    stages = config.epsilon_stages
-    if stages == 1:
-        return config.epsilon_end
-    stage = min(stages - 1, iteration * stages // config.iterations)
-    return config.epsilon_start - (config.epsilon_start - config.epsilon_end) * stage / (stages - 1)

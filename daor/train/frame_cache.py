@@ -24,6 +24,7 @@ from typing import Protocol
 
 import torch
 
+from daor.env.frame_index import positions
 from daor.model.network import FORWARD_BATCH, DAORNetwork, weights_digest
 from daor.train.checkpoint import read_safetensors, write_safetensors
 from daor.train.run_dir import FRAME_OUTPUTS_NAME
@@ -46,11 +47,7 @@ class FrameOutputs:
 
     def rows(self, frames: torch.Tensor) -> torch.Tensor:
         """Row of each store frame in `frames` (-1 where this holds none)."""
-        frames = frames.cpu()
-        if self.global_frame.numel() == 0:
-            return torch.full_like(frames, -1)
-        pos = torch.searchsorted(self.global_frame, frames).clamp(max=len(self.global_frame) - 1)
-        return torch.where(self.global_frame[pos] == frames, pos, torch.full_like(pos, -1))
+        return positions(self.global_frame, frames.cpu())
 
     def merged(self, frames: torch.Tensor, scores: torch.Tensor,
                features: torch.Tensor) -> FrameOutputs:
@@ -95,15 +92,13 @@ class _Frames(Protocol):
 
 
 def frame_outputs(net: DAORNetwork, env: _Frames, run_dir: str | Path | None = None,
-                  known: torch.Tensor | None = None,
-                  known_outputs: tuple[torch.Tensor, torch.Tensor] | None = None,
                   batch: int = FORWARD_BATCH) -> tuple[torch.Tensor, torch.Tensor]:
     """(unscaled scores (N, C), features (N, F)) of every frame of `env`, on its device.
 
-    Frames that `run_dir`'s kept outputs hold are read from there; the frames `known`
-    (indices into `env`'s frames) take `known_outputs`; only the rest go through the trunk,
-    and are then added to the run's file (where there is a run directory). A belief store's
-    network has no trunk: its "outputs" are its stored beliefs, computed directly.
+    Frames that `run_dir`'s kept outputs hold are read from there; only the rest go through
+    the trunk, and are then added to the run's file (where there is a run directory). A
+    belief store's network has no trunk: its "outputs" are its stored beliefs, computed
+    directly.
     """
     n = len(env.global_frame)
     if net.trunk is None:
@@ -113,31 +108,40 @@ def frame_outputs(net: DAORNetwork, env: _Frames, run_dir: str | Path | None = N
     kept = read_frame_outputs(run_dir, digest) if run_dir is not None else None
     rows = kept.rows(env.global_frame) if kept is not None else torch.full((n,), -1)
     have = rows >= 0
-    given = torch.zeros(n, dtype=torch.bool)
-    if known is not None and known_outputs is not None:
-        given[known.cpu()] = True
-        given &= ~have
-    todo = ~(have | given)
     scores = torch.empty(n, net.num_classes)
     features = torch.empty(n, net.feature_dim)
     if have.any():
         scores[have], features[have] = kept.scores[rows[have]], kept.features[rows[have]]
-    if given.any():
-        at = torch.zeros(n, dtype=torch.long)
-        at[known.cpu()] = torch.arange(len(known))
-        scores[given] = known_outputs[0].cpu()[at[given]]
-        features[given] = known_outputs[1].cpu()[at[given]]
+    todo = ~have
     if todo.any():
         pick = todo.nonzero().squeeze(1).to(env.observations.device)
         _, new_scores, new_features = net.perceive_frames(env.observations[pick], batch)
         scores[todo], features[todo] = new_scores.cpu(), new_features.cpu()
-    added = todo | given
-    if run_dir is not None and added.any():
-        base = kept if kept is not None else FrameOutputs(
-            torch.zeros(0, dtype=torch.long), scores[:0], features[:0])
-        write_frame_outputs(run_dir, base.merged(env.global_frame.cpu()[added], scores[added],
-                                                 features[added]), digest)
+        if run_dir is not None:
+            _add(run_dir, kept, FrameOutputs(env.global_frame.cpu()[todo], scores[todo],
+                                             features[todo]), digest)
     return scores.to(env.device), features.to(env.device)
+
+
+def _add(run_dir: str | Path, kept: FrameOutputs | None, new: FrameOutputs,
+         digest: str) -> None:
+    base = kept if kept is not None else FrameOutputs(
+        torch.zeros(0, dtype=torch.long), new.scores[:0].cpu(), new.features[:0].cpu())
+    write_frame_outputs(run_dir, base.merged(new.global_frame, new.scores, new.features),
+                        digest)
+
+
+def add_frame_outputs(run_dir: str | Path, net: DAORNetwork, outputs: FrameOutputs) -> None:
+    """Add `outputs` of `net`'s trunk (frames the run's file does not hold yet) to the run's
+    kept outputs: the trunk phase gives the value phase its validation frames this way."""
+    digest = trunk_digest(net)
+    kept = read_frame_outputs(run_dir, digest)
+    if kept is not None:
+        new = kept.rows(outputs.global_frame) < 0
+        outputs = FrameOutputs(outputs.global_frame[new.to(outputs.global_frame.device)],
+                               outputs.scores[new.to(outputs.scores.device)],
+                               outputs.features[new.to(outputs.features.device)])
+    _add(run_dir, kept, outputs, digest)
 
 
 def frame_beliefs(net: DAORNetwork, env: _Frames, run_dir: str | Path | None = None,

@@ -16,6 +16,8 @@ members trained together equal K heads trained one by one from the same seeds.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 from daor.env.reward import correct_label_reward
@@ -25,6 +27,7 @@ from daor.model.network import DAORNetwork
 from daor.train.adam import adam
 from daor.train.q_learning import epsilon_greedy, td_target
 from daor.train.random_state import RandomState
+from daor.train.schedules import head_epsilon
 
 """ε of the value phase: from 0.5 to 0.05."""
 
@@ -91,12 +94,6 @@ def head_iteration(
     return {key: v / moves for key, v in totals.items()}
 
 
-def head_epsilon(start: float, end: float, iteration: int, total: int) -> float:
-    """ε falls linearly from `start` to `end` over the first 80% of the value phase."""
-    frac = min(1.0, iteration / max(1.0, 0.8 * total))
-    return start + (end - start) * frac
-
-
 def train_heads(
     net: DAORNetwork,
     env: RotationEnv,
@@ -110,9 +107,11 @@ def train_heads(
     lr: float,
     rngs: list[RandomState],
     epsilon: tuple[float, ...],
+    on_step: Callable[[int, dict[str, float]], None] | None = None,
 ) -> dict[str, float]:
     """Q-learning of `net`'s head (all its members) on `env`'s cached outputs; the first and
-    last iteration's metrics. `log_beliefs`, `features`: (N, ·) for `env`'s N frames."""
+    last iteration's metrics. `log_beliefs`, `features`: (N, ·) for `env`'s N frames;
+    `on_step(iterations done, metrics)` after each iteration."""
     optimizer = adam(net.action_parameters(), lr)
     first = last = {}
     for i in range(iterations):
@@ -120,6 +119,8 @@ def train_heads(
         last = head_iteration(net, env, log_beliefs, features, optimizer, batch_size, moves,
                               gamma, eps, rngs)
         first = first or last
+        if on_step is not None:
+            on_step(i + 1, last)
     return {
         "members": len(rngs),
         "iterations": iterations,

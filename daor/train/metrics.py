@@ -28,47 +28,7 @@ The trunk phase (one row per epoch):
 - ``trunk/val_accuracy``  fraction of validation frames classified right after the epoch
 - ``schedule/lr``      the trunk's learning rate at the epoch's last step
 
-``summary.json`` holds what each phase did (every key always of the same shape):
-
-- ``recipe``              ``two-phase`` or ``algorithm1``
-- ``trunk``               the trunk phase: the ``epochs`` (the last may be short),
-                          ``steps`` and ``lr_milestone_steps`` it ran, ``selected_epoch``,
-                          ``selected_by``, ``validation_nll`` of the kept epoch,
-                          ``train_frames``, ``validation_frames``,
-                          ``validation_frames_scored``, ``seconds_this_session``
-                          (two-phase only); a run that took a shared trunk
-                          (``train(..., trunk_from=...)``, `daor reproduce`) has the trunk
-                          run's, and ``shared_from`` (that run, relative to this one) and
-                          ``shared_seconds`` (its trunk phase, spent once for every run
-                          that shares it; this run's ``seconds.trunk`` is then about 0)
-- ``out_of_fold``         with ``folds``: ``folds``, ``per_fold`` (each fold trunk's
-                          ``train_frames``, ``scored_frames``, ``selected_epoch``, ``accuracy``
-                          on its fold, ``seconds_this_session``), ``accuracy`` of the table
-                          outside the validation tracks, ``objects_by_tracks`` /
-                          ``objects_by_arcs`` (how the objects were split); and beside it
-                          ``out_of_fold_accuracy``: the table's accuracy on every training
-                          frame, and ``folds_seconds``
-- ``in_fold_accuracy``    the final trunk's accuracy on every training frame of the arm
-                          (validation tracks included); a warning where it is under
-                          ``learned_over_chance`` times chance
-- ``validation_tracks``   the held-out training tracks (store track ids)
-- ``calibration``         on the held-out beliefs (the validation frames, else the
-                          out-of-fold table): ``accuracy`` of the single-frame beliefs,
-                          ``ece_before`` / ``ece`` (expected calibration error, 15 bins) at
-                          T = 1 and at the fitted ``temperature``
-- ``alpha_fit``           mean Dirichlet NLL (eq. 9) of the held-out episodes' beliefs at the
-                          Naive Bayes start (``nll_before``) and after the fit (``nll``)
-- ``head``                the action heads: ``members``, ``iterations``, ``episodes`` (all
-                          members), the first and last iteration's ``head/rl`` (C_RL, mean over
-                          members) and ``head/reward`` (mean eq. 11 reward after each move),
-                          and ``seconds``
-- ``fitted``              what each fitted part was fitted on, or why it was not
-- ``seconds``             wall time of this session's phases: ``trunk`` (the trunk phase or
-                          Algorithm 1), ``folds`` (the fold trunks; 0 without), ``values``
-                          (the value phase), ``total``
-- ``classes``, ``actions``, ``image_shape``  what the network reads and decides
-- ``store``               the store's fingerprint (daor/data/fingerprint.py): ``classes``,
-                          ``observation_shape``, ``frames``, ``tracks``, ``digest``
+``summary.json``, what each phase did, is documented in daor/train/summary.py.
 """
 
 from __future__ import annotations

@@ -19,13 +19,20 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 
+from daor.data.folds import fold_kinds
 from daor.errors import InputError
 from daor.model.network import DAORNetwork
+from daor.train.checkpoint import read_safetensors, write_safetensors
 from daor.train.config import TrainConfig
+from daor.train.context import Context, OnStep, build_network
 from daor.train.random_state import FOLD_SEED_OFFSET, RandomState
+from daor.train.run_dir import OUT_OF_FOLD_FORMAT, OUT_OF_FOLD_NAME
+from daor.train.schedules import trunk_schedule
 from daor.train.trunk_phase import (
     CheckpointClock,
     Frames,
@@ -33,7 +40,6 @@ from daor.train.trunk_phase import (
     TrunkSelection,
     build_trunk_optimizer,
     train_trunk,
-    trunk_schedule,
 )
 
 
@@ -50,14 +56,10 @@ def check_folds(fold: torch.Tensor, folds: int) -> None:
                          f"(frames per fold: {counts.tolist()})")
 
 
-def _fold_steps(config: TrainConfig, frames: Frames, num_classes: int) -> int:
-    return trunk_schedule(config, frames, num_classes).steps
-
-
-def fold_steps(config: TrainConfig, env: Frames, fold: torch.Tensor, num_classes: int) -> int:
-    """Trunk steps of all fold trunks together (for progress)."""
-    return sum(_fold_steps(config, FrameSubset.of(env, fold != f), num_classes)
-               for f in range(config.folds))
+def fold_steps(config: TrainConfig, fold: torch.Tensor, num_classes: int) -> list[int]:
+    """Trunk steps of each fold trunk: each trains on the frames outside its fold."""
+    return [trunk_schedule(config, int((fold != f).sum()), num_classes).steps
+            for f in range(config.folds)]
 
 
 def _fold_checkpoint(state: dict, f: int, epoch: int, net: DAORNetwork,
@@ -94,7 +96,7 @@ def train_fold_trunks(
     config: TrainConfig,
     state: dict | None,
     save: Callable[[dict], None],
-    on_step: Callable[[int, float], None] | None = None,
+    on_step: OnStep | None = None,
 ) -> tuple[torch.Tensor, dict]:
     """(unscaled scores (N, C) of `env`'s frames, each by the trunk of the other folds, and
     what was done). `fold` (N,) is each frame's fold; `state` is what `save` last received
@@ -102,13 +104,11 @@ def train_fold_trunks(
     each fold)."""
     check_folds(fold, config.folds)
     state = state if state is not None else {"scores": {}, "folds": [], "current": None}
-    steps_before = 0
+    steps = fold_steps(config, fold, int(env.frame_label.max()) + 1)
     for f in range(config.folds):
         held = fold == f
         frames = FrameSubset.of(env, ~held)
-        per_fold = _fold_steps(config, frames, int(env.frame_label.max()) + 1)
         if f in state["scores"]:
-            steps_before += per_fold
             continue
         began = time.perf_counter()
         net, optimizer, rng, selection, start = _fold_trunk(make_network, config, f,
@@ -119,28 +119,74 @@ def train_fold_trunks(
         def end_of_epoch(done: int, metrics: dict, kept: TrunkSelection, last: bool,
                          f: int = f, net: DAORNetwork = net, optimizer=optimizer, rng=rng,
                          clock: CheckpointClock = clock) -> None:
-            if clock.due(last):
+            if not last and clock.due():
                 save(_fold_checkpoint(state, f, done, net, optimizer, rng, kept))
 
+        before = sum(steps[:f])
         report = None if on_step is None else (
-            lambda s, loss, b=steps_before: on_step(b + s, loss))
+            lambda s, metrics, b=before: on_step(b + s, metrics))
         kept = train_trunk(net, frames, val_env, optimizer, config, rng, start, selection,
                            end_of_epoch, report)
         _, scores, _ = net.perceive_frames(env.observations[held])
         state["scores"][f] = scores
         state["folds"].append({
             "fold": f, "train_frames": frames.num_frames, "scored_frames": int(held.sum()),
-            "selected_epoch": kept["selected_epoch"],
+            "selected_epoch": kept.selected_epoch,
             "accuracy": float((scores.argmax(-1) == env.frame_label[held]).float().mean()),
             "seconds_this_session": time.perf_counter() - began,
         })
         state["current"] = None
         save(state)
-        steps_before += per_fold
     first = next(iter(state["scores"].values()))
     table = first.new_empty(env.num_frames, first.shape[1])
     for f, scores in state["scores"].items():
         table[fold == f] = scores
     accuracy = float((table.argmax(-1) == env.frame_label).float().mean())
     return table, {"folds": config.folds, "per_fold": state["folds"], "accuracy": accuracy}
+
+
+@dataclass
+class FoldsResult:
+    """What the fold trunks did: summary.json's ``out_of_fold`` (daor/train/summary.py)."""
+
+    folds: int
+    per_fold: list[dict]  # each fold trunk's train_frames, scored_frames, selected_epoch,
+    #                       accuracy on its fold and seconds_this_session
+    accuracy: float  # of the table, outside the validation tracks
+    objects_by_tracks: int  # how the objects were dealt into folds
+    objects_by_arcs: int
+
+
+def write_out_of_fold(run_dir: Path, global_frame: torch.Tensor, scores: torch.Tensor,
+                      folds: int) -> None:
+    """RUN/out_of_fold.safetensors: store frames and their out-of-fold unscaled scores."""
+    write_safetensors(run_dir / OUT_OF_FOLD_NAME,
+                      {"global_frame": global_frame.cpu(), "scores": scores.cpu().contiguous()},
+                      {"format": OUT_OF_FOLD_FORMAT, "folds": str(folds)})
+
+
+def read_out_of_fold(run_dir: Path) -> tuple[torch.Tensor, torch.Tensor]:
+    """(store frames, out-of-fold unscaled scores) of RUN/out_of_fold.safetensors."""
+    _, tensors = read_safetensors(run_dir / OUT_OF_FOLD_NAME)
+    return tensors["global_frame"], tensors["scores"]
+
+
+class FoldsPhase:
+    """The fold trunks as a step of the two-phase recipe (daor/train/run.py), after the
+    trunk phase: its table goes to RUN/out_of_fold.safetensors, where the value phase reads
+    it (and completes it with the validation frames' scores)."""
+
+    name = "out_of_fold"
+    timed_as = "folds"
+
+    def run(self, ctx: Context) -> FoldsResult:
+        config, env = ctx.config, ctx.env
+        fold = torch.as_tensor(ctx.store_fold, device=ctx.device)[env.global_frame]
+        total = sum(fold_steps(config, fold, env.num_classes))
+        table, done = train_fold_trunks(
+            lambda: build_network(config, env).to(ctx.device), env, ctx.val_env, fold, config,
+            ctx.state_of(self.name), lambda state: ctx.save(self.name, state),
+            ctx.reporter(self.name, total))
+        write_out_of_fold(ctx.run_dir, env.global_frame, table, config.folds)
+        return FoldsResult(**done, **fold_kinds(ctx.store.arrays, ctx.store_fold, config.folds))
 

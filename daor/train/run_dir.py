@@ -205,14 +205,22 @@ def network_args(run_dir: str | Path) -> dict[str, Any]:
             a = store.arrays
             classes = store.num_classes
             shape = list((a.images if store.is_image_store else a.beliefs).shape[1:])
+    return network_args_of(config, classes, shape, trained=True)
+
+
+def network_args_of(config: TrainConfig, num_classes: int, observation_shape: list[int],
+                    trained: bool = False) -> dict[str, Any]:
+    """The constructor arguments of `config`'s network on a store of `num_classes` classes
+    whose observations are `observation_shape` (H, W, 3 images; or beliefs): as a run builds
+    it, or as it leaves it once `trained` (the value phase's heads)."""
     args = {
-        "num_classes": classes,
+        "num_classes": num_classes,
         "num_actions": len(config.actions),
         "encoding": config.encoding,
-        "image_size": int(shape[0]) if len(shape) == 3 else None,
+        "image_size": int(observation_shape[0]) if len(observation_shape) == 3 else None,
         "dropout": config.dropout,
     }
-    if config.head_iterations > 0 and config.head_members != 1:  # the value phase's heads
+    if trained and config.head_iterations > 0 and config.head_members != 1:
         args["head_members"] = config.head_members
     return args
 

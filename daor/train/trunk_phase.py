@@ -3,18 +3,21 @@
 Readable top to bottom. Every epoch is one pass over the training frames of the arm (the
 validation tracks left out) in a seeded random order, in batches of `trunk_batch` augmented
 images; each batch is one Adam step on the cross-entropy of the trunk's belief and the true
-label. After every epoch the trunk scores the validation tracks (every other frame), and the
-epoch with the lowest validation negative log-likelihood (at its best temperature) is the
-trunk the run keeps (the last epoch where the data leave no validation tracks). The epoch's
-state is checkpointed, so a resumed run continues exactly where the last finished epoch left
-it.
+label. After every epoch the trunk scores the validation tracks (every
+`validation_stride`-th frame), and the epoch with the lowest validation negative
+log-likelihood (at its best temperature) is the trunk the run keeps (the last epoch where the
+data leave no validation tracks). Its length, learning rate and warm-up are
+`daor.train.schedules.trunk_schedule`. The epoch's state is checkpointed, so a resumed run
+continues exactly where the last checkpointed epoch left it.
 
-The action head and α are not touched here: `daor/train/value_phase.py` fits them on this
-trunk's cached outputs.
+`TrunkPhase` is the phase as the run (daor/train/run.py) runs it. The action head and α are
+not touched here: the value phase (`daor/train/value_phase.py`) fits them on this trunk's
+kept outputs.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -28,24 +31,28 @@ from daor.model.network import DAORNetwork
 from daor.train.adam import adam
 from daor.train.augment import augment_images
 from daor.train.config import TrainConfig
+from daor.train.context import Context, OnStep
+from daor.train.frame_cache import FrameOutputs, add_frame_outputs
+from daor.train.metrics import TRUNK_METRICS
 from daor.train.random_state import RandomState
+from daor.train.schedules import steps_per_epoch, trunk_schedule
 
-#: A run checkpoints the trunk phase after its last epoch, and after any epoch once this many
-#: seconds have passed since its last checkpoint: a checkpoint holds the network and Adam's
-#: state (over 100 MB), and epochs of a few hundred frames take a second or two.
+#: A run checkpoints the trunk phase after any epoch once this many seconds have passed since
+#: its last checkpoint (and once more when the phase ends): a checkpoint holds the network and
+#: Adam's state (over 100 MB), and epochs of a few hundred frames take a second or two.
 CHECKPOINT_SECONDS = 30.0
 
 
 class CheckpointClock:
-    """Whether an epoch's end is a checkpoint: the last epoch, or CHECKPOINT_SECONDS since the
-    last checkpoint. Which epochs are checkpointed does not change the result: a run resumed
-    from any of them ends as an uninterrupted one."""
+    """Whether an epoch's end is a checkpoint: CHECKPOINT_SECONDS since the last one. Which
+    epochs are checkpointed does not change the result: a run resumed from any of them ends
+    as an uninterrupted one."""
 
     def __init__(self) -> None:
         self.last = time.monotonic()
 
-    def due(self, last_epoch: bool) -> bool:
-        if last_epoch or time.monotonic() - self.last >= CHECKPOINT_SECONDS:
+    def due(self) -> bool:
+        if time.monotonic() - self.last >= CHECKPOINT_SECONDS:
             self.last = time.monotonic()
             return True
         return False
@@ -85,17 +92,16 @@ class FrameSubset:
 
 @dataclass
 class TrunkSelection:
-    """The validation-best epoch so far, the trunk's weights after it, and its unscaled
-    scores and features of the scored validation frames (every `validation_stride`-th; the
-    value phase reuses them)."""
+    """The validation-best epoch so far, the trunk's weights after it, and its outputs of the
+    scored validation frames (every `validation_stride`-th; the value phase reuses them)."""
 
     epoch: int = 0
     nll: float = float("inf")
     weights: dict[str, torch.Tensor] = field(default_factory=dict)
-    validation_outputs: tuple[torch.Tensor, torch.Tensor] | None = None
+    validation_outputs: FrameOutputs | None = None
 
     def offer(self, epoch: int, nll: float, trunk: torch.nn.Module,
-              outputs: tuple[torch.Tensor, torch.Tensor] | None, latest: bool = False) -> None:
+              outputs: FrameOutputs | None, latest: bool = False) -> None:
         """Keep `trunk`'s weights and `outputs` if `nll` is the lowest yet (ties keep the
         earlier epoch), or whatever it is with `latest` (no validation tracks to select by)."""
         if latest or not self.weights or nll < self.nll:
@@ -110,7 +116,7 @@ class TrunkSelection:
         out = {"epoch": self.epoch, "nll": self.nll, "weights": {} if same else self.weights,
                "weights_are_current": same}
         if self.validation_outputs is not None:
-            out["validation_scores"], out["validation_features"] = self.validation_outputs
+            out["validation_outputs"] = dataclasses.asdict(self.validation_outputs)
         return out
 
     @classmethod
@@ -120,58 +126,10 @@ class TrunkSelection:
         weights = dict(state["weights"])
         if state.get("weights_are_current") and current is not None:
             weights = {k: v.detach().clone() for k, v in current.state_dict().items()}
-        outputs = None
-        if "validation_scores" in state:
-            outputs = (state["validation_scores"], state["validation_features"])
-        return cls(int(state["epoch"]), float(state["nll"]), weights, outputs)
+        outputs = state.get("validation_outputs")
+        return cls(int(state["epoch"]), float(state["nll"]), weights,
+                   None if outputs is None else FrameOutputs(**outputs))
 
-
-
-
-@dataclass(frozen=True)
-class TrunkSchedule:
-    """How many steps the trunk phase takes, in how many epochs (the last one may stop short
-    of a full pass), and after which steps the learning rate is halved."""
-
-    epochs: int
-    steps: int
-    milestone_steps: tuple[int, ...]
-    warmup_steps: int = 0
-
-    def lr_at(self, config: TrainConfig, step: int) -> float:
-        """The trunk's learning rate at step `step` (0-based, of the whole phase): halved after
-        each milestone, and raised linearly over the first `warmup_steps`."""
-        passed = sum(1 for m in self.milestone_steps if step >= m)
-        warm = min(1.0, (step + 1) / self.warmup_steps) if self.warmup_steps else 1.0
-        return config.trunk_lr * 0.5**passed * warm
-
-    def steps_in_epoch(self, epoch: int, per_epoch: int) -> int:
-        """Steps of epoch `epoch` (0-based): a full pass, or what is left of `steps`."""
-        return max(0, min(per_epoch, self.steps - epoch * per_epoch))
-
-
-def trunk_schedule(config: TrainConfig, frames: Frames, num_classes: int) -> TrunkSchedule:
-    """The config's epochs and milestones (in epochs), or, with `trunk_epochs` 0,
-    `trunk_default_epochs`, raised to whole epochs that give `num_classes` ×
-    `trunk_min_steps_per_class` steps or cut to `num_classes` × `trunk_max_steps_per_class`
-    steps, with the milestones at the same fractions of the phase. The warm-up is
-    `trunk_warmup` steps, or a quarter of the phase where that is shorter (a short phase
-    would otherwise be spent warming up)."""
-    per_epoch = steps_per_epoch(frames, config)
-    if config.trunk_epochs:
-        epochs, steps = config.trunk_epochs, config.trunk_epochs * per_epoch
-        milestones = tuple(m * per_epoch for m in config.trunk_lr_milestones)
-    else:
-        default = config.trunk_default_epochs
-        epochs = max(default, -(-config.trunk_min_steps_per_class * num_classes // per_epoch))
-        steps = epochs * per_epoch
-        milestones = tuple(round(m * epochs / default) * per_epoch
-                           for m in config.trunk_lr_milestones)
-        most = config.trunk_max_steps_per_class * num_classes
-        if epochs == default and steps > most:
-            epochs, steps = -(-most // per_epoch), most
-            milestones = tuple(round(m * most / default) for m in config.trunk_lr_milestones)
-    return TrunkSchedule(epochs, steps, milestones, min(config.trunk_warmup, steps // 4))
 
 
 def build_trunk_optimizer(config: TrainConfig, net: DAORNetwork) -> torch.optim.Optimizer:
@@ -230,8 +188,22 @@ def train_epoch(net: DAORNetwork, env: Frames, optimizer: torch.optim.Optimizer,
     return {"losses/cl": loss_sum / len(order), "trunk/accuracy": correct / len(order)}
 
 
-def steps_per_epoch(env: Frames, config: TrainConfig) -> int:
-    return -(-env.num_frames // config.trunk_batch)
+@dataclass
+class TrunkResult:
+    """What the trunk phase did: summary.json's ``trunk`` (daor/train/summary.py)."""
+
+    epochs: int  # the last may be short of a full pass
+    steps: int
+    lr_milestone_steps: list[int]
+    selected_epoch: int
+    selected_by: str
+    validation_nll: float | None  # of the kept epoch
+    train_frames: int
+    validation_frames: int
+    validation_frames_scored: int
+    seconds_this_session: float
+    shared_from: str | None = None  # a shared trunk: the trunk run, relative to this one
+    shared_seconds: float | None = None  # its trunk phase, spent once for all who share it
 
 
 def train_trunk(
@@ -244,22 +216,22 @@ def train_trunk(
     start_epoch: int,
     selection: TrunkSelection,
     end_of_epoch: Callable[[int, dict[str, float], TrunkSelection, bool], None],
-    on_step: Callable[[int, float], None] | None = None,
-) -> dict:
+    on_step: OnStep | None = None,
+) -> TrunkResult:
     """Epochs `start_epoch` … of `trunk_schedule`, then the selected epoch's weights loaded.
 
-    `end_of_epoch(epochs done, metrics, selection, last)` logs each epoch and checkpoints
-    (`CheckpointClock`);
-    `on_step(step of the whole phase, loss)` reports progress. Returns what was selected.
+    `end_of_epoch(epochs done, metrics, selection, last)` logs each epoch and checkpoints;
+    `on_step(step of the whole phase, metrics)` reports progress. Returns what was selected.
     """
     began = time.perf_counter()
-    per_epoch = steps_per_epoch(env, config)
-    schedule = trunk_schedule(config, env, net.num_classes)
+    per_epoch = steps_per_epoch(env.num_frames, config)
+    schedule = trunk_schedule(config, env.num_frames, net.num_classes)
+    stride = config.validation_stride
     net.trunk.fuse_backward(True)
     try:
         for epoch in range(start_epoch, schedule.epochs):
             report = None if on_step is None else (
-                lambda s, loss, e=epoch: on_step(e * per_epoch + s, loss))
+                lambda s, loss, e=epoch: on_step(e * per_epoch + s, {"losses/cl": loss}))
             metrics = train_epoch(net, env, optimizer, config, rng,
                                   lambda s, e=epoch: schedule.lr_at(config, e * per_epoch + s),
                                   report, schedule.steps_in_epoch(epoch, per_epoch))
@@ -267,9 +239,9 @@ def train_trunk(
             nll = accuracy = float("nan")
             outputs = None
             if val_env is not None:
-                nll, accuracy, outputs = validation_scores(
-                    net, val_env.observations[::config.validation_stride],
-                    val_env.frame_label[::config.validation_stride])
+                nll, accuracy, (scores, features) = validation_scores(
+                    net, val_env.observations[::stride], val_env.frame_label[::stride])
+                outputs = FrameOutputs(val_env.global_frame[::stride].cpu(), scores, features)
             selection.offer(epoch + 1, nll, net.trunk, outputs, latest=val_env is None)
             metrics.update({"trunk/val_nll": nll, "trunk/val_accuracy": accuracy,
                             "schedule/lr": lr})
@@ -277,18 +249,53 @@ def train_trunk(
     finally:
         net.trunk.fuse_backward(False)
     net.trunk.load_state_dict(selection.weights)
-    return {
-        "epochs": schedule.epochs,
-        "steps": schedule.steps,
-        "lr_milestone_steps": list(schedule.milestone_steps),
-        "selected_epoch": selection.epoch,
-        "selected_by": "validation NLL" if val_env is not None else
-                       "last epoch (no validation tracks)",
-        "validation_nll": selection.nll if val_env is not None else None,
-        "train_frames": env.num_frames,
-        "validation_frames": 0 if val_env is None else val_env.num_frames,
-        "validation_frames_scored": 0 if val_env is None else
-                                    len(range(0, val_env.num_frames,
-                                                              config.validation_stride)),
-        "seconds_this_session": time.perf_counter() - began,
-    }
+    return TrunkResult(
+        epochs=schedule.epochs, steps=schedule.steps,
+        lr_milestone_steps=list(schedule.milestone_steps), selected_epoch=selection.epoch,
+        selected_by="validation NLL" if val_env is not None else
+                    "last epoch (no validation tracks)",
+        validation_nll=selection.nll if val_env is not None else None,
+        train_frames=env.num_frames,
+        validation_frames=0 if val_env is None else val_env.num_frames,
+        validation_frames_scored=0 if val_env is None else
+                                 len(range(0, val_env.num_frames, stride)),
+        seconds_this_session=time.perf_counter() - began)
+
+
+class TrunkPhase:
+    """The trunk phase as a step of the two-phase recipe (daor/train/run.py).
+
+    Its checkpoint state is Adam's, the epochs done and the selection so far, saved by the
+    clock (`CheckpointClock`); the run saves once more when it ends. The kept epoch's
+    validation outputs go into the run's kept frame outputs, where the value phase finds
+    them."""
+
+    name = "trunk"
+    timed_as = "trunk"
+
+    def run(self, ctx: Context) -> TrunkResult | None:
+        net, config = ctx.net, ctx.config
+        if net.trunk is None:  # a belief store: nothing to train
+            return None
+        optimizer = build_trunk_optimizer(config, net)
+        selection, start = TrunkSelection(), 0
+        if (state := ctx.state_of(self.name)) is not None:
+            optimizer.load_state_dict(state["optimizer"])
+            selection = TrunkSelection.from_state(state["selection"], net.trunk)
+            start = int(state["epoch"])
+        clock = CheckpointClock()
+        total = trunk_schedule(config, ctx.env.num_frames, ctx.env.num_classes).steps
+
+        def end_of_epoch(done: int, metrics: dict[str, float], kept: TrunkSelection,
+                         last: bool) -> None:
+            log.log(done, metrics)
+            if not last and clock.due():
+                ctx.save(self.name, {"optimizer": optimizer.state_dict(), "epoch": done,
+                                     "selection": kept.state_dict(net.trunk)})
+
+        with ctx.metrics_log(TRUNK_METRICS, start) as log:
+            result = train_trunk(net, ctx.env, ctx.val_env, optimizer, config, ctx.rng, start,
+                                 selection, end_of_epoch, ctx.reporter(self.name, total))
+        if selection.validation_outputs is not None:
+            add_frame_outputs(ctx.run_dir, net, selection.validation_outputs)
+        return result

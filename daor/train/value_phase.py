@@ -25,18 +25,22 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from daor.data.store import TrackStore
+from daor.env.frame_index import positions
 from daor.env.rotation import RotationEnv
 from daor.model.network import DAORNetwork
 from daor.train.belief_fit import calibrate_temperature, fit_alpha
 from daor.train.config import ALGORITHM1, OUT_OF_FOLD, TrainConfig
+from daor.train.context import Context, OnStep
 from daor.train.frame_cache import frame_outputs
 from daor.train.heads import train_heads
+from daor.train.out_of_fold import read_out_of_fold, write_out_of_fold
 from daor.train.random_state import (
     ALPHA_FIT_SEED_OFFSET,
     HEAD_EPISODES_SEED_OFFSET,
@@ -48,14 +52,6 @@ from daor.vocabulary import DIRICHLET_ENCODING
 log = logging.getLogger(__name__)
 
 NAIVE_BAYES_POINT = "the Naive Bayes point"
-
-
-def local_frames(env: RotationEnv, global_frame: torch.Tensor) -> torch.Tensor:
-    """Indices into `env`'s frames of the store frames `global_frame` (all in `env`)."""
-    inverse = torch.full((int(env.global_frame.max()) + 1,), -1, dtype=torch.long,
-                         device=env.device)
-    inverse[env.global_frame] = torch.arange(env.num_frames, device=env.device)
-    return inverse[global_frame.to(env.device)]
 
 
 def _skip(fitted: dict, part: str, why: str) -> None:
@@ -89,59 +85,91 @@ def check_trunk_learned(accuracy: float, num_classes: int, over_chance: float) -
     return False
 
 
-def training_frame_outputs(
-    net: DAORNetwork, config: TrainConfig, store: TrackStore, held_out: np.ndarray,
-    device: torch.device, validation_outputs: tuple[torch.Tensor, torch.Tensor] | None,
-    run_dir: Path | None,
-) -> tuple[RotationEnv, RotationEnv | None, torch.Tensor | None, torch.Tensor, torch.Tensor]:
-    """(every training track of the arm, its validation tracks, their frames' indices in the
-    first, unscaled scores and features of the first's frames), the trunk run only on frames
-    that neither `run_dir`'s kept outputs nor `validation_outputs` hold."""
-    env = RotationEnv(store, "train", config.arm, config.actions, config.no_revisit, device)
-    val_env = val = None
-    if len(held_out):
-        val_env = RotationEnv(store, "train", config.arm, config.actions, config.no_revisit,
-                              device, only_tracks=held_out)
-        val = local_frames(env, val_env.global_frame)
-    known = None if val is None else val[::config.validation_stride]
-    scores, features = frame_outputs(net, env, run_dir, known, validation_outputs)
-    return env, val_env, val, scores, features
+def has_value_phase(config: TrainConfig) -> bool:
+    """Whether anything is fitted after the trunk (the paper preset fits nothing, nor does a
+    shared trunk's own run, `trunk_run_config`)."""
+    fits_alpha = config.encoding == DIRICHLET_ENCODING and config.alpha_fit != "online"
+    return config.calibrate or fits_alpha or config.head_iterations > 0
 
 
-def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
-               held_out: np.ndarray, device: torch.device,
-               validation_outputs: tuple[torch.Tensor, torch.Tensor] | None = None,
+@dataclass
+class ValuesResult:
+    """What the value phase did: summary.json's keys from ``validation_tracks`` to
+    ``fitted`` (daor/train/summary.py); a part not run is None, and left out there."""
+
+    validation_tracks: list[int]
+    in_fold_accuracy: float  # the final trunk's, on every training frame of the arm
+    fitted: dict[str, str]  # what each part was fitted on, or why it was not
+    out_of_fold_accuracy: float | None = None  # the out-of-fold table's, on the same frames
+    calibration: dict | None = None
+    alpha_fit: dict | None = None
+    head: dict | None = None
+
+
+class ValuePhase:
+    """The value phase as the last step of either recipe (daor/train/run.py). It is not
+    resumable within: a run interrupted here runs it again from the trunk's kept outputs.
+    Where nothing is to be fitted (a trunk run others share), it only keeps the training
+    frames' trunk outputs, for the runs that take the trunk."""
+
+    name = "values"
+    timed_as = "values"
+
+    def run(self, ctx: Context) -> ValuesResult | None:
+        config = ctx.config
+        env = RotationEnv(ctx.store, "train", config.arm, config.actions, config.no_revisit,
+                          ctx.device)  # every training track of the arm
+        if not has_value_phase(config):
+            if ctx.net.trunk is not None:
+                frame_outputs(ctx.net, env, ctx.run_dir)
+            return None
+        out_of_fold = read_out_of_fold(ctx.run_dir) if config.folds else None
+        alpha_steps = config.alpha_fit_steps if config.encoding == DIRICHLET_ENCODING else 0
+        report = ctx.reporter(self.name, alpha_steps + config.head_iterations)
+        result, oof_scores = fit_values(
+            ctx.net, config, env, ctx.val_env, ctx.held_out, out_of_fold, ctx.run_dir,
+            lambda done: report(done, {}),
+            lambda done, metrics: report(alpha_steps + done, metrics))
+        if oof_scores is not None:
+            write_out_of_fold(ctx.run_dir, env.global_frame, oof_scores, config.folds)
+        return result
+
+
+def fit_values(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
+               val_env: RotationEnv | None, held_out: np.ndarray,
                out_of_fold: tuple[torch.Tensor, torch.Tensor] | None = None,
                run_dir: Path | None = None,
-               ) -> tuple[dict, tuple[torch.Tensor, torch.Tensor] | None]:
-    """Fit the temperature, α and the action heads of `net` after its trunk; (what was
-    done, the out-of-fold table of every training frame of the arm as (store frames, unscaled
-    scores), where there are folds).
+               on_alpha_step: Callable[[int], None] | None = None,
+               on_head_step: OnStep | None = None,
+               ) -> tuple[ValuesResult, torch.Tensor | None]:
+    """Fit the temperature, α and the action heads of `net` after its trunk on `env` (every
+    training track of the arm), of which `val_env` holds the validation tracks `held_out`;
+    (what was done, the out-of-fold unscaled scores of `env`'s frames, where there are
+    folds).
 
     The training frames' trunk outputs are read from, or added to, `run_dir`'s kept outputs
-    (`daor/train/frame_cache.py`). `validation_outputs`: the trunk's unscaled scores and
-    features of every `validation_stride`-th validation frame, where the trunk phase has them
-    (they are not computed again). `out_of_fold`: (store frames, their out-of-fold unscaled
-    scores) of the training frames outside the validation tracks, where the run has fold
-    trunks."""
-    out: dict = {"validation_tracks": [int(t) for t in held_out]}
+    (`daor/train/frame_cache.py`; the trunk phase has put the validation frames it scored
+    there). `out_of_fold`: (store frames, their out-of-fold unscaled scores) of the training
+    frames outside the validation tracks, where the run has fold trunks; the validation
+    frames keep the final trunk's scores, as it never saw them."""
     fitted: dict[str, str] = {}
-    env, val_env, val, scores, features = training_frame_outputs(
-        net, config, store, held_out, device, validation_outputs, run_dir)
-    out["in_fold_accuracy"] = float((scores.argmax(-1) == env.frame_label).float().mean())
-    check_trunk_learned(out["in_fold_accuracy"], net.num_classes, config.learned_over_chance)
+    val = None if val_env is None else positions(env.global_frame, val_env.global_frame)
+    scores, features = frame_outputs(net, env, run_dir)
+    result = ValuesResult([int(t) for t in held_out],
+                          float((scores.argmax(-1) == env.frame_label).float().mean()), fitted)
+    check_trunk_learned(result.in_fold_accuracy, net.num_classes, config.learned_over_chance)
     oof_scores = None
-    if out_of_fold is not None:  # the validation frames keep the final trunk's: it never saw them
+    if out_of_fold is not None:
         oof_scores = scores.clone()
-        oof_scores[local_frames(env, out_of_fold[0])] = out_of_fold[1].to(device)
-        out["out_of_fold_accuracy"] = float(
+        oof_scores[positions(env.global_frame, out_of_fold[0])] = out_of_fold[1].to(scores.device)
+        result.out_of_fold_accuracy = float(
             (oof_scores.argmax(-1) == env.frame_label).float().mean())
 
     if val is not None:  # measured on the validation tracks; fitted where the config says
-        out["calibration"] = calibrate_temperature(net, scores[val], val_env.frame_label,
+        result.calibration = calibrate_temperature(net, scores[val], val_env.frame_label,
                                                    fit=config.calibrate)
     elif oof_scores is not None:
-        out["calibration"] = calibrate_temperature(net, oof_scores, env.frame_label,
+        result.calibration = calibrate_temperature(net, oof_scores, env.frame_label,
                                                    fit=config.calibrate)
     if config.calibrate and val is not None:
         fitted["temperature"] = "validation tracks"
@@ -153,34 +181,37 @@ def fit_values(net: DAORNetwork, config: TrainConfig, store: TrackStore,
     oof_log_beliefs = None if oof_scores is None else net.log_beliefs(oof_scores)
 
     if config.encoding == DIRICHLET_ENCODING:
-        _fit_alpha(net, config, env, val_env, val, log_beliefs, oof_log_beliefs, out, fitted)
+        result.alpha_fit = _fit_alpha(net, config, env, val_env, val, log_beliefs,
+                                      oof_log_beliefs, fitted, on_alpha_step)
 
     if config.head_iterations > 0:
         on_out_of_fold = config.head_beliefs == OUT_OF_FOLD
-        out["head"] = _fit_heads(net, config, env,
-                                 oof_log_beliefs if on_out_of_fold else log_beliefs, features)
+        result.head = _fit_heads(net, config, env,
+                                 oof_log_beliefs if on_out_of_fold else log_beliefs, features,
+                                 on_head_step)
         fitted["action heads"] = ("out-of-fold beliefs of all training tracks"
                                   if on_out_of_fold else
                                   "all training tracks (validation tracks among them)")
-    out["fitted"] = fitted
     if fitted:  # a warning where a part was left unfitted; else for `daor train` alone
         skipped = any(how.startswith("not fitted") for how in fitted.values())
         log.log(logging.WARNING if skipped else logging.INFO, "%s", fitted_line(fitted))
-    return out, None if oof_scores is None else (env.global_frame, oof_scores)
+    return result, oof_scores
 
 
 def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
                val_env: RotationEnv | None, val: torch.Tensor | None,
                log_beliefs: torch.Tensor, oof_log_beliefs: torch.Tensor | None,
-               out: dict, fitted: dict[str, str]) -> None:
-    """α as `alpha_fit` says: on the validation tracks, else on the out-of-fold table."""
+               fitted: dict[str, str], on_step: Callable[[int], None] | None,
+               ) -> dict | None:
+    """α as `alpha_fit` says: on the validation tracks, else on the out-of-fold table; the
+    fit's NLL before and after (None where α was not fitted)."""
     if config.alpha_fit == "none":
         net.fusion.reset_to_naive_bayes()
         fitted["alpha"] = NAIVE_BAYES_POINT
-        return
+        return None
     if config.alpha_fit != "validation":
         fitted["alpha"] = "training tracks, online (Algorithm 1)"
-        return
+        return None
     held_out = len(val) if val is not None else (
         len(oof_log_beliefs) if oof_log_beliefs is not None else 0)
     parameters = net.fusion.log_alpha.numel()
@@ -189,22 +220,22 @@ def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
         net.fusion.reset_to_naive_bayes()
         _skip(fitted, "alpha", f"{held_out:,} held-out beliefs for {parameters:,} parameters, "
               f"fewer than one per {per_belief:g} (set to the Naive Bayes point)")
-        return
+        return None
     generator = torch.Generator().manual_seed(config.seed + ALPHA_FIT_SEED_OFFSET)
     if val is not None:
-        out["alpha_fit"] = fit_alpha(net, val_env, log_beliefs[val], config, generator)
         fitted["alpha"] = "validation tracks"
-    elif oof_log_beliefs is not None:
-        out["alpha_fit"] = fit_alpha(net, env, oof_log_beliefs, config, generator)
+        return fit_alpha(net, val_env, log_beliefs[val], config, generator, on_step)
+    if oof_log_beliefs is not None:
         fitted["alpha"] = "out-of-fold beliefs of the training tracks"
-    else:
-        kept = "what Algorithm 1 learned" if config.recipe == ALGORITHM1 else \
-            "the Naive Bayes point"
-        _skip(fitted, "alpha", f"no validation tracks and no folds (left at {kept})")
+        return fit_alpha(net, env, oof_log_beliefs, config, generator, on_step)
+    kept = "what Algorithm 1 learned" if config.recipe == ALGORITHM1 else "the Naive Bayes point"
+    _skip(fitted, "alpha", f"no validation tracks and no folds (left at {kept})")
+    return None
 
 
 def _fit_heads(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
-               log_beliefs: torch.Tensor, features: torch.Tensor) -> dict:
+               log_beliefs: torch.Tensor, features: torch.Tensor,
+               on_step: OnStep | None) -> dict:
     """`head_members` fresh action heads, trained together by Q-learning on `log_beliefs`
     and the final trunk's `features` of `env`'s frames."""
     k = config.head_members
@@ -220,7 +251,7 @@ def _fit_heads(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
     head = train_heads(
         net, env, log_beliefs, features, iterations=config.head_iterations,
         batch_size=config.head_batch, moves=config.moves, gamma=config.gamma,
-        lr=config.head_lr, rngs=rngs, epsilon=config.head_epsilon,
+        lr=config.head_lr, rngs=rngs, epsilon=config.head_epsilon, on_step=on_step,
     )
     head["seconds"] = time.perf_counter() - began
     return head
