@@ -353,7 +353,7 @@ RUN_CASES: dict[str, tuple[Callable[[Workspace], object], str, tuple[str, ...]]]
     ),
     "resume-missing-run": (lambda w: None, "resume", ("no such run directory",)),
     "resume-empty-folder": (lambda w: w.out.mkdir(), "resume", ("no run to resume",)),
-    "resume-other-version": (lambda w: _checkpoint(w, 2), "resume", ("version 2",)),
+    "resume-other-version": (lambda w: _checkpoint(w, 1), "resume", ("version 1",)),
     "resume-not-a-checkpoint": (
         lambda w: (_write_config(w), (w.out / CHECKPOINT_NAME).write_bytes(b"\x00junk")),
         "resume", ("not a readable daor checkpoint",),

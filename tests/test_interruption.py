@@ -141,7 +141,7 @@ def work(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 # ---------------------------------------------------------------- daor train
 
-TRAIN = ["train", "--data", "toy.h5", "--trunk-epochs", "6", "--trunk-batch", "16",
+TRAIN = ["train", "--data", "toy.h5", "--trunk-epochs", "20", "--trunk-batch", "16",
          "--head-iterations", "2", "--head-batch", "16", "--no-progress"]
 
 
@@ -151,7 +151,8 @@ def test_train_killed_and_resumed_equals_uninterrupted(work: Path) -> None:
     out = work / "train-cut"
     kills = 0
     # kill 1: somewhere after the first metrics row (maybe before the first checkpoint);
-    # kill 2 and 3: after later rows, in resumed runs
+    # kill 2 and 3: after later rows, in resumed runs. Each lands in the trunk phase (20
+    # epochs): a run resumed past it has no sign of work to wait for (metrics.csv is done)
     for k, resume in ((1, False), (3, True), (5, True)):
         args = [*TRAIN, "--out", str(out), *(["--resume"] if resume else [])]
         before = _mtime(out / "metrics.csv")
@@ -160,13 +161,13 @@ def test_train_killed_and_resumed_equals_uninterrupted(work: Path) -> None:
             """This process has rewritten metrics.csv (on resume) and logged row k."""
             return _mtime(out / "metrics.csv") != before and metrics_rows(out / "metrics.csv") >= k
 
-        kills += kill_when(args, work, working, delay=rng.uniform(0.0, 0.6))
+        kills += kill_when(args, work, working, delay=rng.uniform(0.0, 0.3))
     assert kills >= 2, "the runs finished before they could be killed"
     daor(*TRAIN, "--out", str(out), "--resume", cwd=work)
     ref = work / "train-ref"
     assert_same_weights(ref / "model.safetensors", out / "model.safetensors")
     assert (out / "metrics.csv").read_text() == (ref / "metrics.csv").read_text()
-    assert metrics_rows(out / "metrics.csv") == 6
+    assert metrics_rows(out / "metrics.csv") == 20
     assert not list(out.glob(".*.tmp")), "a temporary file was left behind"  # hidden tmp files
 
 
