@@ -15,6 +15,7 @@ from same_tensors import assert_same_tensors, same_tensors
 from daor.data.store import write_store
 from daor.data.toy import make_toy
 from daor.env.rotation import RotationEnv
+from daor.errors import InputError
 from daor.model import DAORNetwork
 from daor.model.action_head import ActionEnsemble
 from daor.train import preset, train
@@ -77,7 +78,7 @@ def test_batched_ensemble_equals_heads_trained_apart(toy_path: Path) -> None:
     net = DAORNetwork(env.num_classes, env.num_actions, "dirichlet", 64, dropout=0.0)
     log_b, _, feat = net.perceive_frames(env.observations)
     seeds, kw = [11, 12, 13], dict(iterations=4, batch_size=8, moves=3, gamma=0.9, lr=1e-2,
-                                   epsilon=(0.5, 0.05))
+                                   epsilon=(0.5, 0.05), epsilon_span=0.8)
 
     def rng(seed: int) -> RandomState:
         return RandomState.from_seed(seed, seed_global=False)
@@ -271,3 +272,24 @@ def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path, tmp_
     with pytest.raises(KeyboardInterrupt):
         train(config, progress=stop_in_epoch_2, tensorboard=False)
     assert_same_tensors(weights(full), weights(train(config, resume=True, tensorboard=False)))
+
+
+def test_the_schedules_and_the_augmentation_follow_their_config_fields() -> None:
+    """`trunk_lr_decay`, `head_epsilon_span` and the augmentation's strengths are read from
+    the config: known answers, and no augmentation where all three are 0."""
+    from daor.train.augment import augment_as
+    from daor.train.config import TrainConfig
+    from daor.train.schedules import TrunkSchedule, head_epsilon
+
+    schedule = TrunkSchedule(4, 40, (10, 20), 0)
+    tenth = TrainConfig(trunk_lr_decay=0.1)
+    assert [schedule.lr_at(tenth, s) for s in (9, 10, 20)] == pytest.approx([1e-3, 1e-4, 1e-5])
+    assert [head_epsilon(0.5, 0.1, i, 10, 0.5) for i in (0, 2, 5, 9)] == pytest.approx(
+        [0.5, 0.34, 0.1, 0.1])  # falls over the first half of 10 iterations
+    images = torch.randint(0, 256, (6, 8, 8, 3), dtype=torch.uint8)
+    still = TrainConfig(augment_shift=0, augment_gain=0.0, augment_offset=0.0)
+    assert torch.equal(augment_as(still, images, torch.Generator().manual_seed(0)), images)
+    moved = augment_as(TrainConfig(), images, torch.Generator().manual_seed(0))
+    assert not torch.equal(moved, images)
+    with pytest.raises(InputError, match="head_epsilon_span"):
+        TrainConfig(head_epsilon_span=0.0).validate()

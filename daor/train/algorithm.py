@@ -33,7 +33,7 @@ from daor.env.reward import correct_label_reward
 from daor.env.rotation import RotationEnv
 from daor.model.network import DAORNetwork
 from daor.train.adam import adam
-from daor.train.augment import augment_images
+from daor.train.augment import augment_as
 from daor.train.config import TrainConfig
 from daor.train.metrics import ALGORITHM1_METRICS
 from daor.train.q_learning import epsilon_greedy, td_target
@@ -65,7 +65,9 @@ def build_optimizer(config: TrainConfig, net: DAORNetwork) -> torch.optim.Optimi
 def _seen(images: torch.Tensor, env: RotationEnv, config: TrainConfig,
           rng: RandomState) -> torch.Tensor:
     """The images as the trunk sees them in training: augmented where the config says so."""
-    return augment_images(images, rng.augment) if config.augment and env.is_image_store else images
+    if config.augment and env.is_image_store:
+        return augment_as(config, images, rng.augment)
+    return images
 
 
 def train_iteration(

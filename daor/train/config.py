@@ -70,6 +70,12 @@ class TrainConfig:
                                         "rotations in radians (default: the paper's 10)")
     dropout: float = option(0.0, RUN, "dropout of ReLU1 and ReLU2 (the paper: 0.5)")
     augment: bool = option(True, RUN, "shift and relight training images")
+    augment_shift: int = option(4, RUN, "with augment: the most pixels an image is shifted",
+                                minimum=0)
+    augment_gain: float = option(0.25, RUN, "with augment: the most a colour channel's gain "
+                                 "departs from 1", minimum=0)
+    augment_offset: float = option(0.08, RUN, "with augment: the most light added or taken, a "
+                                   "fraction of full scale", minimum=0)
     grad_clip: float = option(10.0, RUN, "max gradient norm of the network (0: none)", minimum=0)
     validation_tracks: int = option(1, RUN, "tracks per object held out of training, for "
                                     "model selection and the value phase", minimum=0)
@@ -99,6 +105,8 @@ class TrainConfig:
                                                   "epochs after which trunk_lr is halved (of 4; "
                                                   "at the same fractions of the phase where "
                                                   "trunk_epochs is 0)")
+    trunk_lr_decay: float = option(0.5, TRUNK_GROUP, "trunk_lr factor at each milestone",
+                                   minimum=0)
     trunk_warmup: int = option(300, TRUNK_GROUP, "steps over which the trunk's learning rate "
                                "rises linearly to trunk_lr, at most a quarter of the phase (0: "
                                "none; keeps Adam's first steps from silencing every Conv3 unit, "
@@ -158,6 +166,8 @@ class TrainConfig:
     head_epsilon: tuple[float, ...] = option((0.5, 0.05), VALUES_GROUP, "START END: ε of the "
                                              "head iterations, from START at the first to END "
                                              "at the last")
+    head_epsilon_span: float = option(0.8, VALUES_GROUP, "fraction of the head iterations "
+                                      "over which ε falls from START to END", minimum=0)
     head_beliefs: str = option(IN_FOLD, VALUES_GROUP, "beliefs the action heads learn on: the "
                                "final trunk's on its own training tracks (in_fold), or the fold "
                                "trunks' (out_of_fold, needs folds)", BELIEF_SOURCES)
@@ -186,6 +196,8 @@ class TrainConfig:
             (self.folds != 1, "folds must be 0 (none) or at least 2"),
             (len(self.head_epsilon) == 2 and all(0.0 <= e <= 1.0 for e in self.head_epsilon),
              f"head_epsilon must be START END in [0, 1], got {self.head_epsilon}"),
+            (0.0 < self.head_epsilon_span <= 1.0,
+             f"head_epsilon_span must be in (0, 1], got {self.head_epsilon_span}"),
             (self.folds == 0 or self.recipe == TWO_PHASE,
              "folds are trained by the trunk phase: they need recipe two-phase"),
             (self.head_beliefs == IN_FOLD or self.folds >= 2,

@@ -107,6 +107,7 @@ def train_heads(
     lr: float,
     rngs: list[RandomState],
     epsilon: tuple[float, ...],
+    epsilon_span: float,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
 ) -> dict[str, float]:
     """Q-learning of `net`'s head (all its members) on `env`'s cached outputs; the first and
@@ -115,7 +116,7 @@ def train_heads(
     optimizer = adam(net.action_parameters(), lr)
     first = last = {}
     for i in range(iterations):
-        eps = head_epsilon(epsilon[0], epsilon[1], i, iterations)
+        eps = head_epsilon(epsilon[0], epsilon[1], i, iterations, epsilon_span)
         last = head_iteration(net, env, log_beliefs, features, optimizer, batch_size, moves,
                               gamma, eps, rngs)
         first = first or last

@@ -40,17 +40,18 @@ def epsilon_at(config: TrainConfig, iteration: int) -> float:
     return config.epsilon_start - (config.epsilon_start - config.epsilon_end) * stage / (stages - 1)
 
 
-def head_epsilon(start: float, end: float, iteration: int, total: int) -> float:
-    """The action heads' ε: falls linearly from `start` to `end` over the first 80% of their
-    `total` iterations."""
-    frac = min(1.0, iteration / max(1.0, 0.8 * total))
+def head_epsilon(start: float, end: float, iteration: int, total: int, span: float) -> float:
+    """The action heads' ε: falls linearly from `start` to `end` over the first `span` of
+    their `total` iterations (`head_epsilon_span`)."""
+    frac = min(1.0, iteration / max(1.0, span * total))
     return start + (end - start) * frac
 
 
 @dataclass(frozen=True)
 class TrunkSchedule:
     """How many steps the trunk phase takes, in how many epochs (the last one may stop short
-    of a full pass), and after which steps the learning rate is halved."""
+    of a full pass), and after which steps the learning rate is multiplied by
+    `trunk_lr_decay` (halved by default)."""
 
     epochs: int
     steps: int
@@ -58,11 +59,12 @@ class TrunkSchedule:
     warmup_steps: int = 0
 
     def lr_at(self, config: TrainConfig, step: int) -> float:
-        """The trunk's learning rate at step `step` (0-based, of the whole phase): halved after
-        each milestone, and raised linearly over the first `warmup_steps`."""
+        """The trunk's learning rate at step `step` (0-based, of the whole phase): multiplied
+        by `trunk_lr_decay` after each milestone, and raised linearly over the first
+        `warmup_steps`."""
         passed = sum(1 for m in self.milestone_steps if step >= m)
         warm = min(1.0, (step + 1) / self.warmup_steps) if self.warmup_steps else 1.0
-        return config.trunk_lr * 0.5**passed * warm
+        return config.trunk_lr * config.trunk_lr_decay**passed * warm
 
     def steps_in_epoch(self, epoch: int, per_epoch: int) -> int:
         """Steps of epoch `epoch` (0-based): a full pass, or what is left of `steps`."""

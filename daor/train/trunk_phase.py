@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from daor.model.calibration import TEMPERATURE_GRID, nll_at_temperatures
 from daor.model.network import DAORNetwork
 from daor.train.adam import adam
-from daor.train.augment import augment_images
+from daor.train.augment import augment_as
 from daor.train.config import TrainConfig
 from daor.train.context import Context, OnStep
 from daor.train.frame_cache import FrameOutputs, add_frame_outputs
@@ -172,7 +172,7 @@ def train_epoch(net: DAORNetwork, env: Frames, optimizer: torch.optim.Optimizer,
         pick = order[lo : lo + config.trunk_batch]
         images = env.observations[pick]
         if config.augment:
-            images = augment_images(images, rng.augment)
+            images = augment_as(config, images, rng.augment)
         logits = net.scores(images)[0]
         labels = env.frame_label[pick]
         loss = F.cross_entropy(logits, labels)

@@ -251,7 +251,8 @@ def _fit_heads(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
     head = train_heads(
         net, env, log_beliefs, features, iterations=config.head_iterations,
         batch_size=config.head_batch, moves=config.moves, gamma=config.gamma,
-        lr=config.head_lr, rngs=rngs, epsilon=config.head_epsilon, on_step=on_step,
+        lr=config.head_lr, rngs=rngs, epsilon=config.head_epsilon,
+        epsilon_span=config.head_epsilon_span, on_step=on_step,
     )
     head["seconds"] = time.perf_counter() - began
     return head
