@@ -52,9 +52,8 @@ def recipe(config: TrainConfig, trunk_from: Path | None = None) -> list[Phase]:
     trunk (and fold trunks) from, checked to fit."""
     if trunk_from is not None:
         shared = check_shared_trunk(trunk_from, config)
-        trunk = [SharedTrunkPhase(trunk_from, shared)]
-        return [*trunk, *([SharedFoldsPhase(trunk_from, shared)] if config.folds else []),
-                ValuePhase()]
+        folds = [SharedFoldsPhase(trunk_from, shared)] if config.folds else []
+        return [SharedTrunkPhase(trunk_from, shared), *folds, ValuePhase()]
     if config.recipe == ALGORITHM1:
         return [Algorithm1Phase(), *([ValuePhase()] if has_value_phase(config) else [])]
     return [TrunkPhase(), *([FoldsPhase()] if config.folds else []), ValuePhase()]
