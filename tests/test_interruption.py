@@ -142,6 +142,7 @@ def work(tmp_path_factory: pytest.TempPathFactory) -> Path:
 # ---------------------------------------------------------------- daor train
 
 TRAIN = ["train", "--data", "toy.h5", "--trunk-epochs", "20", "--trunk-batch", "16",
+         "--checkpoint-seconds", "0",
          "--head-iterations", "2", "--head-batch", "16", "--no-progress"]
 
 
@@ -150,9 +151,10 @@ def test_train_killed_and_resumed_equals_uninterrupted(work: Path) -> None:
     daor(*TRAIN, "--out", "train-ref", cwd=work)
     out = work / "train-cut"
     kills = 0
-    # kill 1: somewhere after the first metrics row (maybe before the first checkpoint);
-    # kill 2 and 3: after later rows, in resumed runs. Each lands in the trunk phase (20
-    # epochs): a run resumed past it has no sign of work to wait for (metrics.csv is done)
+    # kill 1: somewhere after the first metrics row (maybe before its checkpoint); kill 2 and
+    # 3: after later rows, in resumed runs, which carry on from the epoch last checkpointed
+    # (every epoch is). Each lands in the trunk phase (20 epochs): a run resumed past it has
+    # no sign of work to wait for (metrics.csv is done)
     for k, resume in ((1, False), (3, True), (5, True)):
         args = [*TRAIN, "--out", str(out), *(["--resume"] if resume else [])]
         before = _mtime(out / "metrics.csv")

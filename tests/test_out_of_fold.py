@@ -102,11 +102,8 @@ def test_table_rows_come_from_the_trunk_that_never_saw_them(toy_path: Path, tmp_
     torch.testing.assert_close(table["scores"], expected, rtol=1e-4, atol=1e-4)
 
 
-def test_killed_in_the_fold_loop_resumes_to_the_same_run(toy_path: Path, tmp_path: Path,
-                                                          monkeypatch) -> None:
-    from daor.train import trunk_phase
-
-    monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", 0.0)  # every epoch: resume mid-fold
+def test_killed_in_the_fold_loop_resumes_to_the_same_run(toy_path: Path,
+                                                          tmp_path: Path) -> None:
     full = train(quick(toy_path, tmp_path / "full"), tensorboard=False)
 
     def stop_in_fold_1(phase: str, done: int, total: int, metrics: dict) -> None:
@@ -114,7 +111,7 @@ def test_killed_in_the_fold_loop_resumes_to_the_same_run(toy_path: Path, tmp_pat
         if phase == "out_of_fold" and done == 6 + 3:
             raise KeyboardInterrupt
 
-    config = quick(toy_path, tmp_path / "cut")
+    config = quick(toy_path, tmp_path / "cut", checkpoint_seconds=0.0)  # every epoch
     with pytest.raises(KeyboardInterrupt):
         train(config, progress=stop_in_fold_1, tensorboard=False)
     assert not (tmp_path / "cut" / "out_of_fold.safetensors").exists()

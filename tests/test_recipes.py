@@ -143,18 +143,17 @@ def test_trunk_phase_keeps_the_validation_best_epoch(toy_path: Path, tmp_path: P
     assert kept.keys() == seen[3].keys() and not same_tensors(kept, seen[3])
 
 
-def test_killed_in_the_trunk_phase_resumes_to_the_same_run(toy_path: Path, tmp_path: Path,
-                                                           monkeypatch) -> None:
-    from daor.train import trunk_phase
-
-    monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", 0.0)  # a checkpoint every epoch
+def test_killed_in_the_trunk_phase_resumes_to_the_same_run(toy_path: Path,
+                                                           tmp_path: Path) -> None:
+    """Cut in epoch 2 of a run checkpointed every epoch, resumed: the same weights and log
+    as a run checkpointed only at the phase's end."""
     full = train(quick(toy_path, tmp_path / "full"), tensorboard=False)
 
     def stop_in_epoch_2(phase: str, done: int, total: int, metrics: dict) -> None:
         if phase == "trunk" and done == 5:  # step 2 of 3 of epoch 2: epoch 1's checkpoint
             raise KeyboardInterrupt
 
-    config = quick(toy_path, tmp_path / "cut")
+    config = quick(toy_path, tmp_path / "cut", checkpoint_seconds=0.0)
     with pytest.raises(KeyboardInterrupt):
         train(config, progress=stop_in_epoch_2, tensorboard=False)
     assert not (tmp_path / "cut" / "model.safetensors").exists()
@@ -170,10 +169,8 @@ def test_checkpoints_are_spaced_in_time(toy_path: Path, tmp_path: Path, monkeypa
                                         seconds: float) -> None:
     """Within the trunk phase, an epoch is checkpointed once the clock says so (never the
     last: the phase's end is); after each phase, the run is, with the results so far."""
-    from daor.train import trunk_phase
     from daor.train.context import Context
 
-    monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", seconds)
     saved: list[tuple] = []
     real = Context.save
 
@@ -182,7 +179,7 @@ def test_checkpoints_are_spaced_in_time(toy_path: Path, tmp_path: Path, monkeypa
         real(self, phase, state)
 
     monkeypatch.setattr(Context, "save", spy)
-    train(quick(toy_path, tmp_path / "r"), tensorboard=False)
+    train(quick(toy_path, tmp_path / "r", checkpoint_seconds=seconds), tensorboard=False)
     between = [(None, None, ("trunk",)), (None, None, ("trunk", "values"))]
     within = [] if seconds else [("trunk", 1, ()), ("trunk", 2, ())]  # of 3 epochs
     assert saved == within + between
@@ -248,13 +245,10 @@ def test_warm_up_raises_the_rate_linearly_then_keeps_the_schedule() -> None:
     assert [cold.lr_at(config, s) for s in (0, 27, 45)] == [1e-3, 5e-4, 2.5e-4]
 
 
-def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path, tmp_path: Path,
-                                                           monkeypatch) -> None:
+def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path,
+                                                           tmp_path: Path) -> None:
     """Five warm-up steps over 3-step epochs: epoch 1 ends at 3/5 of the rate, epoch 2 past
     it; a run killed in epoch 2 resumes to the same weights."""
-    from daor.train import trunk_phase
-
-    monkeypatch.setattr(trunk_phase, "CHECKPOINT_SECONDS", 0.0)
     full = train(quick(toy_path, tmp_path / "full", trunk_warmup=5, trunk_epochs=8),
                  tensorboard=False)
     rates = [float(r["schedule/lr"]) for r in read_metrics(full)][:3]
@@ -268,7 +262,8 @@ def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path, tmp_
         if phase == "trunk" and done == 5:
             raise KeyboardInterrupt
 
-    config = quick(toy_path, tmp_path / "cut", trunk_warmup=5, trunk_epochs=8)
+    config = quick(toy_path, tmp_path / "cut", trunk_warmup=5, trunk_epochs=8,
+                   checkpoint_seconds=0.0)
     with pytest.raises(KeyboardInterrupt):
         train(config, progress=stop_in_epoch_2, tensorboard=False)
     assert_same_tensors(weights(full), weights(train(config, resume=True, tensorboard=False)))

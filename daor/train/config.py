@@ -129,6 +129,9 @@ class TrainConfig:
     validation_stride: int = option(2, TRUNK_GROUP, "every k-th validation frame is scored "
                                     "after each trunk epoch (model selection); the value "
                                     "phase takes these scores", minimum=1)
+    checkpoint_seconds: float = option(30.0, TRUNK_GROUP, "seconds after which an epoch's end "
+                                       "(of the trunk phase, of a fold trunk) is checkpointed; "
+                                       "which epochs are changes no result", minimum=0)
     folds: int = option(0, TRUNK_GROUP, "fold trunks, each trained on all folds of the training "
                         "tracks but one and scoring that one, for out-of-fold beliefs (0: none)",
                         minimum=0)
@@ -221,9 +224,11 @@ class TrainConfig:
         return preset(name, **overrides)
 
 
-#: Fields of the run that the two-phase recipe's trunk (and its fold trunks) does not read:
-#: runs that differ only in these, and in the value phase's, can share one trunk.
-NOT_READ_BY_THE_TRUNK = ("out", "encoding", "no_revisit", "moves", "gamma")
+#: Fields that do not change the two-phase recipe's trunk (and its fold trunks): the run's
+#: that it does not read, and the checkpoint cadence. Runs that differ only in these, and in
+#: the value phase's, can share one trunk.
+NOT_READ_BY_THE_TRUNK = ("out", "encoding", "no_revisit", "moves", "gamma",
+                         "checkpoint_seconds")
 
 
 def trunk_options(config: TrainConfig) -> dict[str, Any]:

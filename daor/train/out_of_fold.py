@@ -114,7 +114,7 @@ def train_fold_trunks(
         net, optimizer, rng, selection, start = _fold_trunk(make_network, config, f,
                                                             state["current"])
 
-        clock = CheckpointClock()
+        clock = CheckpointClock(config.checkpoint_seconds)
 
         def end_of_epoch(done: int, metrics: dict, kept: TrunkSelection, last: bool,
                          f: int = f, net: DAORNetwork = net, optimizer=optimizer, rng=rng,

@@ -37,22 +37,20 @@ from daor.train.metrics import TRUNK_METRICS
 from daor.train.random_state import RandomState
 from daor.train.schedules import steps_per_epoch, trunk_schedule
 
-#: A run checkpoints the trunk phase after any epoch once this many seconds have passed since
-#: its last checkpoint (and once more when the phase ends): a checkpoint holds the network and
-#: Adam's state (over 100 MB), and epochs of a few hundred frames take a second or two.
-CHECKPOINT_SECONDS = 30.0
-
 
 class CheckpointClock:
-    """Whether an epoch's end is a checkpoint: CHECKPOINT_SECONDS since the last one. Which
-    epochs are checkpointed does not change the result: a run resumed from any of them ends
-    as an uninterrupted one."""
+    """Whether an epoch's end is a checkpoint: `seconds` (`checkpoint_seconds`, 30 by
+    default) since the last one; the run saves once more when the phase ends. A checkpoint
+    holds the network and Adam's state (over 100 MB), and epochs of a few hundred frames
+    take a second or two. Which epochs are checkpointed does not change the result: a run
+    resumed from any of them ends as an uninterrupted one."""
 
-    def __init__(self) -> None:
+    def __init__(self, seconds: float) -> None:
+        self.seconds = seconds
         self.last = time.monotonic()
 
     def due(self) -> bool:
-        if time.monotonic() - self.last >= CHECKPOINT_SECONDS:
+        if time.monotonic() - self.last >= self.seconds:
             self.last = time.monotonic()
             return True
         return False
@@ -283,7 +281,7 @@ class TrunkPhase:
             optimizer.load_state_dict(state["optimizer"])
             selection = TrunkSelection.from_state(state["selection"], net.trunk)
             start = int(state["epoch"])
-        clock = CheckpointClock()
+        clock = CheckpointClock(config.checkpoint_seconds)
         total = trunk_schedule(config, ctx.env.num_frames, ctx.env.num_classes).steps
 
         def end_of_epoch(done: int, metrics: dict[str, float], kept: TrunkSelection,
