@@ -136,12 +136,10 @@ def add_frame_outputs(run_dir: str | Path, net: DAORNetwork, outputs: FrameOutpu
     kept outputs: the trunk phase gives the value phase its validation frames this way."""
     digest = trunk_digest(net)
     kept = read_frame_outputs(run_dir, digest)
-    if kept is not None:
-        new = kept.rows(outputs.global_frame) < 0
-        outputs = FrameOutputs(outputs.global_frame[new.to(outputs.global_frame.device)],
-                               outputs.scores[new.to(outputs.scores.device)],
-                               outputs.features[new.to(outputs.features.device)])
-    _add(run_dir, kept, outputs, digest)
+    frames, scores, features = (t.cpu() for t in (outputs.global_frame, outputs.scores,
+                                                  outputs.features))
+    new = torch.ones(len(frames), dtype=torch.bool) if kept is None else kept.rows(frames) < 0
+    _add(run_dir, kept, FrameOutputs(frames[new], scores[new], features[new]), digest)
 
 
 def frame_beliefs(net: DAORNetwork, env: _Frames, run_dir: str | Path | None = None,

@@ -81,7 +81,7 @@ def summary_problems(summary: dict[str, Any]) -> list[str]:
     if any(k in summary for k in _fields(FLAT[1])):
         problems += [f"no {key!r}" for key in _fields(FLAT[1])
                      if key not in summary and key not in _optional(FLAT[1])]
-    if summary.get("seconds") is not None and set(summary["seconds"]) != set(SECONDS):
+    if isinstance(summary.get("seconds"), dict) and set(summary["seconds"]) != set(SECONDS):
         problems.append(f"seconds holds {sorted(summary['seconds'])}, not {sorted(SECONDS)}")
     for key, value in summary.items():
         if key in fields:
@@ -128,6 +128,4 @@ def _admits(value: Any, hint: Any) -> bool:
         return isinstance(value, (int, float)) and not isinstance(value, bool)
     if hint is int:
         return isinstance(value, int) and not isinstance(value, bool)
-    if hint in (list, dict):
-        return isinstance(value, hint)
     return isinstance(value, hint)

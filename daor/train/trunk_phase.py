@@ -17,7 +17,6 @@ kept outputs.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -114,7 +113,7 @@ class TrunkSelection:
         out = {"epoch": self.epoch, "nll": self.nll, "weights": {} if same else self.weights,
                "weights_are_current": same}
         if self.validation_outputs is not None:
-            out["validation_outputs"] = dataclasses.asdict(self.validation_outputs)
+            out["validation_outputs"] = dict(vars(self.validation_outputs))  # no deep copy
         return out
 
     @classmethod
