@@ -6,7 +6,7 @@ three quarters of it; after each epoch and at its end it is scored on the valida
 (every other frame, as the trunk phase does). Prints one JSON line per budget:
 
     python benchmarks/trunk_steps.py STORE --arm left --budgets 8 16 32 56 --seeds 0 \
-        --warmup 300
+        --warmup 300 [--set dropout=0.5 trunk_weight_decay=0.05] [--test-stride 4]
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import torch
 from daor.data.store import open_store
 from daor.data.validation import validation_tracks
 from daor.env.rotation import RotationEnv
+from daor.options import parse_text
 from daor.train import trunk_phase
 from daor.train.config import TrainConfig
 from daor.train.context import build_network
@@ -28,11 +29,14 @@ from daor.train.schedules import trunk_schedule
 
 
 def probe(store_path: str, arm: str, budget: int, seed: int, store=None,
-          warmup: int = 0) -> dict:
-    """Train one trunk capped at `budget` steps per class; its validation scores."""
+          warmup: int = 0, overrides: dict | None = None, test_stride: int = 0) -> dict:
+    """Train one trunk capped at `budget` steps per class (`overrides`: other TrainConfig
+    fields); its validation scores, and its single-view accuracy on every `test_stride`-th
+    test frame of the arm where that is not 0."""
     store = store or open_store(store_path, in_memory=True)
     config = TrainConfig(data=store_path, arm=arm, seed=seed, trunk_warmup=warmup,
-                         trunk_max_steps_per_class=budget)
+                         trunk_max_steps_per_class=budget, **(overrides or {}))
+    config.validate()
     held = validation_tracks(store.arrays, arm, config.validation_tracks, seed)
     env = RotationEnv(store, "train", arm, exclude_tracks=held)
     val = RotationEnv(store, "train", arm, only_tracks=held)
@@ -50,8 +54,13 @@ def probe(store_path: str, arm: str, budget: int, seed: int, store=None,
 
     kept = trunk_phase.train_trunk(net, env, val, optimizer, config, rng, 0,
                                    trunk_phase.TrunkSelection(), end_of_epoch)
+    test_accuracy = None
+    if test_stride:
+        test = RotationEnv(store, "test", arm)
+        _, test_accuracy, _ = trunk_phase.validation_scores(
+            net, test.observations[::test_stride], test.frame_label[::test_stride])
     return {"budget_steps_per_class": budget, "steps": schedule.steps, "seed": seed,
-            "warmup": warmup,
+            "warmup": warmup, "overrides": overrides or {}, "test_accuracy": test_accuracy,
             "train_frames": env.num_frames, "selected_epoch": kept.selected_epoch,
             "seconds": time.perf_counter() - began, "epochs": epochs}
 
@@ -64,14 +73,22 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0])
     p.add_argument("--warmup", type=int, default=0, help="trunk_warmup (steps)")
     p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="other TrainConfig fields, e.g. dropout=0.5 trunk_weight_decay=0.05")
+    p.add_argument("--test-stride", type=int, default=0,
+                   help="score every k-th test frame of the arm at the end (0: none)")
     args = p.parse_args()
+    overrides = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        overrides[key] = parse_text(TrainConfig, key, value)
     if args.threads:
         torch.set_num_threads(args.threads)
     store = open_store(args.store, in_memory=True)
     for seed in args.seeds:
         for budget in args.budgets:
-            print(json.dumps(probe(args.store, args.arm, budget, seed, store, args.warmup)),
-                  flush=True)
+            print(json.dumps(probe(args.store, args.arm, budget, seed, store, args.warmup,
+                                   overrides, args.test_stride)), flush=True)
 
 
 if __name__ == "__main__":

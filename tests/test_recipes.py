@@ -288,3 +288,9 @@ def test_the_schedules_and_the_augmentation_follow_their_config_fields() -> None
     assert not torch.equal(moved, images)
     with pytest.raises(InputError, match="head_epsilon_span"):
         TrainConfig(head_epsilon_span=0.0).validate()
+    from daor.train.adam import adam
+    w = [torch.nn.Parameter(torch.ones(3))]
+    assert type(adam(w, 1e-3)) is torch.optim.Adam
+    assert type(adam(w, 1e-3, 0.1)) is torch.optim.AdamW  # trunk_weight_decay > 0
+    with pytest.raises(InputError, match="trunk_label_smoothing"):
+        TrainConfig(trunk_label_smoothing=1.0).validate()

@@ -107,6 +107,10 @@ class TrainConfig:
                                                   "trunk_epochs is 0)")
     trunk_lr_decay: float = option(0.5, TRUNK_GROUP, "trunk_lr factor at each milestone",
                                    minimum=0)
+    trunk_weight_decay: float = option(0.0, TRUNK_GROUP, "decoupled weight decay of the "
+                                       "trunk's Adam (AdamW; 0: plain Adam)", minimum=0)
+    trunk_label_smoothing: float = option(0.0, TRUNK_GROUP, "label smoothing of the trunk's "
+                                          "cross-entropy (0: none)", minimum=0)
     trunk_warmup: int = option(300, TRUNK_GROUP, "steps over which the trunk's learning rate "
                                "rises linearly to trunk_lr, at most a quarter of the phase (0: "
                                "none; keeps Adam's first steps from silencing every Conv3 unit, "
@@ -193,6 +197,8 @@ class TrainConfig:
             (0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0,
              "need 0 <= epsilon_end <= epsilon_start <= 1"),
             (0.0 <= self.dropout < 1.0, f"dropout must be in [0, 1), got {self.dropout}"),
+            (self.trunk_label_smoothing < 1.0,
+             f"trunk_label_smoothing must be in [0, 1), got {self.trunk_label_smoothing}"),
             (self.recipe == ALGORITHM1 or self.alpha_fit != "online",
              "alpha_fit online needs recipe algorithm1: the two-phase recipe learns α in "
              "its value phase (validation) or leaves it at Naive Bayes (none)"),

@@ -130,8 +130,8 @@ class TrunkSelection:
 
 
 def build_trunk_optimizer(config: TrainConfig, net: DAORNetwork) -> torch.optim.Optimizer:
-    """Adam on Conv1-3, ReLU1-2 and Softmax."""
-    return adam(net.visual_parameters(), config.trunk_lr)
+    """Adam (AdamW with `trunk_weight_decay`) on Conv1-3, ReLU1-2 and Softmax."""
+    return adam(net.visual_parameters(), config.trunk_lr, config.trunk_weight_decay)
 
 
 @torch.no_grad()
@@ -172,7 +172,7 @@ def train_epoch(net: DAORNetwork, env: Frames, optimizer: torch.optim.Optimizer,
             images = augment_as(config, images, rng.augment)
         logits = net.scores(images)[0]
         labels = env.frame_label[pick]
-        loss = F.cross_entropy(logits, labels)
+        loss = F.cross_entropy(logits, labels, label_smoothing=config.trunk_label_smoothing)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if config.grad_clip > 0:
