@@ -3,7 +3,8 @@
 For each budget of steps per class, a fresh trunk (the run's seed) is trained by the trunk
 phase of the `quick` recipe with that budget as its cap, the learning rate halved at half and
 three quarters of it; after each epoch and at its end it is scored on the validation tracks
-(every other frame, as the trunk phase does). Prints one JSON line per budget:
+(every other frame, as the trunk phase does; `--set validation_tracks=0` trains on every
+training track and scores none). Prints one JSON line per budget:
 
     python benchmarks/trunk_steps.py STORE --arm left --budgets 8 16 32 56 --seeds 0 \
         --warmup 300 [--set dropout=0.5 trunk_weight_decay=0.05] [--test-stride 4]
@@ -39,7 +40,7 @@ def probe(store_path: str, arm: str, budget: int, seed: int, store=None,
     config.validate()
     held = validation_tracks(store.arrays, arm, config.validation_tracks, seed)
     env = RotationEnv(store, "train", arm, exclude_tracks=held)
-    val = RotationEnv(store, "train", arm, only_tracks=held)
+    val = RotationEnv(store, "train", arm, only_tracks=held) if len(held) else None
     schedule = trunk_schedule(config, env.num_frames, env.num_classes)
     rng = RandomState.from_seed(seed)
     net = build_network(config, env)
@@ -49,8 +50,8 @@ def probe(store_path: str, arm: str, budget: int, seed: int, store=None,
 
     def end_of_epoch(done: int, metrics: dict, kept, last: bool) -> None:
         epochs.append({"epoch": done, "seconds": time.perf_counter() - began,
-                       "val_accuracy": metrics["trunk/val_accuracy"],
-                       "val_nll": metrics["trunk/val_nll"]})
+                       "val_accuracy": metrics.get("trunk/val_accuracy"),
+                       "val_nll": metrics.get("trunk/val_nll")})
 
     kept = trunk_phase.train_trunk(net, env, val, optimizer, config, rng, 0,
                                    trunk_phase.TrunkSelection(), end_of_epoch)

@@ -23,6 +23,7 @@ from daor.model.dirichlet import init_alpha
 from daor.recognizer import ActiveRecognizer
 from daor.train import preset, train
 from daor.train.algorithm import epsilon_greedy
+from daor.train.alpha_choice import Candidate
 from daor.train.checkpoint import load_checkpoint
 from daor.train.config import TrainConfig
 from daor.train.metrics import read_metrics
@@ -293,23 +294,52 @@ def test_a_run_without_validation_tracks_says_what_it_skipped(toy_path: Path, tm
 
 def test_alpha_with_too_few_held_out_beliefs_stays_naive_bayes(tmp_path: Path, caplog) -> None:
     """Twelve objects, one 8-frame validation track each: 96 beliefs for 12·H·12 α parameters,
-    more than ten per belief. α stays at the Naive Bayes point, and the run says why."""
+    more than ten per belief. Asked for the full α, the run keeps the Naive Bayes point and
+    says why; left to choose, it scores the Naive Bayes point and the shared α only, and
+    records why the full α was not a candidate."""
     store = write_store(tmp_path / "many.h5", make_toy(seed=2, num_objects=12, frames_per_track=8))
     with caplog.at_level("WARNING", logger="daor"):
-        run = train(tiny(store, tmp_path / "r", validation_tracks=1), tensorboard=False)
+        run = train(tiny(store, tmp_path / "r", validation_tracks=1, alpha_form="full"),
+                    tensorboard=False)
     summary = json.loads((run / "summary.json").read_text())
     net = TrainedRun.load(run).net
     beliefs, parameters = 12 * 8, net.fusion.log_alpha.numel()
     per_belief = TrainConfig().alpha_parameters_per_belief
     assert parameters > per_belief * beliefs
-    assert summary["fitted"]["alpha"] == (
-        f"not fitted: {beliefs:,} held-out beliefs for {parameters:,} parameters, fewer than "
-        f"one per {per_belief:g} (set to the Naive Bayes point)")
+    refused = (f"the full α refused: {beliefs:,} held-out beliefs for {parameters:,} "
+               f"parameters, fewer than one per {per_belief:g}")
+    assert summary["fitted"]["alpha"] == f"not fitted: {refused} (set to the Naive Bayes point)"
     assert summary["fitted"]["temperature"] == "validation tracks"  # one number: still fitted
     assert "alpha_fit" not in summary
     naive = init_alpha(net.num_classes, net.num_actions)
     assert torch.allclose(net.fusion.log_alpha.exp(), naive, rtol=1e-6)
     assert sum("alpha not fitted" in r.getMessage() for r in caplog.records) == 1
+
+    chose = train(tiny(store, tmp_path / "auto", validation_tracks=1), tensorboard=False)
+    fit = json.loads((chose / "summary.json").read_text())["alpha_fit"]
+    assert fit["refused"] == refused
+    assert set(fit["held_out_nll"]) == {"naive_bayes", "shared (λ 0.3)", "shared (λ 3)"}
+    assert fit["held_out_nll"][Candidate(fit["form"], fit["penalty"]).name] == min(
+        fit["held_out_nll"].values())
+
+
+def test_a_dirichlet_runs_alpha_moves_where_its_held_out_beliefs_can_fit_it(
+        toy_path: Path, tmp_path: Path) -> None:
+    """On the toy store (96 held-out beliefs for 160 parameters) both forms are fitted: α
+    leaves the Naive Bayes point, the shared α the same in every column, and the options are
+    in config.json."""
+    for form in ("full", "shared"):
+        run = train(tiny(toy_path, tmp_path / form, alpha_form=form), tensorboard=False)
+        summary = json.loads((run / "summary.json").read_text())
+        assert summary["alpha_fit"]["form"] == form and "refused" not in summary["alpha_fit"]
+        assert summary["fitted"]["alpha"].startswith(f"validation tracks: {form}")
+        log_alpha = TrainedRun.load(run).net.fusion.log_alpha.detach()
+        naive = init_alpha(log_alpha.shape[0], log_alpha.shape[1]).log()
+        assert (log_alpha - naive).abs().max() > 0.01
+        same_columns = torch.equal(log_alpha[:, :1].expand_as(log_alpha), log_alpha)
+        assert same_columns == (form == "shared")
+        saved = json.loads((run / "config.json").read_text())
+        assert saved["alpha_form"] == form and saved["alpha_penalties"] == [0.3, 3.0]
 
 
 def test_a_trunk_at_chance_is_said(caplog) -> None:
@@ -334,9 +364,9 @@ def test_epsilon_falls_in_the_stages_the_config_gives() -> None:
 
 
 def test_alpha_fit_steps_set_how_far_alpha_moves_from_naive_bayes(toy_path: Path) -> None:
-    """No steps leave α at the Naive Bayes point; some steps lower the NLL from there, one
-    reported step at a time."""
-    from daor.train.belief_fit import fit_alpha
+    """No steps leave α at the Naive Bayes point; some steps lower the NLL (eq. 9) from
+    there, one reported step at a time."""
+    from daor.train.alpha_choice import fit_full, generative_nll, sample_episodes
 
     env = RotationEnv(str(toy_path), "train", "left")
     torch.manual_seed(0)
@@ -345,11 +375,29 @@ def test_alpha_fit_steps_set_how_far_alpha_moves_from_naive_bayes(toy_path: Path
         log_b = net.perceive_frames(env.observations)[0]
     net.fusion.reset_to_naive_bayes()
     naive_bayes = net.fusion.log_alpha.detach().clone()
-    none = fit_alpha(net, env, log_b, TrainConfig(alpha_fit_steps=0),
-                     torch.Generator().manual_seed(0))
-    assert none["nll"] == none["nll_before"] and torch.equal(net.fusion.log_alpha, naive_bayes)
+    ep = sample_episodes(env, log_b, 5, 64, torch.Generator().manual_seed(0))
+    every = ep.weights(None)
+    with torch.no_grad():
+        before = float(generative_nll(net.fusion, ep, every))
+    fit_full(net.fusion, ep, every, steps=0, lr=0.05)
+    assert torch.equal(net.fusion.log_alpha, naive_bayes)
     steps: list[int] = []
-    some = fit_alpha(net, env, log_b, TrainConfig(alpha_fit_steps=20),
-                     torch.Generator().manual_seed(0), steps.append)
-    assert steps == list(range(1, 21)) and some["nll_before"] == none["nll_before"]
-    assert some["nll"] < some["nll_before"]
+    fit_full(net.fusion, ep, every, steps=20, lr=0.05, on_step=steps.append)
+    assert steps == list(range(1, 21))
+    with torch.no_grad():
+        assert float(generative_nll(net.fusion, ep, every)) < before
+
+
+def test_shaping_telescopes_to_minus_the_first_potential() -> None:
+    """Over any episode the discounted shaping terms sum to −Φ(s_0), whatever the actions
+    did: the shaped return differs from eq. 11's by a constant of the start, so the best
+    policy is the same. Potentials are floored."""
+    from daor.train.q_learning import POTENTIAL_FLOOR, shaping
+
+    gamma, scale, moves = 0.9, 0.5, 5
+    g = torch.Generator().manual_seed(0)
+    log_p = -torch.rand(7, moves + 1, generator=g) * 15  # log P(true | s_t), some below −10
+    total = sum(gamma**t * shaping(log_p[:, t], log_p[:, t + 1], gamma, t == moves - 1, scale)
+                for t in range(moves))
+    torch.testing.assert_close(total, -scale * log_p[:, 0].clamp(min=POTENTIAL_FLOOR))
+    assert float(shaping(torch.tensor(-50.0), torch.tensor(-50.0), 1.0, False, 1.0)) == 0.0

@@ -15,6 +15,12 @@ Beliefs are floored before the logarithm, B̃ = (B + ε) / (1 + Cε), so exact z
 stored beliefs) are safe. α = exp(ρ) is positive by construction, and finite (ρ is clamped to
 ±10); ρ starts at log(1 + e_o), for which Dirichlet fusion equals Naive Bayes exactly
 (see `init_alpha`).
+
+α comes in two forms (`ALPHA_FORMS`): the paper's full α, one vector per object and action
+(C·H·C numbers), and α shared over actions, one vector per object (C·C), the same in every
+column. The shared form is what can be fitted at 136 objects from a run's held-out beliefs;
+its likelihood is a linear map of log B plus a per-object constant, the form Dirichlet
+calibration fits (Kull et al., NeurIPS 2019). Both are stored as the (C, H, C) α.
 """
 
 from __future__ import annotations
@@ -26,6 +32,8 @@ from torch import nn
 
 BELIEF_FLOOR = 1e-4
 LOG_ALPHA_BOUND = 10.0
+FULL_FORM, SHARED_FORM = "full", "shared"
+ALPHA_FORMS = (FULL_FORM, SHARED_FORM)
 
 
 def floored_log(log_belief: torch.Tensor, floor: float = BELIEF_FLOOR) -> torch.Tensor:
@@ -62,6 +70,11 @@ class DirichletFusion(nn.Module):
     def reset_to_naive_bayes(self) -> None:
         """α back to `init_alpha`'s point, at which this fusion is Naive Bayes."""
         self.log_alpha.copy_(init_alpha(self.num_classes, self.num_actions).log())
+
+    @torch.no_grad()
+    def set_shared(self, log_alpha: torch.Tensor) -> None:
+        """The shared form: one log α vector per object (C, C), copied into every column."""
+        self.log_alpha.copy_(log_alpha[:, None, :].expand_as(self.log_alpha))
 
     @property
     def alpha(self) -> torch.Tensor:
@@ -129,3 +142,25 @@ class DirichletFusion(nn.Module):
         ll_true = ll[torch.arange(ll.shape[0], device=ll.device), label]  # (B, H)
         w = self.action_weights(action, log_belief.shape[0], log_belief.device)[:, 0, :]
         return -(ll_true * w).sum(-1).mean()
+
+
+def sequence_log_posterior(log_beliefs: torch.Tensor, actions: torch.Tensor, alpha: torch.Tensor,
+                           weights: torch.Tensor | None = None,
+                           floor: float = BELIEF_FLOOR) -> torch.Tensor:
+    """log P(O | views 0..t) after every view t of a batch of sequences (eqs. 7-8), with α
+    in the graph: what a fit of α on the fused label posterior differentiates.
+
+    `log_beliefs` (E, T, C); `actions` (E, T), the first view's −1 (seen before any action);
+    `weights` (E, T) where given: how much each view counts (0: left out). Returns (E, T, C).
+    """
+    e, t, c = log_beliefs.shape
+    h = alpha.shape[1]
+    log_b = floored_log(log_beliefs, floor)
+    norm = torch.lgamma(alpha.sum(-1)) - torch.lgamma(alpha).sum(-1)  # (C, H)
+    ll = (log_b.reshape(e * t, c) @ (alpha - 1.0).reshape(c * h, c).T).view(e, t, c, h) + norm
+    first = torch.full((e, 1, h), 1.0 / h, device=ll.device)
+    later = nn.functional.one_hot(actions[:, 1:].clamp(min=0), h).to(ll.dtype)
+    per_view = (ll * torch.cat([first, later], 1)[:, :, None, :]).sum(-1)  # (E, T, C)
+    if weights is not None:
+        per_view = per_view * weights[..., None]
+    return torch.log_softmax(per_view.cumsum(1), dim=-1)

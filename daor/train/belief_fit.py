@@ -7,15 +7,13 @@ sure. So, after training, two things are fitted on the validation tracks
 
 1. the belief temperature T (B = softmax(logits / T)), by held-out likelihood
    (`daor/model/calibration.py`);
-2. the Dirichlet α (paper eq. 9, the same likelihood as Algorithm 1's line 18), from the
-   beliefs that random-policy episodes on the validation tracks observe after each action.
-   It starts again from the Naive Bayes point α = 1 + e_o, so nothing of the overconfident
-   training beliefs is kept.
+2. the Dirichlet α, from the beliefs that random-policy episodes on the validation tracks
+   observe after each action (`random_episode_beliefs`), in the form held-out NLL chooses
+   (`daor/train/alpha_choice.py`). Each fit starts again from the Naive Bayes point
+   α = 1 + e_o, so nothing of the overconfident training beliefs is kept.
 """
 
 from __future__ import annotations
-
-from collections.abc import Callable
 
 import torch
 
@@ -23,7 +21,6 @@ from daor.env.allowed import random_allowed
 from daor.env.rotation import RotationEnv
 from daor.model.calibration import expected_calibration_error, fit_temperature
 from daor.model.network import DAORNetwork
-from daor.train.config import TrainConfig
 
 
 def calibrate_temperature(
@@ -57,46 +54,3 @@ def random_episode_beliefs(
         env.step(actions[-1])
     labels = env.labels()[:, None].expand(-1, moves + 1)
     return env.visited.clone(), torch.stack(actions, 1), labels
-
-
-def fit_alpha(
-    net: DAORNetwork,
-    env: RotationEnv,
-    log_beliefs: torch.Tensor,
-    config: TrainConfig,
-    generator: torch.Generator,
-    on_step: Callable[[int], None] | None = None,
-) -> dict[str, float]:
-    """Maximum-likelihood α (eq. 9) on the beliefs of `alpha_fit_episodes` random episodes
-    of `moves` in `env`.
-
-    `log_beliefs` (N, C) are `env`'s per-frame beliefs. Full-batch Adam on log α, from the
-    Naive Bayes point (`alpha_fit_steps` at `alpha_fit_lr`). Returns the mean negative
-    log-likelihood before and after; `on_step(steps done)` after each step.
-    """
-    moves, steps = config.moves, config.alpha_fit_steps
-    fusion = net.fusion
-    frames, actions, labels = random_episode_beliefs(env, moves, config.alpha_fit_episodes,
-                                                     generator)
-    samples = [(log_beliefs[frames[:, 0]], labels[:, 0], None)] + [
-        (log_beliefs[frames[:, t]], labels[:, t], actions[:, t]) for t in range(1, moves + 1)
-    ]
-
-    def nll() -> torch.Tensor:
-        return torch.stack(
-            [fusion.negative_log_likelihood(b, y, a) for b, y, a in samples]
-        ).mean()
-
-    fusion.reset_to_naive_bayes()
-    with torch.no_grad():
-        before = float(nll())
-    optimizer = torch.optim.Adam([fusion.log_alpha], lr=config.alpha_fit_lr)
-    for step in range(steps):
-        optimizer.zero_grad(set_to_none=True)
-        loss = nll()
-        loss.backward()
-        optimizer.step()
-        if on_step is not None:
-            on_step(step + 1)
-    with torch.no_grad():
-        return {"nll_before": before, "nll": float(nll())}

@@ -36,8 +36,13 @@ RECIPES = (TWO_PHASE, ALGORITHM1)
 PRESETS = ("quick", "paper")
 OPTIMIZERS = ("sgd", "adam")
 ALPHA_FITS = ("online", "validation", "none")
+#: α's forms the validation fit chooses among (daor/train/alpha_choice.py): `auto` scores
+#: the Naive Bayes point, the full α and the shared α at each penalty by held-out NLL
+ALPHA_FORM_CHOICES = ("auto", "full", "shared")
 IN_FOLD, OUT_OF_FOLD = "in_fold", "out_of_fold"
 BELIEF_SOURCES = (IN_FOLD, OUT_OF_FOLD)
+HELD_OUT = "validation"
+HEAD_BELIEF_SOURCES = (*BELIEF_SOURCES, HELD_OUT)
 
 #: Field groups: what every run reads, each recipe's own, and the value phase.
 RUN, ALGORITHM1_GROUP, TRUNK_GROUP, VALUES_GROUP = "run", "algorithm1", "trunk", "values"
@@ -146,10 +151,18 @@ class TrainConfig:
                             "they come in Algorithm 1 (online), refitted on held-out beliefs "
                             "(validation: the validation tracks, else the out-of-fold table), "
                             "or set to the Naive Bayes point (none)", ALPHA_FITS)
+    alpha_form: str = option("auto", VALUES_GROUP, "α's form in the validation fit: full "
+                             "(the paper's, one vector per object and action, eq. 9), shared "
+                             "(one per object, fitted to the fused label posterior), or auto "
+                             "(whichever of these and the Naive Bayes point has the lowest "
+                             "held-out NLL)", ALPHA_FORM_CHOICES)
+    alpha_penalties: tuple[float, ...] = option((0.3, 3.0), VALUES_GROUP, "off-diagonal "
+                                                "penalties λ the shared α is fitted with, "
+                                                "one candidate each")
     alpha_fit_steps: int = option(300, VALUES_GROUP, "Adam steps of the validation fit of α",
                                   minimum=0)
     alpha_fit_lr: float = option(0.05, VALUES_GROUP, "Adam learning rate of the fit of α")
-    alpha_fit_episodes: int = option(512, VALUES_GROUP, "random episodes whose beliefs α is "
+    alpha_fit_episodes: int = option(2048, VALUES_GROUP, "random episodes whose beliefs α is "
                                      "fitted on", minimum=1)
     # A guard between measurements (docs/results.md): 1,355 beliefs for 4,000 parameters (2.9
     # each; the `small` store, 20 classes) where the fit helps DAOR; 20,517 for 184,960 (9.0;
@@ -175,9 +188,15 @@ class TrainConfig:
                                              "at the last")
     head_epsilon_span: float = option(0.8, VALUES_GROUP, "fraction of the head iterations "
                                       "over which ε falls from START to END", minimum=0)
+    head_shaping: float = option(0.0, VALUES_GROUP, "scale κ of the potential-based shaping "
+                                 "added to the heads' reward, Φ = κ log P(true label | state) "
+                                 "(0: eq. 11's reward alone; the optimal policy is the same)",
+                                 minimum=0)
     head_beliefs: str = option(IN_FOLD, VALUES_GROUP, "beliefs the action heads learn on: the "
-                               "final trunk's on its own training tracks (in_fold), or the fold "
-                               "trunks' (out_of_fold, needs folds)", BELIEF_SOURCES)
+                               "final trunk's on all training tracks (in_fold), the fold "
+                               "trunks' (out_of_fold, needs folds), or the final trunk's on "
+                               "the validation tracks alone, which it never trained on "
+                               "(validation)", HEAD_BELIEF_SOURCES)
     head_members: int = option(5, VALUES_GROUP, "action heads trained together from fresh "
                                "weights; Q is their mean (1: the paper's one head)", minimum=1)
 
@@ -203,6 +222,8 @@ class TrainConfig:
              "alpha_fit online needs recipe algorithm1: the two-phase recipe learns α in "
              "its value phase (validation) or leaves it at Naive Bayes (none)"),
             (self.folds != 1, "folds must be 0 (none) or at least 2"),
+            (len(self.alpha_penalties) >= 1 and all(x >= 0 for x in self.alpha_penalties),
+             f"alpha_penalties must be one or more numbers >= 0, got {self.alpha_penalties}"),
             (len(self.head_epsilon) == 2 and all(0.0 <= e <= 1.0 for e in self.head_epsilon),
              f"head_epsilon must be START END in [0, 1], got {self.head_epsilon}"),
             (0.0 < self.head_epsilon_span <= 1.0,
@@ -211,6 +232,8 @@ class TrainConfig:
              "folds are trained by the trunk phase: they need recipe two-phase"),
             (self.head_beliefs == IN_FOLD or self.folds >= 2,
              "head_beliefs out_of_fold needs folds of at least 2"),
+            (self.head_beliefs != HELD_OUT or self.validation_tracks >= 1,
+             "head_beliefs validation needs validation_tracks of at least 1"),
         ]
         for ok, message in checks:
             if not ok:

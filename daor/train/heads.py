@@ -25,7 +25,7 @@ from daor.env.rotation import RotationEnv
 from daor.model.action_head import ActionEnsemble
 from daor.model.network import DAORNetwork
 from daor.train.adam import adam
-from daor.train.q_learning import epsilon_greedy, td_target
+from daor.train.q_learning import epsilon_greedy, shaping, td_target
 from daor.train.random_state import RandomState
 from daor.train.schedules import head_epsilon
 
@@ -54,10 +54,12 @@ def head_iteration(
     gamma: float,
     epsilon: float,
     rngs: list[RandomState],
+    shaping_scale: float = 0.0,
 ) -> dict[str, float]:
     """One batch of `moves`-move episodes per member, one C_RL step per move; mean metrics.
 
     `rngs[k]` draws member k's start frames and exploration; the head has `len(rngs)` members.
+    `shaping_scale` > 0 adds potential-based shaping to the reward (`shaping`).
     """
     k = len(rngs)
     starts = torch.cat([torch.randint(env.num_frames, (batch_size,), generator=r.episodes)
@@ -80,9 +82,14 @@ def head_iteration(
         env.step(action)
         with torch.no_grad():  # LookAhead
             look = net.fusion.update(new_state, log_beliefs[env.frame], action)
-            reward = correct_label_reward(net.fusion.label_log_posterior(look), labels)
+            look_posterior = net.fusion.label_log_posterior(look)
+            reward = correct_label_reward(look_posterior, labels)
             next_q = members_q(net, look, features[env.frame], k)
             target = td_target(reward, next_q, env.allowed(), gamma, t == moves - 1)
+            if shaping_scale:
+                now = net.fusion.label_log_posterior(new_state).gather(1, labels[:, None])
+                target = target + shaping(now[:, 0], look_posterior.gather(
+                    1, labels[:, None])[:, 0], gamma, t == moves - 1, shaping_scale)
         q_taken = q.gather(1, action[:, None]).squeeze(1)
         c_rl = (q_taken - target).square().view(k, batch_size).mean(1)  # each member's C_RL
         optimizer.zero_grad(set_to_none=True)
@@ -108,6 +115,7 @@ def train_heads(
     rngs: list[RandomState],
     epsilon: tuple[float, ...],
     epsilon_span: float,
+    shaping_scale: float = 0.0,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
 ) -> dict[str, float]:
     """Q-learning of `net`'s head (all its members) on `env`'s cached outputs; the first and
@@ -118,7 +126,7 @@ def train_heads(
     for i in range(iterations):
         eps = head_epsilon(epsilon[0], epsilon[1], i, iterations, epsilon_span)
         last = head_iteration(net, env, log_beliefs, features, optimizer, batch_size, moves,
-                              gamma, eps, rngs)
+                              gamma, eps, rngs, shaping_scale)
         first = first or last
         if on_step is not None:
             on_step(i + 1, last)

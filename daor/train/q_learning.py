@@ -29,3 +29,20 @@ def td_target(
     if last:
         return reward
     return reward + gamma * next_q.masked_fill(~allowed, -math.inf).max(-1).values
+
+
+#: The potential of a state is floored here: log P(true label) of a confident mistake can
+#: be −100, and one such state would swamp the ±1 rewards.
+POTENTIAL_FLOOR = -10.0
+
+
+def shaping(true_log_posterior: torch.Tensor, next_true_log_posterior: torch.Tensor,
+            gamma: float, last: bool, scale: float) -> torch.Tensor:
+    """Potential-based shaping γΦ(s_{t+1}) − Φ(s_t), Φ = `scale` · log P(true label | s)
+    floored at POTENTIAL_FLOOR, and Φ = 0 after the last move: added to eq. 11's reward it
+    leaves the optimal policy as it is (Ng, Harada and Russell, ICML 1999), and gives every
+    move a signal where the label read from the state does not change."""
+    now = scale * true_log_posterior.clamp(min=POTENTIAL_FLOOR)
+    if last:
+        return -now
+    return gamma * scale * next_true_log_posterior.clamp(min=POTENTIAL_FLOOR) - now

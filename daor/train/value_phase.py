@@ -4,15 +4,18 @@ Readable top to bottom. With the trunk fixed, every training frame of the arm go
 it once; then, each step switched by the config and seeded from it alone:
 
 1. the belief temperature, on held-out beliefs (`daor/train/belief_fit.py`);
-2. the Dirichlet α (eq. 9), on held-out beliefs of random episodes, from the Naive Bayes
-   point (`alpha_fit` validation), or set to that point (`alpha_fit` none, or where the
-   held-out beliefs are too few for α's parameters: `alpha_parameters_per_belief`);
-3. `head_members` action heads from fresh weights, trained together by Q-learning on all
-   training tracks, the validation tracks among them (`daor/train/heads.py`); Q is their
-   mean. They learn on the final trunk's beliefs of those tracks (`head_beliefs` in_fold) or
-   on the out-of-fold table (out_of_fold); their other input, the features, is always the
-   final trunk's, the one they are deployed on (a fold trunk's features are in a basis of
-   their own).
+2. the Dirichlet α, on held-out beliefs of random episodes, in the form (`alpha_form`)
+   whose held-out NLL of the fused label posterior is lowest: the Naive Bayes point, the
+   paper's full α by eq. 9, or α shared over actions (`daor/train/alpha_choice.py`); or set
+   to the Naive Bayes point (`alpha_fit` none). The full α is a candidate only where the
+   held-out beliefs are enough for its parameters (`alpha_parameters_per_belief`);
+3. `head_members` action heads from fresh weights, trained together by Q-learning
+   (`daor/train/heads.py`); Q is their mean. They learn on the final trunk's beliefs of all
+   training tracks, the validation tracks among them (`head_beliefs` in_fold), on the
+   out-of-fold table (out_of_fold), or on the validation tracks alone (validation), whose
+   beliefs read like a test track's; their other input, the features, is always the final
+   trunk's, the one they are deployed on (a fold trunk's features are in a basis of their
+   own).
 
 Held-out beliefs are the validation tracks' where there are any, else the out-of-fold table
 (`folds`, `daor/train/out_of_fold.py`). A step that needs them where the run has neither is
@@ -34,9 +37,11 @@ import torch
 
 from daor.env.frame_index import positions
 from daor.env.rotation import RotationEnv
+from daor.model.dirichlet import FULL_FORM, SHARED_FORM
 from daor.model.network import DAORNetwork
-from daor.train.belief_fit import calibrate_temperature, fit_alpha
-from daor.train.config import ALGORITHM1, OUT_OF_FOLD, TrainConfig
+from daor.train.alpha_choice import NAIVE_BAYES, Candidate, choose_alpha, sample_episodes
+from daor.train.belief_fit import calibrate_temperature
+from daor.train.config import ALGORITHM1, HELD_OUT, OUT_OF_FOLD, TrainConfig
 from daor.train.context import Context, OnStep
 from daor.train.frame_cache import frame_outputs
 from daor.train.heads import train_heads
@@ -184,14 +189,20 @@ def fit_values(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
         result.alpha_fit = _fit_alpha(net, config, env, val_env, val, log_beliefs,
                                       oof_log_beliefs, fitted, on_alpha_step)
 
-    if config.head_iterations > 0:
-        on_out_of_fold = config.head_beliefs == OUT_OF_FOLD
-        result.head = _fit_heads(net, config, env,
-                                 oof_log_beliefs if on_out_of_fold else log_beliefs, features,
+    if config.head_iterations > 0 and config.head_beliefs == HELD_OUT and val is None:
+        _skip(fitted, "action heads", "head_beliefs validation, and no validation tracks")
+    elif config.head_iterations > 0:
+        if config.head_beliefs == HELD_OUT:
+            head_env, head_beliefs, head_features = val_env, log_beliefs[val], features[val]
+            fitted["action heads"] = "validation tracks"
+        elif config.head_beliefs == OUT_OF_FOLD:
+            head_env, head_beliefs, head_features = env, oof_log_beliefs, features
+            fitted["action heads"] = "out-of-fold beliefs of all training tracks"
+        else:
+            head_env, head_beliefs, head_features = env, log_beliefs, features
+            fitted["action heads"] = "all training tracks (validation tracks among them)"
+        result.head = _fit_heads(net, config, head_env, head_beliefs, head_features,
                                  on_head_step)
-        fitted["action heads"] = ("out-of-fold beliefs of all training tracks"
-                                  if on_out_of_fold else
-                                  "all training tracks (validation tracks among them)")
     if fitted:  # a warning where a part was left unfitted; else for `daor train` alone
         skipped = any(how.startswith("not fitted") for how in fitted.values())
         log.log(logging.WARNING if skipped else logging.INFO, "%s", fitted_line(fitted))
@@ -203,8 +214,9 @@ def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
                log_beliefs: torch.Tensor, oof_log_beliefs: torch.Tensor | None,
                fitted: dict[str, str], on_step: Callable[[int], None] | None,
                ) -> dict | None:
-    """α as `alpha_fit` says: on the validation tracks, else on the out-of-fold table; the
-    fit's NLL before and after (None where α was not fitted)."""
+    """α as `alpha_fit` and `alpha_form` say, on the validation tracks, else on the
+    out-of-fold table (`daor/train/alpha_choice.py`); what was scored and chosen (None where
+    α was not fitted)."""
     if config.alpha_fit == "none":
         net.fusion.reset_to_naive_bayes()
         fitted["alpha"] = NAIVE_BAYES_POINT
@@ -212,25 +224,59 @@ def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
     if config.alpha_fit != "validation":
         fitted["alpha"] = "training tracks, online (Algorithm 1)"
         return None
-    held_out = len(val) if val is not None else (
-        len(oof_log_beliefs) if oof_log_beliefs is not None else 0)
-    parameters = net.fusion.log_alpha.numel()
-    per_belief = config.alpha_parameters_per_belief
-    if held_out and parameters > per_belief * held_out:
+    if val is not None:
+        source, fit_env, fit_beliefs = "validation tracks", val_env, log_beliefs[val]
+    elif oof_log_beliefs is not None:
+        source, fit_env, fit_beliefs = ("out-of-fold beliefs of the training tracks", env,
+                                        oof_log_beliefs)
+    else:
+        kept = ("what Algorithm 1 learned" if config.recipe == ALGORITHM1
+                else "the Naive Bayes point")
+        _skip(fitted, "alpha", f"no validation tracks and no folds (left at {kept})")
+        return None
+    candidates, refused = alpha_candidates(config, net.fusion.log_alpha.numel(),
+                                           len(fit_beliefs))
+    if not candidates:
         net.fusion.reset_to_naive_bayes()
-        _skip(fitted, "alpha", f"{held_out:,} held-out beliefs for {parameters:,} parameters, "
-              f"fewer than one per {per_belief:g} (set to the Naive Bayes point)")
+        _skip(fitted, "alpha", f"{refused} (set to the Naive Bayes point)")
         return None
     generator = torch.Generator().manual_seed(config.seed + ALPHA_FIT_SEED_OFFSET)
-    if val is not None:
-        fitted["alpha"] = "validation tracks"
-        return fit_alpha(net, val_env, log_beliefs[val], config, generator, on_step)
-    if oof_log_beliefs is not None:
-        fitted["alpha"] = "out-of-fold beliefs of the training tracks"
-        return fit_alpha(net, env, oof_log_beliefs, config, generator, on_step)
-    kept = "what Algorithm 1 learned" if config.recipe == ALGORITHM1 else "the Naive Bayes point"
-    _skip(fitted, "alpha", f"no validation tracks and no folds (left at {kept})")
-    return None
+    episodes = sample_episodes(fit_env, fit_beliefs, config.moves, config.alpha_fit_episodes,
+                               generator)
+    chosen = choose_alpha(net.fusion, episodes, candidates, config.alpha_fit_steps,
+                          config.alpha_fit_lr, on_step)
+    if refused:
+        chosen["refused"] = refused
+    fitted["alpha"] = f"{source}: {chosen_line(chosen)}"
+    return chosen
+
+
+def alpha_candidates(config: TrainConfig, parameters: int, held_out: int
+                     ) -> tuple[list[Candidate], str]:
+    """The candidates `alpha_form` asks for, and why the full α is not among them where it
+    is not: fewer held-out beliefs than one per `alpha_parameters_per_belief` of its
+    parameters."""
+    per_belief = config.alpha_parameters_per_belief
+    full_fits = not (held_out and parameters > per_belief * held_out)
+    refused = "" if full_fits else (
+        f"the full α refused: {held_out:,} held-out beliefs for {parameters:,} parameters, "
+        f"fewer than one per {per_belief:g}")
+    shared = [Candidate(SHARED_FORM, lam) for lam in config.alpha_penalties]
+    full = [Candidate(FULL_FORM)] if full_fits else []
+    if config.alpha_form == FULL_FORM:
+        return full, refused
+    if config.alpha_form == SHARED_FORM:
+        return shared, ""
+    return [Candidate(NAIVE_BAYES), *full, *shared], refused
+
+
+def chosen_line(chosen: dict) -> str:
+    """The chosen form and its held-out NLL against the others', in a few words."""
+    name = Candidate(chosen["form"], chosen["penalty"]).name
+    scores = chosen["held_out_nll"]
+    others = ", ".join(f"{k} {v:.3f}" for k, v in scores.items() if k != name)
+    return (f"{name} form, held-out NLL {scores[name]:.3f}"
+            + (f" (against {others})" if others else ""))
 
 
 def _fit_heads(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
@@ -252,7 +298,8 @@ def _fit_heads(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
         net, env, log_beliefs, features, iterations=config.head_iterations,
         batch_size=config.head_batch, moves=config.moves, gamma=config.gamma,
         lr=config.head_lr, rngs=rngs, epsilon=config.head_epsilon,
-        epsilon_span=config.head_epsilon_span, on_step=on_step,
+        epsilon_span=config.head_epsilon_span, shaping_scale=config.head_shaping,
+        on_step=on_step,
     )
     head["seconds"] = time.perf_counter() - began
     return head
