@@ -315,7 +315,8 @@ def test_alpha_with_too_few_held_out_beliefs_stays_naive_bayes(tmp_path: Path, c
     assert torch.allclose(net.fusion.log_alpha.exp(), naive, rtol=1e-6)
     assert sum("alpha not fitted" in r.getMessage() for r in caplog.records) == 1
 
-    chose = train(tiny(store, tmp_path / "auto", validation_tracks=1), tensorboard=False)
+    chose = train(tiny(store, tmp_path / "auto", validation_tracks=1, alpha_form="auto"),
+                  tensorboard=False)
     fit = json.loads((chose / "summary.json").read_text())["alpha_fit"]
     assert fit["refused"] == refused
     assert set(fit["held_out_nll"]) == {"naive_bayes", "shared (λ 0.3)", "shared (λ 3)"}

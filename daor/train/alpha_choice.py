@@ -87,15 +87,17 @@ def fused_nll(alpha: torch.Tensor, ep: Episodes, weights: torch.Tensor) -> torch
 
 
 def generative_nll(fusion: DirichletFusion, ep: Episodes, weights: torch.Tensor) -> torch.Tensor:
-    """Eq. 9 over the counted views: −log Dir(B; α_{y,a}), the first view averaged over a."""
-    e, t, c = ep.log_beliefs.shape
-    flat = ep.log_beliefs.reshape(e * t, c)
-    ll = fusion.log_likelihoods(flat).view(e, t, c, -1)[torch.arange(e), :, ep.labels]
-    h = ll.shape[-1]
-    first = torch.full((e, 1, h), 1.0 / h, device=ll.device)
-    later = torch.nn.functional.one_hot(ep.actions[:, 1:].clamp(min=0), h).to(ll.dtype)
-    per_view = (ll * torch.cat([first, later], 1)).sum(-1)
-    return -(per_view * weights).sum() / weights.sum().clamp(min=1)
+    """Eq. 9 over the counted views, as Algorithm 1's line 18 takes it: each view's
+    −log Dir(B; α_{y,a}) (the first view averaged over a), averaged over a step's views, then
+    over the steps. The loop is over the few steps of an episode, not over episodes."""
+    per_step = []
+    for t in range(ep.actions.shape[1]):
+        keep = weights[:, t] > 0
+        if bool(keep.any()):
+            action = None if t == 0 else ep.actions[keep, t]
+            per_step.append(fusion.negative_log_likelihood(ep.log_beliefs[keep, t],
+                                                           ep.labels[keep], action))
+    return torch.stack(per_step).mean()
 
 
 def off_diagonal_penalty(log_alpha: torch.Tensor) -> torch.Tensor:
@@ -166,16 +168,17 @@ def apply(candidate: Candidate, fusion: DirichletFusion, ep: Episodes, weights: 
 def choose_alpha(fusion: DirichletFusion, ep: Episodes, candidates: list[Candidate], steps: int,
                  lr: float, on_step: Callable[[int], None] | None = None) -> dict:
     """Score every candidate by two-fold held-out NLL of the fused label posterior, set α
-    by the best, fitted on every episode; what was scored and chosen."""
+    by the best, fitted on every episode; what was scored and chosen. One candidate is
+    fitted on every episode without a score: there is nothing to choose."""
     scores = {}
-    for cand in candidates:
+    for cand in candidates if len(candidates) > 1 else []:
         nll = []
         for fit_half in (0, 1):
             apply(cand, fusion, ep, ep.weights(fit_half), steps, lr)
             with torch.no_grad():
                 nll.append(float(fused_nll(fusion.alpha, ep, ep.weights(1 - fit_half))))
         scores[cand.name] = sum(nll) / 2
-    best = min(candidates, key=lambda c: scores[c.name])
+    best = min(candidates, key=lambda c: scores.get(c.name, 0.0))
     everything = ep.weights(None)
     with torch.no_grad():
         before = float(fused_nll(init_alpha(fusion.num_classes, fusion.num_actions)

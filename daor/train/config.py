@@ -151,7 +151,7 @@ class TrainConfig:
                             "they come in Algorithm 1 (online), refitted on held-out beliefs "
                             "(validation: the validation tracks, else the out-of-fold table), "
                             "or set to the Naive Bayes point (none)", ALPHA_FITS)
-    alpha_form: str = option("auto", VALUES_GROUP, "α's form in the validation fit: full "
+    alpha_form: str = option("full", VALUES_GROUP, "α's form in the validation fit: full "
                              "(the paper's, one vector per object and action, eq. 9), shared "
                              "(one per object, fitted to the fused label posterior), or auto "
                              "(whichever of these and the Naive Bayes point has the lowest "
@@ -162,7 +162,7 @@ class TrainConfig:
     alpha_fit_steps: int = option(300, VALUES_GROUP, "Adam steps of the validation fit of α",
                                   minimum=0)
     alpha_fit_lr: float = option(0.05, VALUES_GROUP, "Adam learning rate of the fit of α")
-    alpha_fit_episodes: int = option(2048, VALUES_GROUP, "random episodes whose beliefs α is "
+    alpha_fit_episodes: int = option(512, VALUES_GROUP, "random episodes whose beliefs α is "
                                      "fitted on", minimum=1)
     # A guard between measurements (docs/results.md): 1,355 beliefs for 4,000 parameters (2.9
     # each; the `small` store, 20 classes) where the fit helps DAOR; 20,517 for 184,960 (9.0;

@@ -274,6 +274,8 @@ def chosen_line(chosen: dict) -> str:
     """The chosen form and its held-out NLL against the others', in a few words."""
     name = Candidate(chosen["form"], chosen["penalty"]).name
     scores = chosen["held_out_nll"]
+    if not scores:
+        return f"{name} form"
     others = ", ".join(f"{k} {v:.3f}" for k, v in scores.items() if k != name)
     return (f"{name} form, held-out NLL {scores[name]:.3f}"
             + (f" (against {others})" if others else ""))
