@@ -116,20 +116,40 @@ def type_name(cls: type, name: str) -> str:
     return getattr(kind, "__name__", None) if _element(kind) is None else str(kind)
 
 
+def shown_value(value: Any) -> str:
+    """A default as a user types it: lists space-separated, booleans on/off."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, (list, tuple)):
+        return " ".join(map(str, value)) if value else "none"
+    return "none" if value in ("", None) else str(value)
+
+
+def default_text(name: str, defaults: dict[str, Any]) -> str:
+    """'(default: X)', or '(default: quick X, paper Y)' where the labelled instances differ."""
+    values = {label: getattr(obj, name) for label, obj in defaults.items()}
+    if len({repr(v) for v in values.values()}) == 1:
+        return f"(default: {shown_value(next(iter(values.values())))})"
+    each = ", ".join(f"{label} {shown_value(v)}" for label, v in values.items())
+    return f"(default: {each})"
+
+
 def add_flags(
     parser: argparse.ArgumentParser, cls: type, required: Iterable[str] = (),
     skip: Iterable[str] = (), group_titles: dict[str, str] | None = None,
-    show_defaults: bool = False,
+    defaults: dict[str, Any] | None = None,
 ) -> None:
     """A `--flag` per field of `cls`, each defaulting to None (not given).
 
     Booleans get `--x/--no-x`, so that an option can switch a preset's value either way; a
     field named as a negation (`no_revisit`) is only switched on. Tuples take a list. With
     `group_titles`, the flags of fields whose metadata names a ``group`` are listed under that
-    group's title in the help. `show_defaults` adds each field's default to its help (not
-    for `TrainConfig`, whose defaults are the preset's).
+    group's title in the help. Each help ends with the value a flag left out takes: the
+    field's default, or, with `defaults` (label → instance, e.g. each preset), each one's
+    where they differ. A field's help that already says "default" is left as it is.
     """
     required, skip = set(required), set(skip)
+    defaults = defaults or {"": cls()}
     types = field_types(cls)
     groups: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
@@ -143,9 +163,8 @@ def add_flags(
             target = groups[name]
         flag = "--" + f.name.replace("_", "-")
         kind, help_text = types[f.name], f.metadata.get("help", "")
-        if show_defaults and f.default not in ("", None, (), False):
-            shown = ",".join(map(str, f.default)) if isinstance(f.default, tuple) else f.default
-            help_text = f"{help_text} (default: {shown})"
+        if f.name not in required and "default" not in help_text:
+            help_text = f"{help_text} {default_text(f.name, defaults)}".strip()
         if kind is bool:
             action = "store_true" if f.name.startswith("no_") else argparse.BooleanOptionalAction
             target.add_argument(flag, action=action, default=None, help=help_text)

@@ -451,9 +451,9 @@ OPTION_CASES: dict[str, tuple[Callable[[Workspace], list[str]], tuple[str, ...]]
     "toy-objects-0": (lambda w: ["data", "toy", str(w.root / "t.h5"), "--objects", "0"],
                       ("--objects",)),
     "sim-objects-0": (lambda w: ["data", "sim", str(w.root / "s.h5"), "--objects", "0",
-                                 "--quiet"], ("objects",)),
+                                 "--no-progress"], ("objects",)),
     "sim-workers-0": (lambda w: ["data", "sim", str(w.root / "s.h5"), "--preset", "tiny",
-                                 "--workers", "0", "--quiet"], ("--workers",)),
+                                 "--workers", "0", "--no-progress"], ("--workers",)),
     "coil100-train-every-0": (
         lambda w: ["data", "coil100", str(_coil_folder(w.root / "coil")),
                    str(w.root / "c.h5"), "--train-every", "0"],

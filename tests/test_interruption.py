@@ -202,7 +202,7 @@ def _sim_tmp_files(folder: Path, name: str) -> list[Path]:
 
 def test_sim_killed_and_rerun_gives_the_same_bytes(work: Path) -> None:
     rng = random.Random(11)
-    daor(*SIM, "--quiet", "sim-ref.h5", cwd=work)
+    daor(*SIM, "--no-progress", "sim-ref.h5", cwd=work)
     target = work / "sim-cut.h5"
 
     def rendering(err: Path) -> bool:  # the progress bar is drawn: frames are being rendered
@@ -227,7 +227,7 @@ def test_sim_killed_and_rerun_gives_the_same_bytes(work: Path) -> None:
             f"{tmp.name} opens as a store ({complete} frames) but is not the complete one"
         )
     assert kills >= 1
-    daor(*SIM, "--quiet", target.name, cwd=work)
+    daor(*SIM, "--no-progress", target.name, cwd=work)
     assert target.read_bytes() == (work / "sim-ref.h5").read_bytes()
 
 

@@ -3,6 +3,7 @@ renders at exactly the angle the policy turned to."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import gymnasium as gym
@@ -115,7 +116,8 @@ def sim_run(tmp_path_factory: pytest.TempPathFactory):
 
     tmp = tmp_path_factory.mktemp("live")
     store = tmp / "tiny.h5"
-    assert main(["data", "sim", str(store), "--preset", "tiny", "--workers", "1", "--quiet"]) == 0
+    assert main(["data", "sim", str(store), "--preset", "tiny", "--workers", "1",
+                 "--no-progress"]) == 0
     run = train(preset("quick", data=str(store), out=str(tmp / "run"), trunk_epochs=3,
                        head_iterations=2, head_batch=16), tensorboard=False)
     return run
@@ -187,3 +189,36 @@ def test_recognizer_no_revisit_rule_matches_the_live_mask() -> None:
     rec.seen_angles = env.seen_angles
     assert rec._allowed(env.angle).int().tolist() == info["action_mask"].tolist()
     env.close()
+
+
+@pytest.fixture(scope="module")
+def no_revisit_run(sim_run):
+    """A run trained with no revisits (as DN is), on sim_run's store."""
+    from daor.train import preset, train
+    from daor.train.run_dir import read_config
+
+    return train(preset("quick", data=str(read_config(sim_run).data),
+                        out=str(sim_run.parent / "no-revisit"), trunk_epochs=3,
+                        head_iterations=2, head_batch=16, no_revisit=True), tensorboard=False)
+
+
+@pytest.mark.parametrize("live", [False, True])
+def test_a_run_is_evaluated_as_it_was_trained_unless_a_flag_departs(
+        no_revisit_run, live: bool, capsys) -> None:
+    """Without a flag, `daor evaluate` plays a no-revisit run without revisits (static and
+    live), as `--no-revisit` does; `--revisit` departs, and says so in print and on file."""
+    from daor.cli import main
+    from daor.evaluation.results import read_evaluation
+
+    how = ["--live", "--episodes", "4"] if live else ["--episodes", "40"]
+    split = "live" if live else "test"
+    common = ["evaluate", str(no_revisit_run), "--policy", "daor", "--steps", "2", *how]
+    results = []
+    for flags in ([], ["--no-revisit"]):
+        assert main([*common, *flags, "--json"]) == 0
+        results.append(json.loads(capsys.readouterr().out))
+    assert results[0] == results[1] and results[0]["no_revisit"] is True
+    assert main([*common, "--revisit"]) == 0
+    assert "(revisits allowed, unlike training)" in capsys.readouterr().out
+    saved = read_evaluation(no_revisit_run, "daor", False, split)
+    assert saved["no_revisit"] is False and saved["trained_no_revisit"] is True

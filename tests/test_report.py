@@ -222,3 +222,34 @@ def test_a_deleted_run_keeps_its_rows_and_is_named(experiment: Path, tmp_path: P
     assert sorted((root / "results.csv").read_text().splitlines()) == sorted(before.splitlines())
     page = (root / "report.html").read_text()
     assert "DR-left-s1: its run folder is missing" in page and "DN-left-s2: in the manifest" in page
+
+
+def test_no_legend_of_any_figure_covers_data(experiment: Path, monkeypatch) -> None:
+    """Every figure the report draws, checked before it is saved."""
+    from daor.report import figures as figure_module
+    from daor.report.experiment import Experiment
+    from daor.report.style import legend_overlaps, png_bytes
+
+    checked: list[list[str]] = []
+
+    def checked_png(fig) -> bytes:
+        checked.append(legend_overlaps(fig))
+        return png_bytes(fig)
+
+    monkeypatch.setattr(figure_module, "png_bytes", checked_png)
+    built = figure_module.build_figures(Experiment.load(experiment))
+    assert len(checked) == len(built.items) == len(FIGURES)
+    assert checked == [[] for _ in checked]
+
+
+def test_the_legend_check_sees_a_legend_over_a_curve() -> None:
+    from daor.report.style import legend_overlaps, report_style
+
+    with report_style() as plt:
+        fig, ax = plt.subplots()
+        ax.plot([0, 1, 2], [1, 1, 1], label="flat")
+        ax.legend(loc="center")  # on the line
+        assert len(legend_overlaps(fig)) == 1
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2))
+        assert legend_overlaps(fig) == []
+        plt.close(fig)

@@ -207,7 +207,7 @@ def test_config_checks() -> None:
 def test_cli_sim_writes_a_store(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "sim.h5"
     code = main(["data", "sim", str(out), "--preset", "tiny", "--objects", "2", "--frames", "3",
-                 "--frames-std", "0", "--image-size", "24", "--workers", "1", "--quiet",
+                 "--frames-std", "0", "--image-size", "24", "--workers", "1", "--no-progress",
                  "--seed", "7"])
     assert code == 0 and "wrote" in capsys.readouterr().out
     with TrackStore(out) as store:
@@ -235,5 +235,5 @@ def test_interrupted_run_leaves_no_store(tmp_path: Path, monkeypatch: pytest.Mon
     monkeypatch.setattr(Renderer, "render_track", boom)
     out = tmp_path / "cut.h5"
     code = main(["data", "sim", str(out), "--preset", "tiny", "--objects", "2", "--frames", "3",
-                 "--image-size", "24", "--workers", "1", "--quiet"])
+                 "--image-size", "24", "--workers", "1", "--no-progress"])
     assert code == 130 and not out.exists() and list(tmp_path.iterdir()) == []

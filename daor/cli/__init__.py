@@ -28,7 +28,8 @@ class _DefaultsFormatter(argparse.HelpFormatter):
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         default = action.default
-        if ("default" in text or default in (None, False, "", [], (), argparse.SUPPRESS) or
+        if ("default" in text or default is None or default is False
+                or default in ("", [], (), argparse.SUPPRESS) or
                 action.option_strings == [] or isinstance(action, argparse._VersionAction)):
             return text
         shown = " ".join(map(str, default)) if isinstance(default, (list, tuple)) else default

@@ -85,11 +85,13 @@ def register(commands: argparse._SubParsersAction) -> None:
     bag.add_argument("--joint-topic", default="/joint_states",
                      help="sensor_msgs/JointState topic (default /joint_states)")
     bag.add_argument("--joint", default=None,
-                     help="the wrist joint's name (needed where the states name several)")
+                     help="the wrist joint's name (default: the only joint the states name)")
     bag.add_argument("--label", action="append", default=None,
-                     help="the object in a bag, once per bag in order")
+                     help="the object in a bag, once per bag in order (default: none; "
+                     "--labels instead)")
     bag.add_argument("--labels", default=None, metavar="CSV",
-                     help="bag, label[, arm, session, split] per row, instead of --label")
+                     help="bag, label[, arm, session, split] per row, instead of --label "
+                     "(default: none)")
     bag.add_argument("--arm", choices=ARMS, default=ARMS[0], help="arm, with --label")
     bag.add_argument("--session", default="", help="session, with --label (default: bag name)")
     bag.add_argument("--split", choices=("train", "test"), default="train",
@@ -97,7 +99,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     bag.add_argument("--tolerance", type=float, default=0.05, metavar="SECONDS",
                      help="largest time from an image to its joint state (default 0.05)")
     bag.add_argument("--gap", type=float, default=None, metavar="SECONDS",
-                     help="start a new track where images are further apart than this")
+                     help="start a new track where images are further apart than this "
+                     "(default: one track per bag)")
     bag.set_defaults(func=run_rosbag)
 
     beliefs = commands.add_parser(

@@ -6,7 +6,16 @@ import argparse
 import json
 import time
 
+from daor.cli.deprecated import DeprecatedFlag
 from daor.vocabulary import ARMS
+
+
+def _by_preset(name: str) -> str:
+    """'(default: the preset's: tiny 6, small 20, paper 136)' for a SimConfig field."""
+    from daor.data.sim_config import PRESETS
+
+    values = ", ".join(f"{p} {getattr(c, name)}" for p, c in PRESETS.items())
+    return f"(default: the preset's: {values})"
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -17,23 +26,30 @@ def register(commands: argparse._SubParsersAction) -> None:
     sim.add_argument("out", help="output store (.h5)")
     sim.add_argument("--preset", choices=sorted(PRESETS), default="small",
                      help="size of the store (default small)")
-    sim.add_argument("--seed", type=int, default=0)
-    sim.add_argument("--objects", type=int, help="number of objects (classes)")
+    sim.add_argument("--seed", type=int, default=0,
+                     help="fixes every random choice of the store (default 0)")
+    sim.add_argument("--objects", type=int,
+                     help=f"number of objects (classes) {_by_preset('num_objects')}")
     sim.add_argument("--families", type=int,
                      help="confusable families (default: the preset's; fewer if --objects is "
                      "small)")
-    sim.add_argument("--family-size", type=int, help="members per family")
-    sim.add_argument("--frames", type=int, help="mean frames per track")
-    sim.add_argument("--frames-std", type=float, help="spread of frames per track")
+    sim.add_argument("--family-size", type=int,
+                     help=f"members per family {_by_preset('family_size')}")
+    sim.add_argument("--frames", type=int, help=f"mean frames per track {_by_preset('frames')}")
+    sim.add_argument("--frames-std", type=float,
+                     help=f"spread of frames per track {_by_preset('frames_std')}")
     sim.add_argument("--image-size", type=int, help="image side in pixels (default 64)")
     sim.add_argument("--day2-tracks", type=int, help="day-2 tracks per object (default 4)")
     sim.add_argument("--occlusion", type=float,
-                     help="chance that a frame has something in front of the object")
+                     help="chance that a frame has something in front of the object "
+                     f"{_by_preset('occlusion')}")
     sim.add_argument("--occlusion-frames", type=float,
                      help="mean frames an occluder, or its absence, lasts (default 1: drawn "
                           "afresh for every frame)")
     sim.add_argument("--workers", type=int, help="processes (default: one per CPU core)")
-    sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sim.add_argument("--quiet", action=DeprecatedFlag, new="--no-progress", dest="no_progress",
+                     nargs=0, default=False, help=argparse.SUPPRESS)
     sim.set_defaults(func=run_sim)
 
     sheet = commands.add_parser("sheet", help="draw a contact sheet of a few tracks (PNG)")
@@ -48,7 +64,7 @@ def register(commands: argparse._SubParsersAction) -> None:
         "views", help="how informative each view is: nearest-neighbour accuracy per angle bin")
     views.add_argument("store")
     views.add_argument("--bins", type=int, default=12, help="angle bins over 180° (default 12)")
-    views.add_argument("--arm", choices=ARMS, help="only this arm's tracks")
+    views.add_argument("--arm", choices=ARMS, help="only this arm's tracks (default: both)")
     views.add_argument("--json", action="store_true", help="print JSON instead of a table")
     views.set_defaults(func=run_views)
 
@@ -80,7 +96,7 @@ def run_sim(args: argparse.Namespace) -> int:
     workers = default_workers() if args.workers is None else args.workers
     check_count(workers, "workers", minimum=1)
     begin = time.perf_counter()
-    arrays = simulate(cfg, seed=args.seed, workers=workers, progress=not args.quiet,
+    arrays = simulate(cfg, seed=args.seed, workers=workers, progress=not args.no_progress,
                       preset=args.preset)
     path = write_store(args.out, arrays)
     seconds = time.perf_counter() - begin

@@ -15,10 +15,11 @@ def register(commands: argparse._SubParsersAction) -> None:
         "toy", help="write a tiny synthetic store (for tests and first steps)"
     )
     toy.add_argument("out", help="output store (.h5)")
-    toy.add_argument("--seed", type=int, default=0)
+    toy.add_argument("--seed", type=int, default=0,
+                     help="fixes every random choice of the store (default 0)")
     toy.add_argument("--objects", type=int, default=4, help="number of objects (default 4)")
     toy.add_argument("--frames", type=int, default=24, help="frames per track (default 24)")
-    toy.add_argument("--image-size", type=int, default=64)
+    toy.add_argument("--image-size", type=int, default=64, help="image side in pixels")
     toy.set_defaults(func=run_toy)
 
     info = commands.add_parser("info", help="summarise a store (like the paper's Table 1)")

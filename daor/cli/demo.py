@@ -29,7 +29,7 @@ from daor.vocabulary import ARMS, BTS
 DEMO_POLICIES = tuple(p for p in GRID_POLICIES if p != BTS)
 
 
-def demo_store(out: Path, seed: int) -> Path:
+def demo_store(out: Path, seed: int, progress: bool = True) -> Path:
     """The small simulated store, made once and reused by later demos."""
     path = out / "data" / f"sim-small-seed{seed}.h5"
     if not path.exists():
@@ -38,7 +38,7 @@ def demo_store(out: Path, seed: int) -> Path:
             config_from("small"),
             seed=seed,
             workers=default_workers(),
-            progress=True,
+            progress=progress,
             preset="small",
         )
         write_store(path, arrays)
@@ -58,6 +58,7 @@ def demo(
     overrides: dict[str, Any] | None = None,
     progress_factory: Any = None,
     threads: int = 0,
+    progress: bool = True,
 ) -> Path:
     """Simulate (once), run the grid for one arm, write the report; print where it all is.
 
@@ -66,7 +67,7 @@ def demo(
     began = time.perf_counter()
     check_threads(threads)
     out = check_output_folder(out).resolve()
-    store = demo_store(out, seed)
+    store = demo_store(out, seed, progress)
     _, table = reproduce(
         str(store),
         str(out),

@@ -13,7 +13,13 @@ def register(commands: argparse._SubParsersAction) -> None:
     p.add_argument("run", help="a trained run directory")
     p.add_argument("--policy", choices=POLICY_CHOICES, default=None,
                    help="default: daor (with --live: every policy that can act live)")
-    p.add_argument("--no-revisit", action="store_true", help="only actions to unseen frames")
+    revisits = p.add_mutually_exclusive_group()
+    revisits.add_argument("--no-revisit", dest="no_revisit", action="store_const", const=True,
+                          default=None, help="only actions to unseen frames (default: as "
+                          "the run was trained)")
+    revisits.add_argument("--revisit", dest="no_revisit", action="store_const", const=False,
+                          help="allow actions back to seen frames (default: as the run was "
+                          "trained)")
     p.add_argument("--steps", type=int, default=5, help="actions per episode (default 5)")
     p.add_argument("--split", choices=("test", "train"), default="test",
                    help="tracks to play on: test, or the run's own training tracks")
@@ -30,7 +36,7 @@ def register(commands: argparse._SubParsersAction) -> None:
                    "infogain, and bts where the run has a plan)")
     p.add_argument("--data", default=None, metavar="STORE",
                    help="the run's track store, where it has moved (checked to hold the "
-                   "run's classes and image shape)")
+                   "run's classes and image shape; default: the store the run was trained on)")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds the random policy and the sample of start frames")
     p.add_argument("--device", default="cpu", help="cpu|cuda")
@@ -44,6 +50,8 @@ def format_accuracy(result: dict) -> str:
     head = "actions   " + " ".join(f"{t:>6}" for t in steps)
     row = "accuracy  " + " ".join(f"{100 * a:>5.1f}%" for a in result["accuracy"])
     mode = "no revisits" if result["no_revisit"] else "revisits allowed"
+    if result.get("trained_no_revisit") not in (None, result["no_revisit"]):
+        mode += ", unlike training"
     text = (
         f"policy {result['policy']} ({mode}), {result['episodes']} {result['split']} "
         f"episodes\n{head}\n{row}"
@@ -83,7 +91,8 @@ def _run_static(run, args: argparse.Namespace) -> int:
                 {
                     k: result[k]
                     for k in (
-                        "policy", "no_revisit", "steps", "episodes", "split", "accuracy", "ece"
+                        "policy", "no_revisit", "trained_no_revisit", "steps", "episodes",
+                        "split", "accuracy", "ece",
                     )
                 }
             )
@@ -108,7 +117,8 @@ def _run_live(run, args: argparse.Namespace) -> int:
         path = write_evaluation(run.path, result)
         if args.json:
             print(json.dumps({k: result[k] for k in (
-                "policy", "no_revisit", "steps", "episodes", "split", "accuracy")}))
+                "policy", "no_revisit", "trained_no_revisit", "steps", "episodes", "split",
+                "accuracy")}))
         else:
             print(format_accuracy(result))
             print(f"wrote {path}")

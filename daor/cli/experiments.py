@@ -20,19 +20,21 @@ def _add_grid_options(p: argparse.ArgumentParser) -> None:
                    help="local: one run after another in this process; ray: Ray tasks")
     p.add_argument("--ray-address", default=None, help="a Ray cluster (default: a local Ray)")
     p.add_argument("--iterations", type=int, default=None,
-                   help="override the paper preset's Algorithm 1 iterations")
+                   help="override the paper preset's Algorithm 1 iterations (default: the "
+                   "preset's, 4000)")
     p.add_argument("--batch-size", type=int, default=None,
-                   help="override the paper preset's episodes per iteration")
+                   help="override the paper preset's episodes per iteration (default: the "
+                   "preset's, 128)")
     p.add_argument(
         "--set",
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override any training option, e.g. --set gamma=0.8",
+        help="override any training option, e.g. --set gamma=0.8 (default: none)",
     )
     p.add_argument("--threads", type=int, default=0,
                    help="torch CPU threads per run (default: torch's own choice)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -110,5 +112,6 @@ def run_demo(args: argparse.Namespace) -> int:
     demo(args.out, seed=args.seed, arm=args.arm, variants=tuple(args.variants),
          seeds=args.seeds, preset_name=args.preset, executor=args.executor,
          ray_address=args.ray_address, overrides=parse_overrides(args),
-         progress_factory=progress_factory(args.no_progress), threads=args.threads)
+         progress_factory=progress_factory(args.no_progress), threads=args.threads,
+         progress=not args.no_progress)
     return 0

@@ -25,13 +25,13 @@ def register(commands: argparse._SubParsersAction) -> None:
         description="The recogniser as a ROS 2 node. Flags are the defaults of its ROS "
         "parameters of the same names (docs/robot.md).")
     node.add_argument("run", help="a trained run folder")
-    add_flags(node, NodeOptions, skip=("run",), show_defaults=True)
+    add_flags(node, NodeOptions, skip=("run",))
     node.set_defaults(func=run_node)
     sim = which.add_parser(
         "sim", help="a simulated camera and wrist (the sim extra too)",
         description="The simulator as a ROS 2 camera and wrist. Flags are the defaults of "
         "its ROS parameters of the same names (docs/robot.md).")
-    add_flags(sim, SimOptions, show_defaults=True)
+    add_flags(sim, SimOptions)
     sim.set_defaults(func=run_sim)
 
 

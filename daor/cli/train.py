@@ -30,7 +30,8 @@ def register(commands: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--preset", choices=PRESETS, default="quick",
                    help="quick (the two-phase recipe) or paper (Algorithm 1, Section 5.1)")
-    add_flags(p, TrainConfig, required=_REQUIRED, group_titles=GROUP_TITLES)
+    add_flags(p, TrainConfig, required=_REQUIRED, group_titles=GROUP_TITLES,
+              defaults={name: preset(name) for name in PRESETS})
     p.add_argument("--resume", action="store_true", help="carry on an interrupted run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)

@@ -50,6 +50,7 @@ class Evaluation:
     record: EpisodeRecord = field(repr=False)
     ece: float = float("nan")  # expected calibration error of the split's single-frame beliefs
     seconds: float = 0.0  # wall time of this policy's episodes (not written to its JSON)
+    trained_no_revisit: bool | None = None  # the run's own rule, where it is known
 
     def to_json(
         self, env: RotationEnv, num_actions: int, samples: int = SAMPLE_EPISODES
@@ -83,6 +84,7 @@ class Evaluation:
         return {
             "policy": self.policy,
             "no_revisit": self.no_revisit,
+            "trained_no_revisit": self.trained_no_revisit,
             "steps": self.steps,
             "split": self.split,
             "episodes": self.episodes,
@@ -187,7 +189,7 @@ class SplitOutputs:
 def evaluate(
     run: TrainedRun,
     policies: list[str],
-    no_revisit: bool,
+    no_revisit: bool | None = None,
     steps: int = 5,
     split: str = "test",
     episodes: int | None = None,
@@ -197,12 +199,15 @@ def evaluate(
 ) -> tuple[list[Evaluation], RotationEnv]:
     """Evaluate `policies` on `split` of the run's arm; the trunk runs once per frame.
 
+    `no_revisit` None plays by the run's own rule (`TrainedRun.no_revisit`).
+
     The trunk's outputs are read from the run's kept outputs, and those it lacks are added
     there (`daor/train/frame_cache.py`); `cache` lets several calls in one process skip
     reading them again.
     """
     if steps < 0:
         raise ValueError("steps must be non-negative")
+    no_revisit = run.no_revisit(no_revisit)
     device = next(run.net.parameters()).device
     store_path = run.config.data
     env = RotationEnv(
@@ -237,7 +242,7 @@ def evaluate(
         results.append(
             Evaluation(
                 name, no_revisit, steps, split, correct.tolist(), int(starts.shape[0]), record,
-                ece, time.perf_counter() - began,
+                ece, time.perf_counter() - began, run.config.no_revisit,
             )
         )
     return results, env

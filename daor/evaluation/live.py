@@ -109,8 +109,10 @@ def play_episode(run: TrainedRun, env: LiveRotationEnv, policy: Policy, seed: in
 
 
 def evaluate_live(run: TrainedRun, policies: list[str], episodes: int, steps: int = 5,
-                  no_revisit: bool = False, seed: int = 0) -> list[dict[str, Any]]:
-    """Accuracy against actions in closed loop, one result per policy (JSON-ready)."""
+                  no_revisit: bool | None = None, seed: int = 0) -> list[dict[str, Any]]:
+    """Accuracy against actions in closed loop, one result per policy (JSON-ready);
+    `no_revisit` None plays by the run's own rule (`TrainedRun.no_revisit`)."""
+    no_revisit = run.no_revisit(no_revisit)
     if episodes < 1:
         raise InputError(f"episodes must be at least 1, got {episodes}")
     sim = sim_config_of(run.config.data)
@@ -133,7 +135,8 @@ def evaluate_live(run: TrainedRun, policies: list[str], episodes: int, steps: in
                 for e in range(episodes)
             ])
             results.append({
-                "policy": name, "no_revisit": no_revisit, "steps": steps, "split": "live",
+                "policy": name, "no_revisit": no_revisit,
+                "trained_no_revisit": run.config.no_revisit, "steps": steps, "split": "live",
                 "episodes": episodes, "accuracy": right.mean(0).tolist(), "seed": seed,
                 "joint_range": [low, high], "seconds": time.perf_counter() - began,
             })

@@ -44,6 +44,11 @@ class TrainedRun:
                 check_store_fits(run_dir, opened)
         return cls(run_dir, config, net)
 
+    def no_revisit(self, requested: bool | None = None) -> bool:
+        """The no-revisit rule an evaluation plays by: the run's own (`config.no_revisit`)
+        unless `requested` says otherwise, so that a run is scored as it was trained."""
+        return self.config.no_revisit if requested is None else requested
+
 
 @torch.no_grad()
 def per_frame_outputs(

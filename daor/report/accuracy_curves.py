@@ -11,6 +11,7 @@ from daor.report.style import (
     POLICY_LINES,
     POLICY_NAMES,
     POLICY_STYLES,
+    legend_below,
     report_style,
     variant_colour,
 )
@@ -78,7 +79,7 @@ def _finish_axes(ax: Any, steps: int, chance: float | None, title: str) -> None:
     ax.set_ylabel("Test accuracy (%)")
     ax.set_title(title, loc="left")
     if ax.get_legend_handles_labels()[1]:
-        ax.legend(loc="best", ncol=1)
+        legend_below(ax)
 
 
 def accuracy_figure(curves: Curves, arm: str, chance: float | None = None) -> Any:
@@ -92,7 +93,8 @@ def accuracy_figure(curves: Curves, arm: str, chance: float | None = None) -> An
     steps = len(next(iter(curves.values()))["mean"])
     seeds = max(int(c["n"]) for c in curves.values())
     with report_style() as plt:
-        fig, axes = plt.subplots(1, max(len(panels), 1), figsize=(4.3 * max(len(panels), 1), 3.7),
+        n = max(len(panels), 1)  # one panel is widened to hold the figure's title
+        fig, axes = plt.subplots(1, n, figsize=(max(4.3 * n, 7.0), 4.6),
                                  squeeze=False, sharey=True)
         for k, (ax, (title, (kind, what))) in enumerate(zip(axes[0], panels, strict=False)):
             if kind == "variants":

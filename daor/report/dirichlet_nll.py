@@ -92,9 +92,8 @@ def training_figure(groups: dict[tuple[str, str], list[Metrics]]) -> Any:
         big.set_ylabel(r"Mean $-\log \mathrm{Dir}(B_t;\ \alpha_{y,a})$ (nats)")
         big.set_title("(a) Negative log-likelihood of the beliefs under the Dirichlet "
                       "belief-update layer", loc="left", fontsize=10.5)
-        if big.get_legend_handles_labels()[1]:
-            big.legend(loc="best")
-        else:  # no DR/DN run, or runs of the two-phase recipe, which log no such NLL
+        # no DR/DN run, or runs of the two-phase recipe, which log no such NLL
+        if not big.get_legend_handles_labels()[1]:
             big.text(0.5, 0.5, "no Dirichlet NLL logged" if dirichlet else
                      "no Dirichlet (DR/DN) runs", ha="center", va="center",
                      transform=big.transAxes, color="#777777")
@@ -107,10 +106,17 @@ def training_figure(groups: dict[tuple[str, str], list[Metrics]]) -> Any:
                 ax.set_xlabel("Training iteration")
             else:
                 ax.tick_params(labelbottom=False)
-            if k == 0 and ax.get_legend_handles_labels()[1]:
-                ax.legend(loc="best", fontsize=7)
         spread = ", mean ± std over seeds" if any(len(v) > 1 for v in groups.values()) else ""
         smooth_note = f", running mean over {window} iterations" if window > 1 else ""
         fig.suptitle(f"Training curves{spread}{smooth_note}", fontsize=11.5)
-        fig.tight_layout()
+        labelled: dict[str, Any] = {}  # label → its first handle, over every panel
+        for ax in fig.axes:
+            for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+                labelled.setdefault(label, handle)
+        if labelled:  # one legend for every panel, under them all, where it covers nothing
+            fig.legend(list(labelled.values()), list(labelled), loc="lower center",
+                       ncol=min(len(labelled), 4))
+            fig.tight_layout(rect=(0, 0.07, 1, 1))
+        else:
+            fig.tight_layout()
     return fig

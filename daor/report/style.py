@@ -34,6 +34,61 @@ RC = {
 }
 
 
+def legend_below(ax: Any, columns: int = 2, **kwargs: Any) -> None:
+    """The axes' legend under its x label, outside the axes, where it can cover no data."""
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=columns, **kwargs)
+
+
+def _densified(points: Any, per_segment: int = 16) -> Any:
+    """Display points along a polyline (N, 2), `per_segment` between each pair."""
+    import numpy as np
+
+    if len(points) < 2:
+        return points
+    t = np.linspace(0.0, 1.0, per_segment, endpoint=False)[None, :, None]
+    steps = points[:-1, None, :] + t * (points[1:, None, :] - points[:-1, None, :])
+    return np.concatenate([steps.reshape(-1, 2), points[-1:]])
+
+
+def drawn_points(fig: Any) -> Any:
+    """Display coordinates (N, 2) along every line, error bar and marker the figure's axes
+    draw: what a legend must not cover."""
+    import numpy as np
+    from matplotlib.collections import LineCollection, PathCollection
+
+    parts = [np.zeros((0, 2))]
+    for ax in fig.axes:
+        for line in ax.lines:
+            xy = line.get_transform().transform(np.asarray(line.get_xydata(), dtype=float))
+            parts.append(_densified(xy[np.isfinite(xy).all(1)]))
+        for coll in ax.collections:
+            if isinstance(coll, LineCollection):
+                for seg in coll.get_segments():
+                    parts.append(_densified(coll.get_transform().transform(seg)))
+            elif isinstance(coll, PathCollection):
+                parts.append(coll.get_offset_transform().transform(coll.get_offsets()))
+    return np.concatenate(parts)
+
+
+def legend_overlaps(fig: Any) -> list[str]:
+    """'TITLE: N points' for each legend of `fig` that covers drawn data (none is right)."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    points = drawn_points(fig)
+    legends = [(ax.get_title(loc="left") or ax.get_title(), ax.get_legend())
+               for ax in fig.axes] + [("figure", leg) for leg in fig.legends]
+    out = []
+    for title, legend in legends:
+        if legend is None:
+            continue
+        box = legend.get_window_extent(renderer)
+        inside = ((points[:, 0] >= box.x0) & (points[:, 0] <= box.x1)
+                  & (points[:, 1] >= box.y0) & (points[:, 1] <= box.y1)).sum()
+        if inside:
+            out.append(f"{title}: {int(inside)} points")
+    return out
+
+
 def variant_colour(variant: str) -> str:
     return VARIANT_COLOURS.get(variant, "#555555")
 
