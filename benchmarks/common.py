@@ -146,7 +146,7 @@ def bare_cnn_step(s: TrainSetup) -> Callable[[], None]:
     trunk, params = s.net.trunk, s.net.visual_parameters()
 
     def run() -> None:
-        for _ in range(s.config.moves):
+        for _ in range(s.config.horizon):
             trunk.train()
             _, logits = trunk(preprocess(images[0]))
             loss = F.cross_entropy(logits, labels)
@@ -170,7 +170,7 @@ def synchronize(device: torch.device | str) -> None:
 
 def images_per_iteration(config: TrainConfig) -> int:
     """The image count of one iteration (see IMAGE_DEFINITION)."""
-    return config.batch_size * config.moves * 2
+    return config.batch_size * config.horizon * 2
 
 
 def peak_rss_mib() -> float:

@@ -38,14 +38,14 @@ def belief_step(s: TrainSetup) -> Callable[[], None]:
     log beliefs and features (leaves with gradients, as the trunk's outputs would be)."""
     b, c, net, config = s.config.batch_size, s.env.num_classes, s.net, s.config
     gen = torch.Generator().manual_seed(0)
-    logits = torch.randn(2, config.moves, b, c, generator=gen) * 3
+    logits = torch.randn(2, config.horizon, b, c, generator=gen) * 3
     log_beliefs = torch.log_softmax(logits, -1).requires_grad_()
-    features = torch.rand(2, config.moves, b, 256, generator=gen).requires_grad_()
+    features = torch.rand(2, config.horizon, b, 256, generator=gen).requires_grad_()
     labels = torch.randint(c, (b,), generator=gen)
 
     def run() -> None:
         state, prev = net.initial_state(b), None
-        for t in range(config.moves):
+        for t in range(config.horizon):
             out = net.step_from_belief(log_beliefs[0, t], None, features[0, t], state, prev)
             action = out.q.detach().argmax(-1)
             with torch.no_grad():

@@ -104,7 +104,7 @@ def bench_training(store: Path, device: str, sizes: Sizes, matmul: float) -> dic
     out = {
         "device": device,
         "batch": 128,
-        "moves": setups["dirichlet"].config.moves,
+        "horizon": setups["dirichlet"].config.horizon,
         "optimizer": setups["dirichlet"].config.optimizer,
         "images_per_iteration": images,
         "bare_cnn_images_per_s": bare,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -71,3 +72,12 @@ def check_device(device: Any, name: str = "device", available: bool = True) -> s
 def check_threads(value: Any, name: str = "threads") -> int:
     """A CPU thread count: 0 (torch's default) or more."""
     return check_count(value, name, minimum=0)
+
+
+def renamed_argument(old_value: Any, old: str, new_value: Any, new: str) -> Any:
+    """`new_value`, or `old_value` given under an argument's old name `old` (a FutureWarning
+    saying to use `new`)."""
+    if old_value is None:
+        return new_value
+    warnings.warn(f"{old} is deprecated, use {new}", FutureWarning, stacklevel=3)
+    return old_value

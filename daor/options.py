@@ -187,14 +187,20 @@ def given_values(args: argparse.Namespace, cls: type, skip: Iterable[str] = ()) 
 
 
 def parse_assignments(
-    items: Iterable[str], cls: type, flag: str, forbidden: Iterable[str] = ()
+    items: Iterable[str], cls: type, flag: str, forbidden: Iterable[str] = (),
+    renamed: dict[str, str] | None = None, on_renamed: Any = None,
 ) -> dict[str, Any]:
-    """`KEY=VALUE` strings as typed field values; InputError naming `flag` and the item."""
+    """`KEY=VALUE` strings as typed field values; InputError naming `flag` and the item. A
+    key `renamed` maps (an old name) is read as its new name, after `on_renamed(old, new)`."""
     names = {f.name for f in dataclasses.fields(cls)} - set(forbidden)
     out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
         key = key.strip().replace("-", "_")
+        if renamed and key in renamed:
+            if on_renamed is not None:
+                on_renamed(key, renamed[key])
+            key = renamed[key]
         if not sep or key not in names:
             raise InputError(f"{flag} {item!r}: expected KEY=VALUE with a training option as KEY")
         try:

@@ -77,6 +77,13 @@ LIVE_POLICIES: tuple[str, ...] = tuple(k for k in POLICY_CHOICES if POLICIES[k].
 REFERENCE_POLICIES: tuple[str, ...] = tuple(k for k, p in POLICIES.items() if p.sees_label)
 
 
+def policy_key(text: str) -> str:
+    """A policy's key from its key or its table label, in any case ('Rnd', 'random' →
+    'random'); the text unchanged where it names none (argparse's choices then say so)."""
+    by_name = {n.lower(): k for k, p in POLICIES.items() for n in (k, p.label)}
+    return by_name.get(text.lower(), text)
+
+
 def policy_label(key: str) -> str:
     """The table label of a policy key ('daor' → 'DAOR'); unknown keys as they are."""
     return POLICIES[key].label if key in POLICIES else key

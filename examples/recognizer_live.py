@@ -1,7 +1,7 @@
-"""A robot program in closed loop: `ActiveRecognizer` turns a simulated held object.
+"""A robot program in closed loop: `ActiveRecognizer` rotates a simulated held object.
 
-The recogniser sees one image at a time, says what it thinks the object is and which turn to
-make next; the live simulator renders the object at the angle that turn reaches. This is the
+The recogniser sees one image at a time, says what it thinks the object is and which action
+to take next; the live simulator renders the object at the angle that action reaches. This is the
 loop a real robot runs, with the simulator standing in for the gripper and camera.
 
     python examples/recognizer_live.py RUN --episodes 50
@@ -25,7 +25,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("run", help="a trained daor run on a simulator store")
     parser.add_argument("--episodes", type=int, default=50)
-    parser.add_argument("--moves", type=int, default=5)
+    parser.add_argument("--horizon", type=int, default=5, help="actions per episode")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
@@ -33,23 +33,23 @@ def main() -> None:
     joint_range = recorded_joint_range(config.data, config.arm)
     recognizer = ActiveRecognizer.load(args.run, joint_range=joint_range)
     env = LiveRotationEnv(sim=sim_config_of(config.data), arm=config.arm,
-                          max_moves=args.moves, actions=config.actions,
+                          horizon=args.horizon, actions=config.actions,
                           joint_range=joint_range)
-    right = np.zeros((args.episodes, args.moves + 1))
+    right = np.zeros((args.episodes, args.horizon + 1))
     for e in range(args.episodes):
         image, info = env.reset(seed=args.seed + e)
         recognizer.reset()
-        for t in range(args.moves + 1):
+        for t in range(args.horizon + 1):
             decision = recognizer.observe(image, angle=info["angle"])
             right[e, t] = decision.label_name == info["name"]
-            if t < args.moves:
+            if t < args.horizon:
                 image, _, _, _, info = env.step(decision.action)
         if e < 3:
             print(f"episode {e}: {info['name']} -> {decision.label_name} "
                   f"({decision.belief.max():.2f}), angles "
                   + " ".join(f"{a:+.2f}" for a in env.seen_angles))
     env.close()
-    print("turns     " + " ".join(f"{t:>6}" for t in range(args.moves + 1)))
+    print("actions   " + " ".join(f"{t:>6}" for t in range(args.horizon + 1)))
     print("accuracy  " + " ".join(f"{100 * a:5.1f}%" for a in right.mean(0)))
 
 

@@ -229,7 +229,7 @@ def test_bad_store(case: str, command: str, ws: Workspace,
     }.get(command)
     if command == "evaluate-data":  # a run whose store went bad after training
         run = _fake_run(ws, data=store)
-        argv = ["evaluate", str(run), "--steps", "1"]
+        argv = ["evaluate", str(run), "--horizon", "1"]
     try:
         assert_bad_input(argv, words, capsys, ws.root)
     finally:
@@ -368,7 +368,7 @@ def test_bad_run_folder(case: str, ws: Workspace, capsys: pytest.CaptureFixture[
     make, command, words = RUN_CASES[case]
     make(ws)
     argv = {
-        "evaluate": ["evaluate", str(ws.out), "--steps", "1"],
+        "evaluate": ["evaluate", str(ws.out), "--horizon", "1"],
         "resume": _train_argv(ws, "--resume"),
         "resume-other": _train_argv(ws, "--resume", "--gamma", "0.5"),
         "train": _train_argv(ws),
@@ -403,8 +403,8 @@ OPTION_CASES: dict[str, tuple[Callable[[Workspace], list[str]], tuple[str, ...]]
         ("no tracks", "'right'"),
     ),
     "cuda-without-cuda": (lambda w: _train_argv(w, "--device", "cuda"), ("cuda",)),
-    "evaluate-negative-steps": (lambda w: ["evaluate", str(w.out), "--steps", "-1"],
-                                ("--steps",)),
+    "evaluate-negative-horizon": (lambda w: ["evaluate", str(w.out), "--horizon", "-1"],
+                                ("--horizon",)),
     "evaluate-episodes-0": (lambda w: ["evaluate", str(w.out), "--episodes", "0"],
                             ("--episodes",)),
     "evaluate-unknown-policy": (lambda w: ["evaluate", str(w.out), "--policy", "psychic"],
@@ -491,8 +491,8 @@ def test_each_ros_command_shows_its_own_flags(capsys: pytest.CaptureFixture[str]
     from daor.cli import main
     from daor.ros.options import NodeOptions, SimOptions
 
-    for command, options, own, other in (("node", NodeOptions(), "--tolerance", "--max-moves"),
-                                         ("sim", SimOptions(), "--max-moves", "--tolerance")):
+    for command, options, own, other in (("node", NodeOptions(), "--tolerance", "--horizon"),
+                                         ("sim", SimOptions(), "--horizon", "--tolerance")):
         with pytest.raises(SystemExit) as exit_:
             main(["ros", command, "--help"])
         shown = " ".join(capsys.readouterr().out.split())

@@ -151,7 +151,7 @@ def test_gymnasium_check_env_and_api(toy_path: Path) -> None:
         store=str(toy_path),
         split="train",
         arm="left",
-        max_moves=5,
+        horizon=5,
         no_revisit=True,
     )
     check_env(env.unwrapped, skip_render_check=True)

@@ -49,26 +49,26 @@ def belief_store(path: Path) -> Path:
 def test_known_accuracy_for_every_policy(tmp_path: Path) -> None:
     store = belief_store(tmp_path / "beliefs.h5")
     run_dir = train(preset("quick", data=str(store), out=str(tmp_path / "run"), encoding="nb",
-                           trunk_epochs=1, head_iterations=1, head_batch=4, moves=2,
+                           trunk_epochs=1, head_iterations=1, head_batch=4, horizon=2,
                            actions=(1.0,)),
                     tensorboard=False)
     run = TrainedRun.load(run_dir)
-    results, _ = evaluate(run, list(POLICIES), no_revisit=False, steps=2)
+    results, _ = evaluate(run, list(POLICIES), no_revisit=False, horizon=2)
     for r in results:
         assert r.episodes == 5
         np.testing.assert_allclose(r.accuracy, EXPECTED, rtol=0, atol=1e-7, err_msg=r.policy)
         assert r.record.frames[:, 0].tolist() == [0, 1, 2, 3, 4]
-    no_revisit, _ = evaluate(run, ["daor"], no_revisit=True, steps=2)
+    no_revisit, _ = evaluate(run, ["daor"], no_revisit=True, horizon=2)
     np.testing.assert_allclose(no_revisit[0].accuracy, EXPECTED, rtol=0, atol=1e-7)
 
 
 def test_cli_evaluate_json_and_files(toy_path: Path, tmp_path: Path, capsys) -> None:
     run = train(preset("quick", data=str(toy_path), out=str(tmp_path / "r"), trunk_epochs=1,
                        head_iterations=1, head_batch=4), tensorboard=False)
-    assert main(["evaluate", str(run), "--policy", "random", "--steps", "3", "--json",
+    assert main(["evaluate", str(run), "--policy", "random", "--horizon", "3", "--json",
                  "--episodes", "40"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["policy"] == "random" and out["steps"] == 3 and out["episodes"] == 40
+    assert out["policy"] == "random" and out["horizon"] == 3 and out["episodes"] == 40
     assert out["no_revisit"] is False and len(out["accuracy"]) == 4
     assert all(0.0 <= a <= 1.0 for a in out["accuracy"])
     saved = json.loads((run / "eval" / "random-test.json").read_text())
@@ -151,7 +151,7 @@ def test_model_ceilings_agree_with_the_evaluation(toy_path: Path, tmp_path: Path
     run_dir = train(preset("quick", data=str(toy_path), out=str(tmp_path / "r"), trunk_epochs=2,
                            no_revisit=True, head_iterations=2, head_batch=16), tensorboard=False)
     run = TrainedRun.load(run_dir)
-    results, _ = evaluate(run, ["daor", "oracle"], no_revisit=True, steps=1)
+    results, _ = evaluate(run, ["daor", "oracle"], no_revisit=True, horizon=1)
     env = RotationEnv(toy_path, "test", "left", run.config.actions, no_revisit=True)
     got = model_ceilings(run.net, env, *per_frame_outputs(run.net, env))
     assert got["single"] == pytest.approx(results[0].accuracy[0])

@@ -91,7 +91,7 @@ def test_a_full_disk_is_one_line_and_a_run_resumes_to_the_same_weights(
     try:
         fill(tiny.path / "filler")
         pytest.importorskip("onnxscript", reason="the onnx extra is not installed")
-        one_line(daor("export", str(whole), "--onnx", str(tiny.path / "model.onnx"),
+        one_line(daor("export", str(whole), "--out", str(tiny.path / "model.onnx"),
                       cwd=tmp_path), "no space left on the disk writing",
                  str(tiny.path / "model.onnx"))
         one_line(daor("data", "sheet", str(toy_path), "--out", str(tiny.path / "sheet.png"),

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import re
 from collections.abc import Iterator
+from pathlib import Path
 
 from daor.cli import _DefaultsFormatter, build_parser
 
@@ -25,9 +27,9 @@ def shortfalls() -> list[str]:
     for name, parser in commands(build_parser()):
         formatter = _DefaultsFormatter(name)
         for action in parser._actions:
-            if not action.option_strings or isinstance(
-                    action, (argparse._HelpAction, argparse._VersionAction)):
-                continue
+            if (not action.option_strings or action.help == argparse.SUPPRESS
+                    or isinstance(action, (argparse._HelpAction, argparse._VersionAction))):
+                continue  # a positional, --help, --version, or an old spelling kept hidden
             flag = "/".join(action.option_strings)
             if not action.help:
                 out.append(f"{name} {flag}: no help")
@@ -62,3 +64,25 @@ def test_a_deprecated_spelling_still_works_and_says_the_new(capsys) -> None:
     assert args.no_progress is True
     assert capsys.readouterr().err == "daor: --quiet is deprecated, use --no-progress\n"
     assert parser.parse_args(["data", "sim", "out.h5"]).no_progress is False
+
+
+#: A move of the gripper is an *action*; these would be a second word for it where a
+#: determiner or a count makes them nouns ("a turn", "5 moves", "random rotations").
+SECOND_WORDS = re.compile(
+    r"\b(?:an?|the|one|each|every|its|which|random|learned|first|next|more|per|"
+    r"after|\d+(?:-\d+)?) (?:turns?|moves?|rotations?)\b(?! track| range| of the joint)",
+    re.IGNORECASE)
+
+
+def help_texts() -> Iterator[tuple[str, str]]:
+    for name, parser in commands(build_parser()):
+        yield name, parser.format_help()
+
+
+def test_one_word_for_an_action_in_help_readme_and_docs() -> None:
+    root = Path(__file__).resolve().parents[1]
+    texts = [*help_texts(), *((str(p.relative_to(root)), p.read_text())
+                              for p in [root / "README.md", *sorted((root / "docs").glob("*.md"))])]
+    found = [f"{where}: {m.group(0)!r}" for where, text in texts
+             for m in SECOND_WORDS.finditer(" ".join(text.split()))]
+    assert found == []

@@ -77,7 +77,7 @@ def test_angle_seen_uses_the_tolerance() -> None:
     assert angle_seen(0.5, [0.0, 0.49], 0.02) and not angle_seen(0.5, [0.0, 0.47], 0.02)
 
 
-def test_episode_is_truncated_after_max_moves_and_reward_uses_the_classifier() -> None:
+def test_episode_is_truncated_after_the_horizon_and_reward_uses_the_classifier() -> None:
     labels = []
 
     def classifier(images: list[np.ndarray]) -> np.ndarray:
@@ -86,7 +86,7 @@ def test_episode_is_truncated_after_max_moves_and_reward_uses_the_classifier() -
         belief[0] = 1.0
         return belief
 
-    env = LiveRotationEnv(preset="tiny", seed=0, max_moves=2, classifier=classifier)
+    env = LiveRotationEnv(preset="tiny", seed=0, horizon=2, classifier=classifier)
     env.reset(seed=2, options={"label": 0})
     _, r1, _, t1, _ = env.step(5)
     _, r2, _, t2, _ = env.step(5)
@@ -128,7 +128,7 @@ def test_evaluate_live_plays_the_same_episodes_for_every_policy(sim_run, capsys)
     from daor.cli import main
     from daor.evaluation.results import read_evaluation
 
-    assert main(["evaluate", str(sim_run), "--live", "--episodes", "6", "--steps", "3"]) == 0
+    assert main(["evaluate", str(sim_run), "--live", "--episodes", "6", "--horizon", "3"]) == 0
     results = [read_evaluation(sim_run, p, False, "live")
                for p in ("daor", "random", "sequential", "infogain")]
     assert all(len(r["accuracy"]) == 4 and r["episodes"] == 6 for r in results)
@@ -153,7 +153,7 @@ def test_sb3_example_runs_to_the_end(sim_run, tmp_path) -> None:
     out = tmp_path / "sb3.json"
     example = Path(__file__).resolve().parents[1] / "examples" / "sb3_live.py"
     subprocess.run([sys.executable, str(example), str(sim_run), "--timesteps", "64",
-                    "--episodes", "4", "--moves", "2", "--json", str(out)], check=True)
+                    "--episodes", "4", "--horizon", "2", "--json", str(out)], check=True)
     result = __import__("json").loads(out.read_text())
     assert len(result["ppo"]) == len(result["random"]) == 3
     assert result["ppo"][0] == result["random"][0]  # the same held-out episodes
@@ -168,7 +168,7 @@ def test_recognizer_example_drives_the_live_env(sim_run) -> None:
 
     example = Path(__file__).resolve().parents[1] / "examples" / "recognizer_live.py"
     out = subprocess.run([sys.executable, str(example), str(sim_run), "--episodes", "3",
-                          "--moves", "2"], check=True, capture_output=True, text=True).stdout
+                          "--horizon", "2"], check=True, capture_output=True, text=True).stdout
     assert "episode 0:" in out and out.splitlines()[-1].startswith("accuracy")
 
 
@@ -212,7 +212,7 @@ def test_a_run_is_evaluated_as_it_was_trained_unless_a_flag_departs(
 
     how = ["--live", "--episodes", "4"] if live else ["--episodes", "40"]
     split = "live" if live else "test"
-    common = ["evaluate", str(no_revisit_run), "--policy", "daor", "--steps", "2", *how]
+    common = ["evaluate", str(no_revisit_run), "--policy", "daor", "--horizon", "2", *how]
     results = []
     for flags in ([], ["--no-revisit"]):
         assert main([*common, *flags, "--json"]) == 0

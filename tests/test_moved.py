@@ -44,7 +44,7 @@ def test_a_moved_experiment_still_evaluates_and_reports(tmp_path: Path, capsys) 
     shutil.move(exp, moved)
     run = moved / "runs" / "DN-left-s0"
     capsys.readouterr()
-    assert main(["evaluate", str(run), "--policy", "random", "--steps", "2"]) == 0
+    assert main(["evaluate", str(run), "--policy", "random", "--horizon", "2"]) == 0
     assert "policy random" in capsys.readouterr().out
     assert main(["report", str(moved)]) == 0
     assert 'id="views-left"' in (moved / "report.html").read_text()  # strips found the store
@@ -53,11 +53,11 @@ def test_a_moved_experiment_still_evaluates_and_reports(tmp_path: Path, capsys) 
     alone = tmp_path / "stores" / "toy.h5"
     alone.parent.mkdir()
     shutil.move(moved / "data" / "toy.h5", alone)
-    assert main(["evaluate", str(run), "--steps", "1"]) == 2
+    assert main(["evaluate", str(run), "--horizon", "1"]) == 2
     assert "toy.h5: no such file" in capsys.readouterr().err
-    assert main(["evaluate", str(run), "--steps", "1", "--data", str(alone)]) == 0
+    assert main(["evaluate", str(run), "--horizon", "1", "--data", str(alone)]) == 0
     other = write_store(tmp_path / "other.h5", make_toy(num_objects=4, frames_per_track=8,
                                                         image_size=24))
-    assert main(["evaluate", str(run), "--steps", "1", "--data", str(other)]) == 2
+    assert main(["evaluate", str(run), "--horizon", "1", "--data", str(other)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "classes are not the run's" in err[0]

@@ -80,9 +80,9 @@ def test_a_run_refuses_a_store_it_was_not_trained_on(ws: Path, regenerate: dict,
                                         num_objects=regenerate.get("objects", 2),
                                         frames_per_track=6,
                                         image_size=regenerate.get("image_size", 24)))
-    argv = {"evaluate": ["evaluate", str(ws / "run"), "--steps", "1"],
+    argv = {"evaluate": ["evaluate", str(ws / "run"), "--horizon", "1"],
             "evaluate-data": ["evaluate", str(ws / "run"), "--data", str(ws / "toy.h5"),
-                              "--steps", "1"],
+                              "--horizon", "1"],
             "plan": ["plan", str(ws / "run"), "--iterations", "1"]}[command]
     assert_bad_input(argv, ("not the store", *words), capsys, ws)
 
@@ -135,13 +135,13 @@ def test_plan_with_its_store_gone_writes_nothing(ws: Path, capsys) -> None:
 
 def test_weights_without_their_metadata_are_read(ws: Path, capsys) -> None:
     """A default run (five heads) whose safetensors lost its metadata (another tool wrote it)."""
-    before, _ = evaluate(TrainedRun.load(ws / "run"), ["daor", "random"], False, steps=2)
+    before, _ = evaluate(TrainedRun.load(ws / "run"), ["daor", "random"], False, horizon=2)
     weights = load_file(str(ws / "run" / "model.safetensors"))
     save_file(weights, str(ws / "run" / "model.safetensors"))
-    after, _ = evaluate(TrainedRun.load(ws / "run"), ["daor", "random"], False, steps=2)
+    after, _ = evaluate(TrainedRun.load(ws / "run"), ["daor", "random"], False, horizon=2)
     for a, b in zip(before, after, strict=True):  # the same decisions, read the same
         assert a.accuracy == b.accuracy and torch.equal(a.record.actions, b.record.actions)
-    assert main(["evaluate", str(ws / "run"), "--steps", "1"]) == 0
+    assert main(["evaluate", str(ws / "run"), "--horizon", "1"]) == 0
 
 
 # ---------------------------------------------------------------- one writer per folder
@@ -155,14 +155,14 @@ def test_a_second_writer_is_refused_and_a_killed_one_blocks_nothing(ws: Path, ca
         env={**os.environ, "PYTHONPATH": str(REPO)})
     assert holder.stdout.readline().strip() == "held"
     try:
-        for argv in (["evaluate", str(ws / "run"), "--steps", "1"],
+        for argv in (["evaluate", str(ws / "run"), "--horizon", "1"],
                      ["plan", str(ws / "run"), "--iterations", "1"],
                      train_argv(ws / "toy.h5", ws / "run", "--resume")):
             assert_bad_input(argv, ("another daor command is writing here",), capsys, ws)
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
-    assert main(["evaluate", str(ws / "run"), "--steps", "1"]) == 0  # kill -9 freed it
+    assert main(["evaluate", str(ws / "run"), "--horizon", "1"]) == 0  # kill -9 freed it
 
 
 def test_folder_lock_is_reentrant_and_exclusive(tmp_path: Path) -> None:
@@ -322,7 +322,7 @@ def test_damaged_run_files_are_named(edit, words: tuple, ws: Path, capsys) -> No
     edit(config, summary)
     config_path.write_text(json.dumps(config))
     summary_path.write_text(json.dumps(summary))
-    assert_bad_input(["evaluate", str(ws / "run"), "--steps", "1"], words, capsys, ws)
+    assert_bad_input(["evaluate", str(ws / "run"), "--horizon", "1"], words, capsys, ws)
     assert_bad_input(["evaluate", str(ws / "run"), "--data", str(ws / "toy.h5")], words,
                      capsys, ws)
     with pytest.raises(RunError, match=words[0]):
@@ -341,8 +341,8 @@ def test_the_environments_refuse_impossible_arguments(ws: Path) -> None:
     import daor  # noqa: F401  (registers the environments)
 
     store = str(ws / "toy.h5")
-    with pytest.raises(InputError, match="max_moves"):
-        gym.make("daor/ActiveRecognition-v0", store=store, max_moves=-1)
+    with pytest.raises(InputError, match="horizon"):
+        gym.make("daor/ActiveRecognition-v0", store=store, horizon=-1)
     with pytest.raises(InputError, match="actions"):
         gym.make("daor/ActiveRecognition-v0", store=store, actions=[math.nan, 0.1])
     live = gym.make("daor/LiveRotation-v0", preset="tiny", continuous=True).unwrapped

@@ -222,7 +222,7 @@ def test_alpha_positive_under_huge_learning_rate(tmp_path: Path, optimizer: str,
     store = write_store(tmp_path / "toy.h5",
                         make_toy(seed=0, num_objects=3, frames_per_track=8, image_size=24))
     config = preset("paper", data=str(store), out=str(tmp_path / "run"), iterations=3,
-                    batch_size=4, alpha_lr=alpha_lr, optimizer=optimizer, lr=1e-3, moves=3)
+                    batch_size=4, alpha_lr=alpha_lr, optimizer=optimizer, lr=1e-3, horizon=3)
     run = train(config, tensorboard=False)
     weights = load_weights(run)
     log_alpha = weights["fusion.log_alpha"]

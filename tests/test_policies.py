@@ -69,8 +69,8 @@ def _replay_and_check_allowed(env: RotationEnv, start: torch.Tensor, actions: to
 def test_every_policy_respects_the_rule_and_is_deterministic(toy_run: Path, toy_path: Path,
                                                              no_revisit: bool) -> None:
     run = TrainedRun.load(toy_run)
-    first, _ = evaluate(run, list(POLICIES), no_revisit, steps=5, seed=3)
-    again, _ = evaluate(run, list(POLICIES), no_revisit, steps=5, seed=3)
+    first, _ = evaluate(run, list(POLICIES), no_revisit, horizon=5, seed=3)
+    again, _ = evaluate(run, list(POLICIES), no_revisit, horizon=5, seed=3)
     check = RotationEnv(toy_path, "test", "left", no_revisit=no_revisit)
     for a, b in zip(first, again, strict=True):
         assert torch.equal(a.record.actions, b.record.actions), a.policy
@@ -81,6 +81,6 @@ def test_every_policy_respects_the_rule_and_is_deterministic(toy_run: Path, toy_
             f = a.record.frames.sort(1).values
             assert ((f[:, 1:] != f[:, :-1]).all(1)).float().mean() > 0.9, a.policy
     # another seed draws other random turns (compared by name, whatever the order of POLICIES)
-    other, _ = evaluate(run, ["random"], no_revisit, steps=5, seed=4)
+    other, _ = evaluate(run, ["random"], no_revisit, horizon=5, seed=4)
     same_seed = {r.policy: r for r in first}["random"]
     assert not torch.equal(other[0].record.actions, same_seed.record.actions)

@@ -112,11 +112,11 @@ def two_way_store(path: Path) -> Path:
 def test_info_gain_and_the_oracle_choose_differently_on_a_known_store(tmp_path: Path) -> None:
     store = two_way_store(tmp_path / "two-way.h5")
     run_dir = train(preset("quick", data=str(store), out=str(tmp_path / "run"), encoding="nb",
-                           trunk_epochs=1, moves=1, actions=(-1.0, 1.0),
+                           trunk_epochs=1, horizon=1, actions=(-1.0, 1.0),
                            validation_tracks=0, calibrate=False, head_iterations=0),
                     tensorboard=False)
     results, env = evaluate(TrainedRun.load(run_dir), ["infogain", "oracle", "sequential"],
-                            no_revisit=False, steps=1)
+                            no_revisit=False, horizon=1)
     middle = int(torch.nonzero((env.frame_label == 0) & (env.frame_angle == 1.0))[0])
     picked, posterior = {}, {}
     for r in results:

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
-FIRST_EVALUATION = "daor evaluate runs/toy --policy daor --no-revisit"
+FIRST_EVALUATION = "daor evaluate runs/toy"  # a no-revisit run, played without revisits
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```", re.MULTILINE | re.DOTALL)
 
 

@@ -77,7 +77,7 @@ def test_batched_ensemble_equals_heads_trained_apart(toy_path: Path) -> None:
     torch.manual_seed(0)
     net = DAORNetwork(env.num_classes, env.num_actions, "dirichlet", 64, dropout=0.0)
     log_b, _, feat = net.perceive_frames(env.observations)
-    seeds, kw = [11, 12, 13], dict(iterations=4, batch_size=8, moves=3, gamma=0.9, lr=1e-2,
+    seeds, kw = [11, 12, 13], dict(iterations=4, batch_size=8, horizon=3, gamma=0.9, lr=1e-2,
                                    epsilon=(0.5, 0.05), epsilon_span=0.8)
 
     def rng(seed: int) -> RandomState:

@@ -37,7 +37,7 @@ def _evaluation(policy: str, split: str, no_revisit: bool, rng: np.random.Genera
                 "predicted": rng.integers(0, 4, STEPS + 1).tolist(),
                 "true_posterior": rng.uniform(0, 1, STEPS + 1).tolist()} for i in range(8)]
     acc = np.clip(0.3 + 0.05 * np.arange(STEPS + 1) + rng.normal(0, 0.02, STEPS + 1), 0, 1)
-    return {"policy": policy, "no_revisit": no_revisit, "steps": STEPS, "split": split,
+    return {"policy": policy, "no_revisit": no_revisit, "horizon": STEPS, "split": split,
             "episodes": episodes, "accuracy": acc.tolist(), "action_counts": counts,
             "transitions": trans, "actions": ACTIONS,
             "class_names": ["toy0", "toy1", "toy2", "toy3"], "samples": samples}
@@ -182,8 +182,8 @@ def test_live_evaluations_sit_beside_the_recorded_ones(experiment: Path, tmp_pat
         rec["accuracy"] = [0.4, 0.5, 0.6, 0.7]
         (run / "eval" / f"{eval_name('daor', True, 'test')}.json").write_text(json.dumps(rec))
         (run / "eval" / f"{eval_name('daor', True, 'live')}.json").write_text(json.dumps(
-            {"policy": "daor", "no_revisit": True, "steps": 3, "split": "live",
-             "episodes": 10, "accuracy": live}))
+            {"policy": "daor", "no_revisit": True, "steps": 3,  # a file of before 2026-12-24
+             "split": "live", "episodes": 10, "accuracy": live}))
     table = live_table(Experiment.load(root))
     lines = table.splitlines()
     assert lines[0] == "### Left arm: recorded and live accuracy (%)"

@@ -283,7 +283,7 @@ SIM_PARAMETERS = {
     "preset": ("STRING", "tiny"), "seed": ("INTEGER", 0),
     "image_topic": ("STRING", "/camera/image_raw"), "joint_topic": ("STRING", "/joint_states"),
     "command_topic": ("STRING", "/daor/command"), "joint": ("STRING", "wrist"),
-    "max_moves": ("INTEGER", 5), "repeat": ("DOUBLE", 2.0)}
+    "horizon": ("INTEGER", 5), "repeat": ("DOUBLE", 2.0)}
 ROS_OWN = {"use_sim_time", "start_type_description_service"}
 
 
@@ -454,7 +454,7 @@ def test_a_streaming_camera_gives_one_view_per_pose(
 def test_the_sim_turns_once_per_command(ros_context) -> None:
     """A command is obeyed once, however often it comes; an unstamped one always; the view
     that waits for a command is kept for repeats until the episode's last turn."""
-    sim = SimulatedRobot(SimOptions(preset="tiny", max_moves=3, repeat=0))
+    sim = SimulatedRobot(SimOptions(preset="tiny", horizon=3, repeat=0))
     try:
         sim.on_next(Trigger.Request(), Trigger.Response())
         assert sim.view is not None
@@ -465,10 +465,10 @@ def test_the_sim_turns_once_per_command(ros_context) -> None:
 
         sim.on_command(command(0.5, 10**9))
         sim.on_command(command(0.5, 10**9))  # the same command again
-        assert sim.moves == 1 and sim.env.angle == pytest.approx(0.5)
+        assert sim.actions_taken == 1 and sim.env.angle == pytest.approx(0.5)
         sim.on_command(command(0.5, 0))  # unstamped
         sim.on_command(command(-0.5, 2 * 10**9))
-        assert sim.moves == 3 and sim.env.angle == pytest.approx(-0.5) and sim.view is None
+        assert sim.actions_taken == 3 and sim.env.angle == pytest.approx(-0.5) and sim.view is None
     finally:
         sim.destroy_node()
 
@@ -552,7 +552,7 @@ def test_the_sim_ignores_bad_commands_and_obeys_the_next_good_one(ros_context) -
     """In process: commands without the joint, without points, with fewer positions than
     joints, to a non-finite angle, or stamped far ahead are ignored with one line each; the
     sim does not move, and obeys the next good command."""
-    sim = SimulatedRobot(SimOptions(preset="tiny", max_moves=3, repeat=0))
+    sim = SimulatedRobot(SimOptions(preset="tiny", horizon=3, repeat=0))
     log = Log()
     sim.get_logger = lambda: log
     now = sim.get_clock().now().nanoseconds
@@ -568,10 +568,10 @@ def test_the_sim_ignores_bad_commands_and_obeys_the_next_good_one(ros_context) -
                     command(["wrist", "elbow"], [0.5]), command(["wrist"], [float("nan")]),
                     command(["wrist"], [0.5], ns=now + 3600 * 10**9)):
             sim.on_command(bad)
-        assert sim.moves == 0 and sim.env.angle == start
+        assert sim.actions_taken == 0 and sim.env.angle == start
         assert len(log.lines) == 5, log.lines
         sim.on_command(command(["wrist"], [0.5]))
-        assert sim.moves == 1 and sim.env.angle == pytest.approx(0.5)
+        assert sim.actions_taken == 1 and sim.env.angle == pytest.approx(0.5)
     finally:
         sim.destroy_node()
 

@@ -47,7 +47,7 @@ def tiny_paper(toy_path: Path, out: Path, **kw) -> object:
 
 def test_paper_preset_is_the_papers_protocol() -> None:
     c = preset("paper")
-    assert (c.iterations, c.batch_size, c.moves, c.lr) == (4000, 128, 5, 0.1)
+    assert (c.iterations, c.batch_size, c.horizon, c.lr) == (4000, 128, 5, 0.1)
     assert c.lr_milestones == (400, 800, 1200, 1500) and c.lr_decay == 0.5
     assert [lr_at(c, i) for i in (0, 399, 400, 800, 1200, 1500, 3999)] == [
         0.1,
@@ -215,7 +215,7 @@ def test_cached_head_step_equals_the_full_step(toy_path: Path) -> None:
         net.fusion.log_alpha.add_(0.3 * torch.randn_like(net.fusion.log_alpha))
         net.temperature.fill_(1.7)
     log_b, _, feat = net.perceive_frames(env.observations)
-    config = preset("paper", moves=1, batch_size=16, augment=False, grad_clip=0.0)
+    config = preset("paper", horizon=1, batch_size=16, augment=False, grad_clip=0.0)
     params = net.action_parameters()
     results = []
     for cached in (False, True):

@@ -137,8 +137,8 @@ def planned_run(toy_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Pat
 def test_the_planned_policy_keeps_to_the_rule_and_is_deterministic(planned_run: Path,
                                                                    toy_path: Path) -> None:
     run = TrainedRun.load(planned_run)
-    first, _ = evaluate(run, ["bts"], no_revisit=True, steps=5, seed=1)
-    again, _ = evaluate(run, ["bts"], no_revisit=True, steps=5, seed=1)
+    first, _ = evaluate(run, ["bts"], no_revisit=True, horizon=5, seed=1)
+    again, _ = evaluate(run, ["bts"], no_revisit=True, horizon=5, seed=1)
     assert torch.equal(first[0].record.actions, again[0].record.actions)
     env = RotationEnv(toy_path, "test", "left", no_revisit=True)
     r = first[0].record

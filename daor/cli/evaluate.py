@@ -5,14 +5,17 @@ from __future__ import annotations
 import argparse
 import json
 
-from daor.vocabulary import BTS, DAOR, LIVE_POLICIES, POLICY_CHOICES
+from daor.cli.deprecated import DeprecatedFlag
+from daor.vocabulary import BTS, DAOR, LIVE_POLICIES, POLICIES, POLICY_CHOICES, policy_key
 
 
 def register(commands: argparse._SubParsersAction) -> None:
     p = commands.add_parser("evaluate", help="accuracy against the number of actions")
     p.add_argument("run", help="a trained run directory")
-    p.add_argument("--policy", choices=POLICY_CHOICES, default=None,
-                   help="default: daor (with --live: every policy that can act live)")
+    p.add_argument("--policy", choices=POLICY_CHOICES, default=None, type=policy_key,
+                   help="by its key or its table label: " + ", ".join(
+                       f"{k} ({POLICIES[k].label})" for k in POLICY_CHOICES)
+                   + "; default: daor (with --live: every policy that can act live)")
     revisits = p.add_mutually_exclusive_group()
     revisits.add_argument("--no-revisit", dest="no_revisit", action="store_const", const=True,
                           default=None, help="only actions to unseen frames (default: as "
@@ -20,7 +23,9 @@ def register(commands: argparse._SubParsersAction) -> None:
     revisits.add_argument("--revisit", dest="no_revisit", action="store_const", const=False,
                           help="allow actions back to seen frames (default: as the run was "
                           "trained)")
-    p.add_argument("--steps", type=int, default=5, help="actions per episode (default 5)")
+    p.add_argument("--horizon", type=int, default=5, help="actions per episode (default 5)")
+    p.add_argument("--steps", action=DeprecatedFlag, new="--horizon", dest="horizon", type=int,
+                   help=argparse.SUPPRESS)
     p.add_argument("--split", choices=("test", "train"), default="test",
                    help="tracks to play on: test, or the run's own training tracks")
     p.add_argument(
@@ -46,8 +51,8 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def format_accuracy(result: dict) -> str:
     """A two-row table: actions taken, accuracy (%)."""
-    steps = range(len(result["accuracy"]))
-    head = "actions   " + " ".join(f"{t:>6}" for t in steps)
+    taken = range(len(result["accuracy"]))
+    head = "actions   " + " ".join(f"{t:>6}" for t in taken)
     row = "accuracy  " + " ".join(f"{100 * a:>5.1f}%" for a in result["accuracy"])
     mode = "no revisits" if result["no_revisit"] else "revisits allowed"
     if result.get("trained_no_revisit") not in (None, result["no_revisit"]):
@@ -66,7 +71,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     from daor.evaluation.trained_run import TrainedRun
     from daor.folder_lock import folder_lock
 
-    check_count(args.steps, "steps", minimum=0)
+    check_count(args.horizon, "horizon", minimum=0)
     if args.episodes is not None:
         check_count(args.episodes, "episodes", minimum=1)
     run = TrainedRun.load(args.run, device=args.device, data=args.data)
@@ -80,7 +85,7 @@ def _run_static(run, args: argparse.Namespace) -> int:
     from daor.evaluation.results import write_evaluation
 
     results, env = evaluate(
-        run, [args.policy or DAOR], args.no_revisit, args.steps, args.split, args.episodes,
+        run, [args.policy or DAOR], args.no_revisit, args.horizon, args.split, args.episodes,
         args.seed,
     )
     result = results[0].to_json(env, env.num_actions)
@@ -91,7 +96,7 @@ def _run_static(run, args: argparse.Namespace) -> int:
                 {
                     k: result[k]
                     for k in (
-                        "policy", "no_revisit", "trained_no_revisit", "steps", "episodes",
+                        "policy", "no_revisit", "trained_no_revisit", "horizon", "episodes",
                         "split", "accuracy", "ece",
                     )
                 }
@@ -112,12 +117,12 @@ def _run_live(run, args: argparse.Namespace) -> int:
     policies = [args.policy] if args.policy else [
         p for p in LIVE_POLICIES if p != BTS or planned(run.path)]
     episodes = 200 if args.episodes is None else args.episodes
-    results = evaluate_live(run, policies, episodes, args.steps, args.no_revisit, args.seed)
+    results = evaluate_live(run, policies, episodes, args.horizon, args.no_revisit, args.seed)
     for result in results:
         path = write_evaluation(run.path, result)
         if args.json:
             print(json.dumps({k: result[k] for k in (
-                "policy", "no_revisit", "trained_no_revisit", "steps", "episodes", "split",
+                "policy", "no_revisit", "trained_no_revisit", "horizon", "episodes", "split",
                 "accuracy")}))
         else:
             print(format_accuracy(result))

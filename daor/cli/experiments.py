@@ -62,10 +62,14 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 def parse_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """--iterations, --batch-size and --set KEY=VALUE as typed TrainConfig overrides."""
+    from daor.cli.deprecated import deprecated_name
     from daor.options import parse_assignments
-    from daor.train.config import TrainConfig
+    from daor.train.config import RENAMED, TrainConfig
 
-    out = parse_assignments(args.set, TrainConfig, "--set", forbidden=GRID_FIELDS)
+    out = parse_assignments(args.set, TrainConfig, "--set", forbidden=GRID_FIELDS,
+                            renamed=RENAMED,
+                            on_renamed=lambda old, new: deprecated_name(f"--set {old}",
+                                                                        f"--set {new}"))
     if args.iterations is not None:
         out["iterations"] = args.iterations
     if args.batch_size is not None:

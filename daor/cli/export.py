@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import argparse
 
+from daor.cli.deprecated import DeprecatedFlag
+
 
 def register(commands: argparse._SubParsersAction) -> None:
     p = commands.add_parser("export", help="the run's decision step as ONNX (onnxruntime)")
     p.add_argument("run", help="a trained run directory")
-    p.add_argument("--onnx", default=None, metavar="FILE",
+    p.add_argument("--out", default=None, metavar="FILE",
                    help="where to write it (default RUN/model.onnx, where "
                         "ActiveRecognizer.load(RUN, backend='onnxruntime') reads it)")
+    p.add_argument("--onnx", action=DeprecatedFlag, new="--out", dest="out",
+                   help=argparse.SUPPRESS)
     p.set_defaults(func=run_export)
 
 
@@ -34,7 +38,7 @@ def run_export(args: argparse.Namespace) -> int:
     run = require_run_dir(args.run)
     read_summary(run)  # a finished run only: its weights are the final ones
     net = load_network(run)
-    target = check_output_file(args.onnx or run / ONNX_NAME, "onnx")
+    target = check_output_file(args.out or run / ONNX_NAME, "out")
     with folder_lock(run), atomic_path(target) as tmp:
         export_onnx(net, str(tmp))
         gap, same = probe_gap(net, onnx_session(tmp))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from daor.cli.deprecated import DeprecatedFlag
 from daor.options import add_flags, given_values
 from daor.ros.options import NodeOptions, SimOptions
 
@@ -21,7 +22,7 @@ def register(commands: argparse._SubParsersAction) -> None:
     which = ros.add_subparsers(dest="ros_command", metavar="ROS_COMMAND", parser_class=type(ros))
     which.required = True
     node = which.add_parser(
-        "node", help="the recogniser: views in, turns out",
+        "node", help="the recogniser: views in, actions out",
         description="The recogniser as a ROS 2 node. Flags are the defaults of its ROS "
         "parameters of the same names (docs/robot.md).")
     node.add_argument("run", help="a trained run folder")
@@ -32,6 +33,8 @@ def register(commands: argparse._SubParsersAction) -> None:
         description="The simulator as a ROS 2 camera and wrist. Flags are the defaults of "
         "its ROS parameters of the same names (docs/robot.md).")
     add_flags(sim, SimOptions)
+    sim.add_argument("--max-moves", action=DeprecatedFlag, new="--horizon", dest="horizon",
+                     type=int, help=argparse.SUPPRESS)
     sim.set_defaults(func=run_sim)
 
 

@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from daor.cli.deprecated import DeprecatedFlag
 from daor.options import add_flags, given_values
 from daor.train.config import GROUP_TITLES, PRESETS, TrainConfig, preset
 
@@ -32,6 +33,8 @@ def register(commands: argparse._SubParsersAction) -> None:
                    help="quick (the two-phase recipe) or paper (Algorithm 1, Section 5.1)")
     add_flags(p, TrainConfig, required=_REQUIRED, group_titles=GROUP_TITLES,
               defaults={name: preset(name) for name in PRESETS})
+    p.add_argument("--moves", action=DeprecatedFlag, new="--horizon", dest="horizon", type=int,
+                   help=argparse.SUPPRESS)
     p.add_argument("--resume", action="store_true", help="carry on an interrupted run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from daor.checks import check_count
+from daor.checks import check_count, renamed_argument
 from daor.data.store import TrackStore, open_store
 from daor.env.actions import PAPER_ACTIONS
 from daor.env.reward import Classifier, classifier_reward
@@ -25,7 +25,7 @@ class ActiveRecognitionEnv(gym.Env):
     Action: Discrete(H); action i rotates the gripper by ``actions[i]`` radians.
     Reward: with a `classifier`, +1 when the label it predicts from the observations so far is
     right and -1 otherwise (the paper's eq. 11); 0 without one.
-    Truncated after `max_moves` moves; never terminated. ``info`` has ``label``, ``track``,
+    Truncated after `horizon` actions; never terminated. ``info`` has ``label``, ``track``,
     ``angle`` (radians), ``frame`` (index in the store) and ``action_mask`` (int8, H): the
     actions allowed by the no-revisit rule, or all ones when `no_revisit` is False.
     ``reset(options={"frame": i})`` starts at frame i of the store.
@@ -38,13 +38,15 @@ class ActiveRecognitionEnv(gym.Env):
         store: str | TrackStore,
         split: str = "train",
         arm: str | None = "left",
-        max_moves: int = 5,
+        horizon: int = 5,
         no_revisit: bool = False,
         actions: Sequence[float] = PAPER_ACTIONS,
         classifier: Classifier | None = None,
         render_mode: str | None = None,
+        max_moves: int | None = None,
     ) -> None:
-        self.max_moves = check_count(max_moves, "max_moves", minimum=1)
+        self.horizon = check_count(renamed_argument(max_moves, "max_moves", horizon, "horizon"),
+                                   "horizon", minimum=1)
         self._env = RotationEnv(open_store(store), split, arm, actions, no_revisit)
         self.classifier = classifier
         self.render_mode = render_mode
@@ -101,7 +103,7 @@ class ActiveRecognitionEnv(gym.Env):
         obs = self._observation()
         self._seen.append(obs)
         reward = classifier_reward(self.classifier, self._seen, int(self._env.labels()[0]))
-        truncated = self._moves >= self.max_moves
+        truncated = self._moves >= self.horizon
         return obs, reward, False, truncated, self._info()
 
     def render(self) -> np.ndarray | None:

@@ -17,7 +17,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from daor.checks import check_angles, check_count, check_number
+from daor.checks import check_angles, check_count, check_number, renamed_argument
 from daor.data.renderer import Renderer
 from daor.data.sim_config import PRESETS, SimConfig
 from daor.data.sim_scene import ObjectSpec
@@ -38,7 +38,7 @@ class LiveRotationEnv(gym.Env):
     the wrist by ``actions[i]`` radians; or with ``continuous=True`` a Box of one turn in
     [-max_turn, max_turn] radians. The new angle is clipped to ``joint_range``. Reward: with a
     `classifier`, +1 when the label it predicts from the observations so far is right and -1
-    otherwise (eq. 11); 0 without one. Truncated after `max_moves` moves; never terminated.
+    otherwise (eq. 11); 0 without one. Truncated after `horizon` actions; never terminated.
 
     `arm` and `session` (default: drawn per episode) fix those draws for every episode.
     A revisit is an angle within `revisit_tolerance` (default: half the smallest discrete
@@ -61,7 +61,7 @@ class LiveRotationEnv(gym.Env):
         sim: SimConfig | None = None,
         arm: str | None = None,
         session: str | None = None,
-        max_moves: int = 5,
+        horizon: int = 5,
         no_revisit: bool = False,
         actions: Sequence[float] = PAPER_ACTIONS,
         continuous: bool = False,
@@ -70,13 +70,15 @@ class LiveRotationEnv(gym.Env):
         revisit_tolerance: float | None = None,
         classifier: Classifier | None = None,
         render_mode: str | None = None,
+        max_moves: int | None = None,
     ) -> None:
         if sim is None and preset not in PRESETS:
             raise InputError(f"unknown preset {preset!r}, expected one of {list(PRESETS)}")
         if not joint_range[0] < joint_range[1]:
             raise InputError(f"joint_range must be (low, high) with low < high, got {joint_range}")
         actions = check_angles(actions, "actions")
-        max_moves = check_count(max_moves, "max_moves", minimum=1)
+        horizon = check_count(renamed_argument(max_moves, "max_moves", horizon, "horizon"),
+                              "horizon", minimum=1)
         max_turn = check_number(max_turn, "max_turn", minimum=0)
         check_angles(joint_range, "joint_range")
         if arm is not None and arm not in ARMS:
@@ -90,7 +92,7 @@ class LiveRotationEnv(gym.Env):
         self.actions = tuple(float(a) for a in actions)
         self.continuous, self.max_turn = continuous, float(max_turn)
         self.joint_range = (float(joint_range[0]), float(joint_range[1]))
-        self.max_moves, self.no_revisit = max_moves, no_revisit
+        self.horizon, self.no_revisit = horizon, no_revisit
         self.revisit_tolerance = (
             float(revisit_tolerance) if revisit_tolerance is not None
             else default_revisit_tolerance(self.actions)
@@ -171,7 +173,7 @@ class LiveRotationEnv(gym.Env):
         if arm not in ARMS:
             raise InputError(f"unknown arm {arm!r}, expected one of {list(ARMS)}")
         scene = random_scene(self.sim, np.random.default_rng(int(rng.integers(2**63))), arm,
-                             session, frames=self.max_moves + 1)
+                             session, frames=self.horizon + 1)
         low, high = self.joint_range
         angle = float(options.get("angle", rng.uniform(low, high)))
         if not low <= angle <= high:
@@ -184,7 +186,7 @@ class LiveRotationEnv(gym.Env):
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._episode:
             raise RuntimeError("call reset() before step()")
-        if len(self._seen) > self.max_moves:
+        if len(self._seen) > self.horizon:
             raise RuntimeError("the episode is over: call reset()")
         if self.continuous:
             turn = check_number(float(np.asarray(action, dtype=np.float64).reshape(-1)[0]),
@@ -199,7 +201,7 @@ class LiveRotationEnv(gym.Env):
         self._seen.append(angle)
         obs = self._render()
         reward = classifier_reward(self.classifier, self._images, self._episode["label"])
-        truncated = len(self._seen) > self.max_moves
+        truncated = len(self._seen) > self.horizon
         return obs, reward, False, truncated, self._info(revisit)
 
     def render(self) -> np.ndarray | None:

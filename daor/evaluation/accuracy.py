@@ -1,7 +1,7 @@
 """Test accuracy against the number of actions (the paper's Figures 3-4 and Table 3).
 
 Episodes start at every frame of the split and arm (or at a seeded sample), the first view
-is fused, and then each policy takes `steps` actions; after each, the label is read from
+is fused, and then each policy takes `horizon` actions; after each, the label is read from
 the state. Accuracy[t] is the fraction of episodes whose label is right after t actions
 (t = 0: the single first view).
 """
@@ -32,10 +32,10 @@ class EpisodeRecord:
     """What happened in a batch of episodes: for reports and policy visualisations."""
 
     start: torch.Tensor  # (B,) local start frames
-    actions: torch.Tensor  # (B, steps)
-    frames: torch.Tensor  # (B, steps + 1) local frames visited
-    predicted: torch.Tensor  # (B, steps + 1) label read after each step
-    true_posterior: torch.Tensor  # (B, steps + 1) posterior of the true label
+    actions: torch.Tensor  # (B, horizon)
+    frames: torch.Tensor  # (B, horizon + 1) local frames visited
+    predicted: torch.Tensor  # (B, horizon + 1) label read after each step
+    true_posterior: torch.Tensor  # (B, horizon + 1) posterior of the true label
     labels: torch.Tensor  # (B,)
 
 
@@ -43,7 +43,7 @@ class EpisodeRecord:
 class Evaluation:
     policy: str
     no_revisit: bool
-    steps: int
+    horizon: int
     split: str
     accuracy: list[float]
     episodes: int
@@ -59,15 +59,15 @@ class Evaluation:
         r = self.record
         h = num_actions
         counts = (
-            torch.stack([torch.bincount(r.actions[:, t], minlength=h) for t in range(self.steps)])
-            if self.steps
+            torch.stack([torch.bincount(r.actions[:, t], minlength=h) for t in range(self.horizon)])
+            if self.horizon
             else torch.zeros(0, h)
         )
         transitions = [
             torch.bincount(r.actions[:, t] * h + r.actions[:, t + 1], minlength=h * h)
             .view(h, h)
             .tolist()
-            for t in range(self.steps - 1)
+            for t in range(self.horizon - 1)
         ]
         pick = torch.linspace(0, r.start.shape[0] - 1, min(samples, r.start.shape[0])).long()
         sample = [
@@ -85,7 +85,7 @@ class Evaluation:
             "policy": self.policy,
             "no_revisit": self.no_revisit,
             "trained_no_revisit": self.trained_no_revisit,
-            "steps": self.steps,
+            "horizon": self.horizon,
             "split": self.split,
             "episodes": self.episodes,
             "accuracy": self.accuracy,
@@ -121,7 +121,7 @@ def run_episodes(
     log_beliefs: torch.Tensor,
     features: torch.Tensor,
     start: torch.Tensor,
-    steps: int,
+    horizon: int,
     generator: torch.Generator,
 ) -> EpisodeRecord:
     """Play episodes from `start` with `policy`, reusing per-frame network outputs."""
@@ -137,7 +137,7 @@ def run_episodes(
         [out.label_log_posterior.argmax(-1)],
         [out.label_log_posterior[rows, labels]],
     )
-    for t in range(steps):
+    for t in range(horizon):
         cand = env.candidates()
         situation = Situation(
             t=t, q=out.q, allowed=env.allowed(), label_log_posterior=out.label_log_posterior,
@@ -190,7 +190,7 @@ def evaluate(
     run: TrainedRun,
     policies: list[str],
     no_revisit: bool | None = None,
-    steps: int = 5,
+    horizon: int = 5,
     split: str = "test",
     episodes: int | None = None,
     seed: int = 0,
@@ -205,8 +205,8 @@ def evaluate(
     there (`daor/train/frame_cache.py`); `cache` lets several calls in one process skip
     reading them again.
     """
-    if steps < 0:
-        raise ValueError("steps must be non-negative")
+    if horizon < 0:
+        raise ValueError("horizon must be non-negative")
     no_revisit = run.no_revisit(no_revisit)
     device = next(run.net.parameters()).device
     store_path = run.config.data
@@ -229,7 +229,7 @@ def evaluate(
         policy = make_policy(name, run, env, train_env, train_b)
         g = torch.Generator().manual_seed(seed)
         parts = [
-            run_episodes(run.net, env, policy, log_b, feat, starts[lo : lo + chunk], steps, g)
+            run_episodes(run.net, env, policy, log_b, feat, starts[lo : lo + chunk], horizon, g)
             for lo in range(0, starts.shape[0], chunk)
         ]
         record = EpisodeRecord(
@@ -241,7 +241,7 @@ def evaluate(
         correct = (record.predicted == record.labels[:, None]).float().mean(0)
         results.append(
             Evaluation(
-                name, no_revisit, steps, split, correct.tolist(), int(starts.shape[0]), record,
+                name, no_revisit, horizon, split, correct.tolist(), int(starts.shape[0]), record,
                 ece, time.perf_counter() - began, run.config.no_revisit,
             )
         )

@@ -85,15 +85,15 @@ def _grid_id(angle: float, low: float) -> int:
 
 @torch.no_grad()
 def play_episode(run: TrainedRun, env: LiveRotationEnv, policy: Policy, seed: int,
-                 steps: int, generator: torch.Generator) -> tuple[list[bool], list[float]]:
-    """One closed-loop episode: (label right after 0..steps actions, joint angles visited)."""
+                 horizon: int, generator: torch.Generator) -> tuple[list[bool], list[float]]:
+    """One closed-loop episode: (label right after 0..horizon actions, joint angles visited)."""
     net, low = run.net, env.joint_range[0]
     obs, info = env.reset(seed=seed)
     label = torch.tensor([info["label"]])
     log_belief, logits, features = net.perceive(torch.from_numpy(obs)[None])
     out = net.step_from_belief(log_belief, logits, features, net.initial_state(1), None)
     right = [bool(out.label_log_posterior.argmax(-1) == label)]
-    for t in range(steps):
+    for t in range(horizon):
         cand = torch.tensor([[_grid_id(env.target(a), low) for a in env.actions]])
         allowed = torch.from_numpy(info["action_mask"].astype(bool))[None]
         situation = Situation(t=t, q=out.q, allowed=allowed,
@@ -108,7 +108,7 @@ def play_episode(run: TrainedRun, env: LiveRotationEnv, policy: Policy, seed: in
     return right, env.seen_angles
 
 
-def evaluate_live(run: TrainedRun, policies: list[str], episodes: int, steps: int = 5,
+def evaluate_live(run: TrainedRun, policies: list[str], episodes: int, horizon: int = 5,
                   no_revisit: bool | None = None, seed: int = 0) -> list[dict[str, Any]]:
     """Accuracy against actions in closed loop, one result per policy (JSON-ready);
     `no_revisit` None plays by the run's own rule (`TrainedRun.no_revisit`)."""
@@ -117,7 +117,7 @@ def evaluate_live(run: TrainedRun, policies: list[str], episodes: int, steps: in
         raise InputError(f"episodes must be at least 1, got {episodes}")
     sim = sim_config_of(run.config.data)
     low, high = recorded_joint_range(run.config.data, run.config.arm)
-    env = LiveRotationEnv(sim=sim, arm=run.config.arm, max_moves=max(steps, 1),
+    env = LiveRotationEnv(sim=sim, arm=run.config.arm, horizon=max(horizon, 1),
                           no_revisit=no_revisit, actions=run.config.actions,
                           joint_range=(low, high))
     if env.class_names != open_store(run.config.data).class_names:
@@ -131,12 +131,12 @@ def evaluate_live(run: TrainedRun, policies: list[str], episodes: int, steps: in
             generator = torch.Generator().manual_seed(seed)
             began = time.perf_counter()
             right = np.array([
-                play_episode(run, env, policy, seed * EPISODE_SEED_STRIDE + e, steps, generator)[0]
+                play_episode(run, env, policy, seed * EPISODE_SEED_STRIDE + e, horizon, generator)[0]
                 for e in range(episodes)
             ])
             results.append({
                 "policy": name, "no_revisit": no_revisit,
-                "trained_no_revisit": run.config.no_revisit, "steps": steps, "split": "live",
+                "trained_no_revisit": run.config.no_revisit, "horizon": horizon, "split": "live",
                 "episodes": episodes, "accuracy": right.mean(0).tolist(), "seed": seed,
                 "joint_range": [low, high], "seconds": time.perf_counter() - began,
             })

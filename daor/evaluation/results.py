@@ -12,7 +12,12 @@ from daor.atomic import write_text_atomic
 from daor.errors import RunError
 from daor.train.run_dir import eval_name, eval_path
 
-__all__ = ["eval_name", "eval_path", "read_evaluation", "write_evaluation"]
+__all__ = ["eval_name", "eval_path", "horizon_of", "read_evaluation", "write_evaluation"]
+
+
+def horizon_of(result: dict[str, Any]) -> int:
+    """An evaluation's actions per episode (files written before 2026-12-24 call it steps)."""
+    return int(result["horizon"] if "horizon" in result else result["steps"])
 
 
 def write_evaluation(run_dir: Path, result: dict[str, Any]) -> Path:

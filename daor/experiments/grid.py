@@ -113,7 +113,7 @@ class RunSpec:
     preset: str = "quick"
     overrides: tuple[tuple[str, Any], ...] = ()
     policies: tuple[str, ...] = GRID_POLICIES
-    steps: int = 5
+    horizon: int = 5
     threads: int = 0
 
     @property
@@ -193,12 +193,12 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
         if (spec.run_dir / EVAL_DIR).is_dir():
             remove_stale_temporaries(spec.run_dir / EVAL_DIR)
         results, env = evaluate(
-            run, list(spec.policies), no_revisit, spec.steps, "test", seed=spec.seed, cache=cache
+            run, list(spec.policies), no_revisit, spec.horizon, "test", seed=spec.seed, cache=cache
         )
         timings["evaluate"] = {r.policy: r.seconds for r in results}
         for split in VISUALISED_SPLITS:
             more, train_env = evaluate(
-                run, [DAOR], no_revisit, spec.steps, split, seed=spec.seed, cache=cache
+                run, [DAOR], no_revisit, spec.horizon, split, seed=spec.seed, cache=cache
             )
             write_evaluation(spec.run_dir, more[0].to_json(train_env, train_env.num_actions))
         for r in results:

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from daor.evaluation.results import horizon_of
 from daor.evaluation.table import row_name
 from daor.report.accuracy_curves import accuracy_by_arm, accuracy_figure, baseline_variant
 from daor.report.dirichlet_nll import training_figure
@@ -92,7 +93,7 @@ def policy_figures(exp: Experiment, notes: list[str]) -> list[Figure]:
             for v, policy in [(v, p) for p in LEARNED for v in _graph_variants(exp, arm)]:
                 evs = [e for e in (r.evaluation(policy, split) for r in exp.runs_of(arm, v))
                        if e]
-                if evs and evs[0]["steps"] >= 1:
+                if evs and horizon_of(evs[0]) >= 1:
                     graph = pooled(evs)
                     panels.append((f"{row_name(v, policy)}: {graph['episodes']} episodes, "
                                    f"{_seeds(len(evs))}", graph))
@@ -110,7 +111,7 @@ def policy_figures(exp: Experiment, notes: list[str]) -> list[Figure]:
                 "Rows are the actions, a rotation of the gripper by the offset named on the "
                 "left; the arrow's length is proportional to the offset's size and it points "
                 "right for positive, left for negative rotations. Columns are the steps 1-"
-                f"{panels[0][1]['steps']} of an episode. A line joins action a at step t to "
+                f"{panels[0][1]['horizon']} of an episode. A line joins action a at step t to "
                 "action b at step t+1 when the policy took them one after the other, with a "
                 "width proportional to how often it did (relative to the most frequent pair in "
                 "the panel); each pair of columns has its own colour. Dot areas show how often "

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from daor.env.actions import action_label
+from daor.evaluation.results import horizon_of
 from daor.report.style import report_style
 
 MAX_WIDTH = 9.0
@@ -32,11 +33,11 @@ def transition_widths(transitions: Any, max_width: float = MAX_WIDTH) -> np.ndar
 def pooled(evaluations: list[dict[str, Any]]) -> dict[str, Any]:
     """Sum action counts, transitions and episodes over evaluations (e.g. seeds)."""
     first = evaluations[0]
-    return {"actions": first["actions"], "steps": first["steps"],
+    return {"actions": first["actions"], "horizon": horizon_of(first),
             "episodes": sum(int(e["episodes"]) for e in evaluations),
             "action_counts": sum(np.asarray(e["action_counts"], float) for e in evaluations),
             "transitions": sum(np.asarray(e["transitions"], float).reshape(
-                max(first["steps"] - 1, 0), len(first["actions"]), len(first["actions"]))
+                max(horizon_of(first) - 1, 0), len(first["actions"]), len(first["actions"]))
                 for e in evaluations)}
 
 
@@ -57,7 +58,7 @@ def _arrows(ax: Any, offsets: np.ndarray, centre: float, half: float) -> None:
 def policy_panel(ax: Any, graph: dict[str, Any], title: str) -> None:
     """Draw one policy graph (a pooled evaluation) on `ax`."""
     offsets = np.asarray(graph["actions"], dtype=float)
-    h, steps = len(offsets), int(graph["steps"])
+    h, steps = len(offsets), int(graph["horizon"])
     widths = transition_widths(graph["transitions"])
     for t in range(widths.shape[0]):
         colour = PAIR_COLOURS[t % len(PAIR_COLOURS)]

@@ -35,10 +35,10 @@ class NodeOptions:
                         "name)")
     tolerance: float = option(0.05, None, "seconds from an image to its joint state",
                               minimum=0)
-    no_revisit: bool = option(False, None, "avoid turns back to angles already seen (the "
+    no_revisit: bool = option(False, None, "avoid actions back to angles already seen (the "
                               "run's own rule applies too)")
     joint_range: tuple[float, ...] = option((), None, "LOW HIGH: the joint's range in "
-                                            "radians (turns past it stay at its end)")
+                                            "radians (actions past it stay at its end)")
     command_topic: str = option("", None, "publish the absolute target as a JointTrajectory "
                                 "here (default: none)")
     backend: str = option(TORCH, None, "what runs the network", choices=BACKENDS)
@@ -72,7 +72,7 @@ class SimOptions:
     joint_topic: str = option("/joint_states", None, "where the wrist's joint states go")
     command_topic: str = option("/daor/command", None, "the JointTrajectory commands it obeys")
     joint: str = option("wrist", None, "the wrist joint's name")
-    max_moves: int = option(5, None, "turns per object", minimum=1)
+    horizon: int = option(5, None, "actions per object", minimum=1)
     repeat: float = option(1.0, None, "seconds between repeats of a view that waits for its "
                            "command (0: never)", minimum=0)
 

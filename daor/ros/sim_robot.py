@@ -5,7 +5,7 @@ the wrist angle as a `sensor_msgs/JointState` with the same stamp, and turns the
 a `trajectory_msgs/JointTrajectory` on the command topic asks for an absolute angle of the
 joint (clipped to the joint range). ``~/next_object`` (`std_srvs/Trigger`) puts the next
 object of the seeded sequence in the gripper and publishes its first view; an episode ends
-after `max_moves` turns, and later commands wait for the next object. The label of the held
+after `horizon` actions, and later commands wait for the next object. The label of the held
 object is published on ``~/truth`` (`std_msgs/String`), for scoring.
 
 While a view waits for its command, the sim publishes it again, with the same stamp, every
@@ -43,13 +43,13 @@ class SimulatedRobot(Node):
         super().__init__(name)
         self.opts = declare_options(self, options)
         self.env = LiveRotationEnv(self.opts.preset, seed=self.opts.seed, continuous=True,
-                                   max_turn=2 * math.pi, max_moves=self.opts.max_moves)
+                                   max_turn=2 * math.pi, horizon=self.opts.horizon)
         self.image_pub = self.create_publisher(Image, self.opts.image_topic, 10)
         self.joint_pub = self.create_publisher(JointState, self.opts.joint_topic, 10)
         self.truth_pub = self.create_publisher(String, "~/truth", 10)
         self.create_subscription(JointTrajectory, self.opts.command_topic, self.on_command, 10)
         self.create_service(Trigger, "~/next_object", self.on_next)
-        self.moves, self.info = 0, None
+        self.actions_taken, self.info = 0, None
         self.view: tuple[JointState, Image] | None = None  # the view that waits
         self.obeyed_ns = -1  # the stamp of the last command obeyed
         if self.opts.repeat > 0:
@@ -59,14 +59,14 @@ class SimulatedRobot(Node):
 
     def on_next(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         view, self.info = self.env.reset()
-        self.moves = 0
+        self.actions_taken = 0
         self.truth_pub.publish(String(data=self.info["name"]))
         self.publish(view)
         response.success, response.message = True, self.info["name"]
         return response
 
     def on_command(self, msg: JointTrajectory) -> None:
-        if self.info is None or self.moves >= self.opts.max_moves:
+        if self.info is None or self.actions_taken >= self.opts.horizon:
             self.get_logger().warning("daor sim: a command with no object to turn; call "
                                       "~/next_object")
             return
@@ -91,7 +91,7 @@ class SimulatedRobot(Node):
             return  # a repeat of a command already obeyed (0: unstamped, always obeyed)
         self.obeyed_ns = max(stamp, self.obeyed_ns)
         view, _, _, _, self.info = self.env.step(np.array([target - self.env.angle]))
-        self.moves += 1
+        self.actions_taken += 1
         self.publish(view)
 
     def publish(self, view: np.ndarray) -> None:
@@ -104,7 +104,7 @@ class SimulatedRobot(Node):
         image = Image(height=height, width=width, encoding="rgb8", is_bigendian=0,
                       step=width * 3, data=np.ascontiguousarray(view).tobytes())
         image.header.stamp, image.header.frame_id = stamp, "camera"
-        self.view = (joint, image) if self.moves < self.opts.max_moves else None
+        self.view = (joint, image) if self.actions_taken < self.opts.horizon else None
         self.joint_pub.publish(joint)
         self.image_pub.publish(image)
 

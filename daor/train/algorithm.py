@@ -86,7 +86,7 @@ def train_iteration(
     state = net.initial_state(b, device)
     prev_action: torch.Tensor | None = None  # the first view is seen before any action
     sums = dict.fromkeys(ALGORITHM1_METRICS, 0.0)
-    for t in range(config.moves):
+    for t in range(config.horizon):
         net.train()  # FeedForward
         log_belief, logits, features = net.perceive(_seen(obs, env, config, rng))
         out = net.step_from_belief(log_belief, logits, features, state, prev_action)
@@ -97,7 +97,7 @@ def train_iteration(
             net.eval()
             look = net.step_from_belief(*net.perceive(next_obs), out.state.detach(), action)
             reward = correct_label_reward(look.label_log_posterior, labels)
-            target = td_target(reward, look.q, env.allowed(), config.gamma, t == config.moves - 1)
+            target = td_target(reward, look.q, env.allowed(), config.gamma, t == config.horizon - 1)
         q_taken = out.q.gather(1, action[:, None]).squeeze(1)
         c_rl = F.mse_loss(q_taken, target)
         if out.logits is not None:
@@ -130,7 +130,7 @@ def train_iteration(
         ):
             sums[key] += float(value.detach().float().mean())
         state, prev_action, obs = out.state.detach(), action, next_obs
-    metrics = {k: v / config.moves for k, v in sums.items()}
+    metrics = {k: v / config.horizon for k, v in sums.items()}
     visited = env.visited.sort(dim=1).values
     metrics["train/unique_frames"] = float(
         (1 + (visited[:, 1:] != visited[:, :-1]).sum(1)).float().mean()

@@ -71,11 +71,11 @@ def track_halves(env: RotationEnv) -> torch.Tensor:
     return halves
 
 
-def sample_episodes(env: RotationEnv, log_beliefs: torch.Tensor, moves: int, episodes: int,
-                    generator: torch.Generator) -> Episodes:
-    """`episodes` random episodes of `moves` in `env`, whose frames' log beliefs are
+def sample_episodes(env: RotationEnv, log_beliefs: torch.Tensor, horizon: int,
+                    episodes: int, generator: torch.Generator) -> Episodes:
+    """`episodes` random episodes of `horizon` actions in `env`, whose frames' log beliefs are
     `log_beliefs` (N, C)."""
-    frames, actions, labels = random_episode_beliefs(env, moves, episodes, generator)
+    frames, actions, labels = random_episode_beliefs(env, horizon, episodes, generator)
     return Episodes(log_beliefs[frames], actions, labels[:, 0], track_halves(env)[frames])
 
 

@@ -41,16 +41,16 @@ def calibrate_temperature(
 
 
 def random_episode_beliefs(
-    env: RotationEnv, moves: int, episodes: int, generator: torch.Generator
+    env: RotationEnv, horizon: int, episodes: int, generator: torch.Generator
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(frames, actions, labels), each (episodes, moves + 1), of random-policy episodes.
+    """(frames, actions, labels), each (episodes, horizon + 1), of random-policy episodes.
 
     The action of the first view is −1: it is seen before any action.
     """
     env.reset(episodes, generator=generator)
     actions = [torch.full((episodes,), -1, dtype=torch.long, device=env.device)]
-    for _ in range(moves):
+    for _ in range(horizon):
         actions.append(random_allowed(env.allowed(), generator))
         env.step(actions[-1])
-    labels = env.labels()[:, None].expand(-1, moves + 1)
+    labels = env.labels()[:, None].expand(-1, horizon + 1)
     return env.visited.clone(), torch.stack(actions, 1), labels

@@ -34,6 +34,9 @@ from daor.vocabulary import ARMS, DIRICHLET_ENCODING, ENCODINGS
 ALGORITHM1, TWO_PHASE = "algorithm1", "two-phase"
 RECIPES = (TWO_PHASE, ALGORITHM1)
 PRESETS = ("quick", "paper")
+#: Options under their old names → today's: read from older runs' config.json, and
+#: accepted, with a deprecation notice, from `--set`.
+RENAMED = {"moves": "horizon"}
 OPTIMIZERS = ("sgd", "adam")
 ALPHA_FITS = ("online", "validation", "none")
 #: α's forms the validation fit chooses among (daor/train/alpha_choice.py): `auto` scores
@@ -69,10 +72,11 @@ class TrainConfig:
     seed: int = option(0, RUN, "fixes every random choice")
     device: str = option("cpu", RUN, "cpu|cuda")
     threads: int = option(0, RUN, "CPU threads (0: torch's default)", minimum=0)
-    moves: int = option(5, RUN, "moves per interaction sequence", minimum=1)
+    horizon: int = option(5, RUN, "actions per episode (interaction sequence)", minimum=1)
     gamma: float = option(0.9, RUN, "discount factor")
     actions: tuple[float, ...] = option(PAPER_ACTIONS, RUN,
-                                        "rotations in radians (default: the paper's 10)")
+                                        "the action set: the angle of each action, in "
+                                        "radians (default: the paper's 10)")
     dropout: float = option(0.0, RUN, "dropout of ReLU1 and ReLU2 (the paper: 0.5)")
     augment: bool = option(True, RUN, "shift and relight training images")
     augment_shift: int = option(4, RUN, "with augment: the most pixels an image is shifted",
@@ -245,7 +249,8 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
-        return from_values(cls, values, "training")
+        """From config.json's values; an older run's names (`RENAMED`) read as today's."""
+        return from_values(cls, {RENAMED.get(k, k): v for k, v in values.items()}, "training")
 
     @classmethod
     def preset(cls, name: str, **overrides: Any) -> TrainConfig:
@@ -256,7 +261,7 @@ class TrainConfig:
 #: Fields that do not change the two-phase recipe's trunk (and its fold trunks): the run's
 #: that it does not read, and the checkpoint cadence. Runs that differ only in these, and in
 #: the value phase's, can share one trunk.
-NOT_READ_BY_THE_TRUNK = ("out", "encoding", "no_revisit", "moves", "gamma",
+NOT_READ_BY_THE_TRUNK = ("out", "encoding", "no_revisit", "horizon", "gamma",
                          "checkpoint_seconds")
 
 

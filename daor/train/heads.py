@@ -50,13 +50,13 @@ def head_iteration(
     features: torch.Tensor,
     optimizer: torch.optim.Optimizer,
     batch_size: int,
-    moves: int,
+    horizon: int,
     gamma: float,
     epsilon: float,
     rngs: list[RandomState],
     shaping_scale: float = 0.0,
 ) -> dict[str, float]:
-    """One batch of `moves`-move episodes per member, one C_RL step per move; mean metrics.
+    """One batch of `horizon`-action episodes per member, one C_RL step per action; mean metrics.
 
     `rngs[k]` draws member k's start frames and exploration; the head has `len(rngs)` members.
     `shaping_scale` > 0 adds potential-based shaping to the reward (`shaping`).
@@ -69,7 +69,7 @@ def head_iteration(
     state = net.initial_state(k * batch_size, env.device)
     prev_action: torch.Tensor | None = None
     totals = {"head/rl": 0.0, "head/reward": 0.0}
-    for t in range(moves):
+    for t in range(horizon):
         frame = env.frame
         new_state = net.fusion.update(state, log_beliefs[frame], prev_action)
         q = members_q(net, new_state, features[frame], k)
@@ -85,11 +85,11 @@ def head_iteration(
             look_posterior = net.fusion.label_log_posterior(look)
             reward = correct_label_reward(look_posterior, labels)
             next_q = members_q(net, look, features[env.frame], k)
-            target = td_target(reward, next_q, env.allowed(), gamma, t == moves - 1)
+            target = td_target(reward, next_q, env.allowed(), gamma, t == horizon - 1)
             if shaping_scale:
                 now = net.fusion.label_log_posterior(new_state).gather(1, labels[:, None])
                 target = target + shaping(now[:, 0], look_posterior.gather(
-                    1, labels[:, None])[:, 0], gamma, t == moves - 1, shaping_scale)
+                    1, labels[:, None])[:, 0], gamma, t == horizon - 1, shaping_scale)
         q_taken = q.gather(1, action[:, None]).squeeze(1)
         c_rl = (q_taken - target).square().view(k, batch_size).mean(1)  # each member's C_RL
         optimizer.zero_grad(set_to_none=True)
@@ -98,7 +98,7 @@ def head_iteration(
         totals["head/rl"] += float(c_rl.detach().mean())
         totals["head/reward"] += float(reward.mean())
         state, prev_action = new_state.detach(), action
-    return {key: v / moves for key, v in totals.items()}
+    return {key: v / horizon for key, v in totals.items()}
 
 
 def train_heads(
@@ -109,7 +109,7 @@ def train_heads(
     *,
     iterations: int,
     batch_size: int,
-    moves: int,
+    horizon: int,
     gamma: float,
     lr: float,
     rngs: list[RandomState],
@@ -125,7 +125,7 @@ def train_heads(
     first = last = {}
     for i in range(iterations):
         eps = head_epsilon(epsilon[0], epsilon[1], i, iterations, epsilon_span)
-        last = head_iteration(net, env, log_beliefs, features, optimizer, batch_size, moves,
+        last = head_iteration(net, env, log_beliefs, features, optimizer, batch_size, horizon,
                               gamma, eps, rngs, shaping_scale)
         first = first or last
         if on_step is not None:

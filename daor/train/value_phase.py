@@ -241,7 +241,7 @@ def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
         _skip(fitted, "alpha", f"{refused} (set to the Naive Bayes point)")
         return None
     generator = torch.Generator().manual_seed(config.seed + ALPHA_FIT_SEED_OFFSET)
-    episodes = sample_episodes(fit_env, fit_beliefs, config.moves, config.alpha_fit_episodes,
+    episodes = sample_episodes(fit_env, fit_beliefs, config.horizon, config.alpha_fit_episodes,
                                generator)
     chosen = choose_alpha(net.fusion, episodes, candidates, config.alpha_fit_steps,
                           config.alpha_fit_lr, on_step)
@@ -298,7 +298,7 @@ def _fit_heads(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
     began = time.perf_counter()
     head = train_heads(
         net, env, log_beliefs, features, iterations=config.head_iterations,
-        batch_size=config.head_batch, moves=config.moves, gamma=config.gamma,
+        batch_size=config.head_batch, horizon=config.horizon, gamma=config.gamma,
         lr=config.head_lr, rngs=rngs, epsilon=config.head_epsilon,
         epsilon_span=config.head_epsilon_span, shaping_scale=config.head_shaping,
         on_step=on_step,
