@@ -81,3 +81,15 @@ def test_the_demo_writes_nothing_but_progress_bars_on_stderr(
              and not p.startswith("daor: the trunk reads")]
     assert stray == [], stray
     assert "report:" in captured.out
+
+
+def test_no_progress_reaches_the_demo_store_and_its_runs(monkeypatch, tmp_path: Path) -> None:
+    """`daor demo --no-progress` turns off the simulator's bar as well as the runs'."""
+    import daor.cli.demo as demo_module
+
+    seen = {}
+    monkeypatch.setattr(demo_module, "demo", lambda *a, **kw: seen.update(kw))
+    assert main(["demo", "--out", str(tmp_path / "d"), "--no-progress"]) == 0
+    assert seen["progress"] is False
+    assert main(["demo", "--out", str(tmp_path / "d")]) == 0
+    assert seen["progress"] is True
