@@ -71,9 +71,9 @@ def test_cli_evaluate_json_and_files(toy_path: Path, tmp_path: Path, capsys) -> 
     assert out["policy"] == "random" and out["horizon"] == 3 and out["episodes"] == 40
     assert out["no_revisit"] is False and len(out["accuracy"]) == 4
     assert all(0.0 <= a <= 1.0 for a in out["accuracy"])
-    saved = json.loads((run / "eval" / "random-test.json").read_text())
+    saved = json.loads((run / "eval" / "random-h3-test.json").read_text())  # not Table 3's 5
     assert saved["accuracy"] == out["accuracy"]
-    assert (run / "eval" / "random-test.csv").read_text().startswith("actions,accuracy\n0,")
+    assert (run / "eval" / "random-h3-test.csv").read_text().startswith("actions,accuracy\n0,")
     assert set(POLICIES) == {"daor", "random", "sequential", "infogain", "oracle"}
 
 

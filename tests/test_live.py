@@ -129,7 +129,7 @@ def test_evaluate_live_plays_the_same_episodes_for_every_policy(sim_run, capsys)
     from daor.evaluation.results import read_evaluation
 
     assert main(["evaluate", str(sim_run), "--live", "--episodes", "6", "--horizon", "3"]) == 0
-    results = [read_evaluation(sim_run, p, False, "live")
+    results = [read_evaluation(sim_run, p, False, "live", horizon=3)
                for p in ("daor", "random", "sequential", "infogain")]
     assert all(len(r["accuracy"]) == 4 and r["episodes"] == 6 for r in results)
     assert len({r["accuracy"][0] for r in results}) == 1  # the same first views
@@ -220,5 +220,5 @@ def test_a_run_is_evaluated_as_it_was_trained_unless_a_flag_departs(
     assert results[0] == results[1] and results[0]["no_revisit"] is True
     assert main([*common, "--revisit"]) == 0
     assert "(revisits allowed, unlike training)" in capsys.readouterr().out
-    saved = read_evaluation(no_revisit_run, "daor", False, split)
+    saved = read_evaluation(no_revisit_run, "daor", False, split, horizon=2)
     assert saved["no_revisit"] is False and saved["trained_no_revisit"] is True

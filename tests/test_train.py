@@ -333,7 +333,9 @@ def test_a_dirichlet_runs_alpha_moves_where_its_held_out_beliefs_can_fit_it(
         run = train(tiny(toy_path, tmp_path / form, alpha_form=form), tensorboard=False)
         summary = json.loads((run / "summary.json").read_text())
         assert summary["alpha_fit"]["form"] == form and "refused" not in summary["alpha_fit"]
-        assert summary["fitted"]["alpha"].startswith(f"validation tracks: {form}")
+        said = summary["fitted"]["alpha"]  # the paper's form unnamed; a shared one with its λ
+        assert said == "validation tracks" if form == "full" else said.startswith(
+            "validation tracks: shared (λ ")
         log_alpha = TrainedRun.load(run).net.fusion.log_alpha.detach()
         naive = init_alpha(log_alpha.shape[0], log_alpha.shape[1]).log()
         assert (log_alpha - naive).abs().max() > 0.01

@@ -131,7 +131,8 @@ def evaluate_live(run: TrainedRun, policies: list[str], episodes: int, horizon: 
             generator = torch.Generator().manual_seed(seed)
             began = time.perf_counter()
             right = np.array([
-                play_episode(run, env, policy, seed * EPISODE_SEED_STRIDE + e, horizon, generator)[0]
+                play_episode(run, env, policy, seed * EPISODE_SEED_STRIDE + e, horizon,
+                             generator)[0]
                 for e in range(episodes)
             ])
             results.append({

@@ -10,7 +10,7 @@ from typing import Any
 
 from daor.atomic import write_text_atomic
 from daor.errors import RunError
-from daor.train.run_dir import eval_name, eval_path
+from daor.train.run_dir import TABLE_HORIZON, eval_name, eval_path
 
 __all__ = ["eval_name", "eval_path", "horizon_of", "read_evaluation", "write_evaluation"]
 
@@ -22,7 +22,8 @@ def horizon_of(result: dict[str, Any]) -> int:
 
 def write_evaluation(run_dir: Path, result: dict[str, Any]) -> Path:
     """Write RUN/eval/NAME.json (everything) and NAME.csv (accuracy per step), atomically."""
-    path = eval_path(run_dir, result["policy"], result["no_revisit"], result["split"])
+    path = eval_path(run_dir, result["policy"], result["no_revisit"], result["split"],
+                     horizon_of(result))
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["actions", "accuracy"])
@@ -33,10 +34,11 @@ def write_evaluation(run_dir: Path, result: dict[str, Any]) -> Path:
 
 
 def read_evaluation(
-    run_dir: Path, policy: str, no_revisit: bool, split: str = "test"
+    run_dir: Path, policy: str, no_revisit: bool, split: str = "test",
+    horizon: int = TABLE_HORIZON,
 ) -> dict[str, Any]:
     """The evaluation written by `write_evaluation`; RunError if there is none."""
-    path = eval_path(run_dir, policy, no_revisit, split)
+    path = eval_path(run_dir, policy, no_revisit, split, horizon)
     if not path.exists():
         raise RunError(f"{run_dir}: no evaluation {path.name}")
     return json.loads(path.read_text())

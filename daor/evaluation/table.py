@@ -99,8 +99,9 @@ def _paired(rows: list[dict[str, Any]], to: str = RANDOM,
             if key.policy in (to, *skip) or base is None:
                 continue
             common = sorted(set(seeds) & set(base))
-            if common:
-                d = np.array([np.subtract(seeds[s], base[s]) for s in common])
+            if common:  # an evaluation of a shorter horizon pairs over the actions it has
+                n = min(min(len(seeds[s]), len(base[s])) for s in common)
+                d = np.array([np.subtract(seeds[s][:n], base[s][:n]) for s in common])
                 out[arm][key] = _summarise(d)
     return out
 

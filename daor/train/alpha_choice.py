@@ -180,11 +180,16 @@ def choose_alpha(fusion: DirichletFusion, ep: Episodes, candidates: list[Candida
         scores[cand.name] = sum(nll) / 2
     best = min(candidates, key=lambda c: scores.get(c.name, 0.0))
     everything = ep.weights(None)
-    with torch.no_grad():
-        before = float(fused_nll(init_alpha(fusion.num_classes, fusion.num_actions)
-                                 .to(ep.log_beliefs.device), ep, everything))
+
+    def objective() -> float:  # what the fit of `best` lowers (the shared fit: less λ's term)
+        with torch.no_grad():
+            if best.form == FULL_FORM:
+                return float(generative_nll(fusion, ep, everything))
+            return float(fused_nll(fusion.alpha, ep, everything))
+
+    fusion.reset_to_naive_bayes()
+    before = objective()
     apply(best, fusion, ep, everything, steps, lr, on_step)
-    with torch.no_grad():
-        after = float(fused_nll(fusion.alpha, ep, everything))
     return {"form": best.form, "penalty": best.penalty, "held_out_nll": scores,
-            "nll_before": before, "nll": after}
+            "objective": "eq. 9" if best.form == FULL_FORM else "fused label NLL",
+            "nll_before": before, "nll": objective()}

@@ -246,11 +246,19 @@ def planned(run_dir: str | Path) -> bool:
     return (bts_dir(run_dir) / BTS_WEIGHTS).exists()
 
 
-def eval_name(policy: str, no_revisit: bool, split: str) -> str:
-    """File stem of an evaluation, e.g. 'daor-norevisit-test'."""
-    return f"{policy}{'-norevisit' if no_revisit else ''}-{split}"
+#: Table 3's actions per episode: what the grid evaluates and the report reads. An evaluation
+#: of another horizon carries it in its file name, so that it never replaces the grid's.
+TABLE_HORIZON = 5
 
 
-def eval_path(run_dir: str | Path, policy: str, no_revisit: bool, split: str) -> Path:
+def eval_name(policy: str, no_revisit: bool, split: str, horizon: int = TABLE_HORIZON) -> str:
+    """File stem of an evaluation, e.g. 'daor-norevisit-test' ('daor-norevisit-h2-test'
+    for a horizon of 2)."""
+    other = f"-h{horizon}" if horizon != TABLE_HORIZON else ""
+    return f"{policy}{'-norevisit' if no_revisit else ''}{other}-{split}"
+
+
+def eval_path(run_dir: str | Path, policy: str, no_revisit: bool, split: str,
+              horizon: int = TABLE_HORIZON) -> Path:
     """RUN/eval/NAME.json: where an evaluation of a run is written."""
-    return Path(run_dir) / EVAL_DIR / f"{eval_name(policy, no_revisit, split)}.json"
+    return Path(run_dir) / EVAL_DIR / f"{eval_name(policy, no_revisit, split, horizon)}.json"

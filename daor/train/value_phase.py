@@ -247,7 +247,8 @@ def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
                           config.alpha_fit_lr, on_step)
     if refused:
         chosen["refused"] = refused
-    fitted["alpha"] = f"{source}: {chosen_line(chosen)}"
+    line = chosen_line(chosen)
+    fitted["alpha"] = f"{source}: {line}" if line else source
     return chosen
 
 
@@ -274,8 +275,8 @@ def chosen_line(chosen: dict) -> str:
     """The chosen form and its held-out NLL against the others', in a few words."""
     name = Candidate(chosen["form"], chosen["penalty"]).name
     scores = chosen["held_out_nll"]
-    if not scores:
-        return f"{name} form"
+    if not scores:  # the one form asked for: named unless it is the paper's
+        return "" if chosen["form"] == FULL_FORM else f"{name} form"
     others = ", ".join(f"{k} {v:.3f}" for k, v in scores.items() if k != name)
     return (f"{name} form, held-out NLL {scores[name]:.3f}"
             + (f" (against {others})" if others else ""))
