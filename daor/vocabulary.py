@@ -20,6 +20,10 @@ ENCODINGS: tuple[str, ...] = (NB_ENCODING, DIRICHLET_ENCODING)
 #: What runs a trained network's decision step: torch, or its ONNX export in onnxruntime.
 TORCH, ONNXRUNTIME = "torch", "onnxruntime"
 BACKENDS: tuple[str, ...] = (TORCH, ONNXRUNTIME)
+#: Forms of the Dirichlet α (daor/model/dirichlet.py): the paper's, one vector per object
+#: and action, and one vector per object shared over actions.
+FULL_FORM, SHARED_FORM = "full", "shared"
+ALPHA_FORMS: tuple[str, ...] = (FULL_FORM, SHARED_FORM)
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import torch
 
 from daor.model.dirichlet import (
-    SHARED_FORM,
     DirichletFusion,
     floored_log,
     init_alpha,
@@ -22,6 +21,7 @@ from daor.train.alpha_choice import (
     generative_nll,
     off_diagonal_penalty,
 )
+from daor.vocabulary import SHARED_FORM
 
 C, H, T = 5, 3, 4
 

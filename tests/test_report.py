@@ -182,7 +182,7 @@ def test_live_evaluations_sit_beside_the_recorded_ones(experiment: Path, tmp_pat
         rec["accuracy"] = [0.4, 0.5, 0.6, 0.7]
         (run / "eval" / f"{eval_name('daor', True, 'test')}.json").write_text(json.dumps(rec))
         (run / "eval" / f"{eval_name('daor', True, 'live')}.json").write_text(json.dumps(
-            {"policy": "daor", "no_revisit": True, "steps": 3,  # a file of before 2026-12-24
+            {"policy": "daor", "no_revisit": True, "steps": 3,  # the key under its older name
              "split": "live", "episodes": 10, "accuracy": live}))
     table = live_table(Experiment.load(root))
     lines = table.splitlines()

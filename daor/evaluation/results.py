@@ -16,7 +16,7 @@ __all__ = ["eval_name", "eval_path", "horizon_of", "read_evaluation", "write_eva
 
 
 def horizon_of(result: dict[str, Any]) -> int:
-    """An evaluation's actions per episode (files written before 2026-12-24 call it steps)."""
+    """An evaluation's actions per episode: its `horizon`, or `steps`, the key's older name."""
     return int(result["horizon"] if "horizon" in result else result["steps"])
 
 

@@ -37,6 +37,7 @@ from daor.train.run_dir import (
     CONFIG_NAME,
     EVAL_DIR,
     SUMMARY_NAME,
+    TABLE_HORIZON,
     TIMINGS_NAME,
     eval_path,
     planned,
@@ -113,7 +114,7 @@ class RunSpec:
     preset: str = "quick"
     overrides: tuple[tuple[str, Any], ...] = ()
     policies: tuple[str, ...] = GRID_POLICIES
-    horizon: int = 5
+    horizon: int = TABLE_HORIZON  # the report reads the evaluations of this horizon
     threads: int = 0
 
     @property
@@ -141,8 +142,10 @@ class RunSpec:
 def expected_outputs(spec: RunSpec) -> list[Path]:
     """The files a finished run has; a rerun skips runs that have them all."""
     no_revisit = VARIANTS[spec.variant].no_revisit
-    evals = [eval_path(spec.run_dir, p, no_revisit, "test") for p in spec.policies]
-    evals += [eval_path(spec.run_dir, DAOR, no_revisit, s) for s in VISUALISED_SPLITS]
+    evals = [eval_path(spec.run_dir, p, no_revisit, "test", spec.horizon)
+             for p in spec.policies]
+    evals += [eval_path(spec.run_dir, DAOR, no_revisit, s, spec.horizon)
+              for s in VISUALISED_SPLITS]
     return [spec.run_dir / SUMMARY_NAME, *evals]
 
 
@@ -207,7 +210,8 @@ def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
         write_text_atomic(spec.run_dir / TIMINGS_NAME, json.dumps(timings, indent=2))
     summary = {"name": spec.name, "variant": spec.variant, "arm": spec.arm, "seed": spec.seed}
     for policy in spec.policies:
-        summary[policy] = read_evaluation(spec.run_dir, policy, no_revisit)["accuracy"]
+        summary[policy] = read_evaluation(spec.run_dir, policy, no_revisit,
+                                          horizon=spec.horizon)["accuracy"]
     return summary
 
 

@@ -16,11 +16,11 @@ stored beliefs) are safe. α = exp(ρ) is positive by construction, and finite (
 ±10); ρ starts at log(1 + e_o), for which Dirichlet fusion equals Naive Bayes exactly
 (see `init_alpha`).
 
-α comes in two forms (`ALPHA_FORMS`): the paper's full α, one vector per object and action
-(C·H·C numbers), and α shared over actions, one vector per object (C·C), the same in every
-column. The shared form is what can be fitted at 136 objects from a run's held-out beliefs;
-its likelihood is a linear map of log B plus a per-object constant, the form Dirichlet
-calibration fits (Kull et al., NeurIPS 2019). Both are stored as the (C, H, C) α.
+α comes in two forms (`daor.vocabulary.ALPHA_FORMS`): the paper's full α, one vector per
+object and action (C·H·C numbers), and α shared over actions, one vector per object (C·C),
+the same in every column. The shared form is what can be fitted at 136 objects from a run's
+held-out beliefs; its likelihood is a linear map of log B plus a per-object constant, the
+form Dirichlet calibration fits (Kull et al., NeurIPS 2019). Both are stored as the (C, H, C) α.
 """
 
 from __future__ import annotations
@@ -32,8 +32,6 @@ from torch import nn
 
 BELIEF_FLOOR = 1e-4
 LOG_ALPHA_BOUND = 10.0
-FULL_FORM, SHARED_FORM = "full", "shared"
-ALPHA_FORMS = (FULL_FORM, SHARED_FORM)
 
 
 def floored_log(log_belief: torch.Tensor, floor: float = BELIEF_FLOOR) -> torch.Tensor:
@@ -100,11 +98,7 @@ class DirichletFusion(nn.Module):
 
         One matrix product: Σ_j (α_{o,a,j} − 1) log B_j for all C·H units at once.
         """
-        alpha = self.alpha if alpha is None else alpha
-        c, h = self.num_classes, self.num_actions
-        log_b = floored_log(log_belief, self.floor)
-        norm = torch.lgamma(alpha.sum(-1)) - torch.lgamma(alpha).sum(-1)  # (C, H)
-        return (log_b @ (alpha - 1.0).reshape(c * h, c).T).view(-1, c, h) + norm
+        return log_likelihoods(log_belief, self.alpha if alpha is None else alpha, self.floor)
 
     def action_weights(
         self, action: torch.Tensor | None, batch_size: int, device: torch.device
@@ -144,6 +138,15 @@ class DirichletFusion(nn.Module):
         return -(ll_true * w).sum(-1).mean()
 
 
+def log_likelihoods(log_belief: torch.Tensor, alpha: torch.Tensor,
+                    floor: float = BELIEF_FLOOR) -> torch.Tensor:
+    """log Dir(B; α_{o,a}) for every unit: (N, C) log beliefs, α (C, H, C) → (N, C, H)."""
+    c, h = alpha.shape[0], alpha.shape[1]
+    log_b = floored_log(log_belief, floor)
+    norm = torch.lgamma(alpha.sum(-1)) - torch.lgamma(alpha).sum(-1)  # (C, H)
+    return (log_b @ (alpha - 1.0).reshape(c * h, c).T).view(-1, c, h) + norm
+
+
 def sequence_log_posterior(log_beliefs: torch.Tensor, actions: torch.Tensor, alpha: torch.Tensor,
                            weights: torch.Tensor | None = None,
                            floor: float = BELIEF_FLOOR) -> torch.Tensor:
@@ -155,9 +158,7 @@ def sequence_log_posterior(log_beliefs: torch.Tensor, actions: torch.Tensor, alp
     """
     e, t, c = log_beliefs.shape
     h = alpha.shape[1]
-    log_b = floored_log(log_beliefs, floor)
-    norm = torch.lgamma(alpha.sum(-1)) - torch.lgamma(alpha).sum(-1)  # (C, H)
-    ll = (log_b.reshape(e * t, c) @ (alpha - 1.0).reshape(c * h, c).T).view(e, t, c, h) + norm
+    ll = log_likelihoods(log_beliefs.reshape(e * t, c), alpha, floor).view(e, t, c, h)
     first = torch.full((e, 1, h), 1.0 / h, device=ll.device)
     later = nn.functional.one_hot(actions[:, 1:].clamp(min=0), h).to(ll.dtype)
     per_view = (ll * torch.cat([first, later], 1)[:, :, None, :]).sum(-1)  # (E, T, C)

@@ -28,14 +28,13 @@ import torch
 
 from daor.env.rotation import RotationEnv
 from daor.model.dirichlet import (
-    FULL_FORM,
     LOG_ALPHA_BOUND,
-    SHARED_FORM,
     DirichletFusion,
     init_alpha,
     sequence_log_posterior,
 )
 from daor.train.belief_fit import random_episode_beliefs
+from daor.vocabulary import FULL_FORM, SHARED_FORM
 
 NAIVE_BAYES = "naive_bayes"
 

@@ -29,7 +29,7 @@ from daor.env.actions import PAPER_ACTIONS
 from daor.errors import InputError
 from daor.options import check_fields, from_values, option
 from daor.train.schedules import scale_milestones
-from daor.vocabulary import ARMS, DIRICHLET_ENCODING, ENCODINGS
+from daor.vocabulary import ALPHA_FORMS, ARMS, DIRICHLET_ENCODING, ENCODINGS
 
 ALGORITHM1, TWO_PHASE = "algorithm1", "two-phase"
 RECIPES = (TWO_PHASE, ALGORITHM1)
@@ -41,7 +41,7 @@ OPTIMIZERS = ("sgd", "adam")
 ALPHA_FITS = ("online", "validation", "none")
 #: α's forms the validation fit chooses among (daor/train/alpha_choice.py): `auto` scores
 #: the Naive Bayes point, the full α and the shared α at each penalty by held-out NLL
-ALPHA_FORM_CHOICES = ("auto", "full", "shared")
+ALPHA_FORM_CHOICES = ("auto", *ALPHA_FORMS)
 IN_FOLD, OUT_OF_FOLD = "in_fold", "out_of_fold"
 BELIEF_SOURCES = (IN_FOLD, OUT_OF_FOLD)
 HELD_OUT = "validation"

@@ -37,7 +37,6 @@ import torch
 
 from daor.env.frame_index import positions
 from daor.env.rotation import RotationEnv
-from daor.model.dirichlet import FULL_FORM, SHARED_FORM
 from daor.model.network import DAORNetwork
 from daor.train.alpha_choice import NAIVE_BAYES, Candidate, choose_alpha, sample_episodes
 from daor.train.belief_fit import calibrate_temperature
@@ -52,7 +51,7 @@ from daor.train.random_state import (
     HEAD_INIT_SEED_OFFSET,
     RandomState,
 )
-from daor.vocabulary import DIRICHLET_ENCODING
+from daor.vocabulary import DIRICHLET_ENCODING, FULL_FORM, SHARED_FORM
 
 log = logging.getLogger(__name__)
 
