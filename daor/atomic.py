@@ -14,6 +14,38 @@ from daor.errors import InputError
 
 #: The errors of a disk that has no room left (full, or over its quota).
 NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
+#: The errors of a folder this process may not write: a read-only mount, or modes that say no.
+READ_ONLY = (errno.EROFS, errno.EACCES, errno.EPERM)
+
+
+def is_read_only(err: OSError) -> bool:
+    """Whether `err` says the place cannot be written (rather than that something broke)."""
+    return isinstance(err, PermissionError) or err.errno in READ_ONLY
+
+
+def can_write(folder: str | os.PathLike[str]) -> bool:
+    """Whether a file can be made in `folder` (the nearest existing folder above it where it
+    does not exist yet). Tried, not read from the modes: root writes where the modes say no,
+    and no one writes on a read-only mount."""
+    place = Path(folder).absolute()
+    while not place.exists():
+        place = place.parent
+    try:
+        fd, name = tempfile.mkstemp(prefix=".daor-probe.", suffix=".tmp", dir=place)
+    except OSError as err:
+        if is_read_only(err):
+            return False
+        raise
+    os.close(fd)
+    os.unlink(name)
+    return True
+
+
+def check_can_write(folder: str | os.PathLike[str], why: str) -> None:
+    """InputError naming `folder` where it cannot be written: for a command whose work is
+    to write there (`why`), said before it starts."""
+    if not can_write(folder):
+        raise InputError(f"{folder}: cannot be written (read-only); {why}")
 
 
 @contextlib.contextmanager

@@ -52,6 +52,14 @@ def check_angles(values: Sequence[Any], name: str) -> tuple[float, ...]:
     return out
 
 
+def check_joint_range(values: Sequence[Any], name: str = "joint_range") -> tuple[float, float]:
+    """(low, high), two finite angles (radians) with low < high."""
+    out = check_angles(values, name)
+    if len(out) != 2 or not out[0] < out[1]:
+        raise InputError(f"`{name}` must be (low, high) with low < high, got {list(out)}")
+    return out[0], out[1]
+
+
 def check_device(device: Any, name: str = "device", available: bool = True) -> str:
     """`cpu`, `cuda` or `cuda:N`; with `available`, one this machine has."""
     text = str(device)

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from daor.checks import check_count, check_device, check_number
+from daor.checks import check_count, check_device, check_joint_range, check_number
 from daor.env.actions import unseen_turns
 from daor.env.allowed import best_allowed, default_revisit_tolerance
 from daor.errors import InputError, RunError
@@ -34,7 +34,9 @@ from daor.model.decision import (
     action_weights,
     exported_digest,
     first_view_weights,
+    initializers_digest,
     probe_gap,
+    recorded_file_digest,
     session_feeds,
 )
 from daor.model.network import DAORNetwork, weights_digest
@@ -65,9 +67,10 @@ def onnx_session(path: Path, threads: int = 0) -> Any:
 
 
 def check_export(net: DAORNetwork, session: Any, path: Path) -> None:
-    """RunError unless the export at `path` is of `net`'s weights and decides as they do: an
-    export of another run, of these weights before the run was trained again, or one altered
-    since, is refused rather than trusted."""
+    """RunError unless the export at `path` is of `net`'s weights, holds the weights it was
+    exported with (the digest of its own initializers, recorded by `daor export`), and decides
+    as they do: an export of another run, of these weights before the run was trained again,
+    or one altered since, is refused rather than trusted."""
     again = f"run `daor export {path.parent}` again"
     recorded = exported_digest(session)
     if recorded is None:
@@ -75,6 +78,12 @@ def check_export(net: DAORNetwork, session: Any, path: Path) -> None:
     if recorded != weights_digest(net):
         raise RunError(f"{path}: exported from other weights than {path.parent}'s (another "
                        f"run's export, or one older than its weights); {again}")
+    import onnx
+
+    model = onnx.load(path)
+    if recorded_file_digest(model) != initializers_digest(model):
+        raise RunError(f"{path}: its weights are not those it was exported with (the file "
+                       f"was altered or damaged since `daor export`); {again}")
     gap, same = probe_gap(net, session)
     if not same or gap > PROBE_TOLERANCE:
         raise RunError(f"{path}: does not decide as the weights it records do (beliefs "
@@ -109,7 +118,7 @@ class ActiveRecognizer:
         self.net = net.to(device).eval()
         self.class_names, self.actions = class_names, torch.tensor(actions)
         self.no_revisit, self.device = no_revisit, torch.device(device)
-        self.joint_range = joint_range
+        self.joint_range = None if joint_range is None else check_joint_range(joint_range)
         self.onnx_session = onnx_session
         self.reset()
 
@@ -161,7 +170,8 @@ class ActiveRecognizer:
     @torch.no_grad()
     def observe(self, observation: np.ndarray, angle: float | None = None) -> Decision:
         """Fuse one view (reached by the last decision's rotation) and decide the next move."""
-        obs = torch.as_tensor(np.asarray(observation), device=self.device)[None]
+        # a view with negative strides (img[..., ::-1], OpenCV's BGR flip) is copied once
+        obs = torch.as_tensor(np.ascontiguousarray(observation), device=self.device)[None]
         size = self.net.constructor_args.get("image_size")
         if self.net.trunk is not None and (obs.dtype != torch.uint8 or
                                            tuple(obs.shape[1:]) != (size, size, 3)):

@@ -104,6 +104,17 @@ def _chopped_tail(path: Path) -> Path:
     return path
 
 
+def _overwritten_node(path: Path) -> Path:
+    """120 bytes zeroed at the first symbol table node: h5py raises RuntimeError, not
+    OSError, on the group it indexes."""
+    write_store(path, make_toy(seed=0, num_objects=2, frames_per_track=4, image_size=16))
+    data = bytearray(path.read_bytes())
+    at = data.find(b"SNOD")
+    data[at : at + 120] = bytes(120)
+    path.write_bytes(bytes(data))
+    return path
+
+
 def _not_hdf5(path: Path) -> Path:
     path.write_text("track,angle\n0,0.5\n")
     return path
@@ -121,6 +132,7 @@ STORE_CASES: dict[str, tuple[Callable[[Path], Path | None], tuple[str, ...]]] = 
     "unreadable": (_unreadable, ("permission denied",)),
     "truncated": (_truncated, ("store.h5",)),
     "chopped-tail": (_chopped_tail, ("store.h5",)),
+    "overwritten-node": (_overwritten_node, ("store.h5", "damaged")),
     "not-hdf5": (_not_hdf5, ("HDF5",)),
     "directory": (lambda p: p.mkdir(), ("directory",)),
     "wrong-dtype": (lambda p: write_h5(p, _set("frames/track", np.repeat(np.arange(4.0), 3))),
@@ -334,6 +346,23 @@ def _fake_run(ws: Workspace, data: Path | None = None, version: str | None = "1"
     return ws.out
 
 
+def _trained_run(ws: Workspace) -> Path:
+    """A run `daor train` finished, in seconds: one trunk epoch, one head iteration."""
+    from daor.train import train
+
+    return train(preset("quick", data=str(ws.toy), out=str(ws.out), trunk_epochs=1,
+                        head_iterations=1, head_batch=4, head_members=1), tensorboard=False)
+
+
+def _damaged_plan(ws: Workspace) -> None:
+    from daor.bts.policy import BTS_WEIGHTS
+    from daor.train.run_dir import bts_dir
+
+    _trained_run(ws)
+    bts_dir(ws.out).mkdir(parents=True)
+    (bts_dir(ws.out) / BTS_WEIGHTS).write_bytes(b"\x00 not a plan")
+
+
 def _checkpoint(ws: Workspace, version: int) -> None:
     _write_config(ws)
     torch.save({"format": "daor-checkpoint", "version": version, "iteration": 1},
@@ -351,6 +380,10 @@ RUN_CASES: dict[str, tuple[Callable[[Workspace], object], str, tuple[str, ...]]]
         lambda w: (_write_config(w), (w.out / WEIGHTS_NAME).write_text("junk")),
         "evaluate", ("unreadable weights",),
     ),
+    # refused before the frame cache (RUN/frame_outputs.safetensors) is written
+    "evaluate-bts-no-plan": (lambda w: _trained_run(w), "evaluate-bts",
+                             ("no BTS policy", "daor plan")),
+    "evaluate-bts-damaged-plan": (_damaged_plan, "evaluate-bts", ("unreadable BTS policy",)),
     "resume-missing-run": (lambda w: None, "resume", ("no such run directory",)),
     "resume-empty-folder": (lambda w: w.out.mkdir(), "resume", ("no run to resume",)),
     "resume-other-version": (lambda w: _checkpoint(w, 1), "resume", ("version 1",)),
@@ -369,6 +402,7 @@ def test_bad_run_folder(case: str, ws: Workspace, capsys: pytest.CaptureFixture[
     make(ws)
     argv = {
         "evaluate": ["evaluate", str(ws.out), "--horizon", "1"],
+        "evaluate-bts": ["evaluate", str(ws.out), "--horizon", "1", "--policy", "bts"],
         "resume": _train_argv(ws, "--resume"),
         "resume-other": _train_argv(ws, "--resume", "--gamma", "0.5"),
         "train": _train_argv(ws),
@@ -536,3 +570,15 @@ def test_newline_in_a_name_still_gives_one_line(ws: Workspace,
     line = assert_bad_input(["data", "coil100", str(folder), str(ws.root / "c.h5")],
                             ("no such folder",), capsys, ws.root)
     assert "odd\\nname" in line
+
+
+def test_folder_path_with_a_nul_byte(ws: Workspace, capsys: pytest.CaptureFixture[str]) -> None:
+    """A NUL byte in a path of frames.csv: one line naming the line, not `embedded null
+    byte` from the operating system."""
+    folder = ws.root / "folder"
+    folder.mkdir()
+    Image.fromarray(np.zeros((8, 8, 3), np.uint8)).save(folder / "a.png")
+    (folder / "frames.csv").write_text("path,track,label,arm,session,split,angle\n"
+                                       "a\0.png,t1,duck,left,day1,train,0.0\n")
+    assert_bad_input(["data", "folder", str(folder), str(ws.root / "f.h5")],
+                     ("frames.csv line 2", "NUL byte"), capsys, ws.root)

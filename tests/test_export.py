@@ -87,7 +87,19 @@ def test_an_export_of_other_weights_or_altered_since_is_refused(toy_path: Path,
         init.CopyFrom(numpy_helper.from_array(numpy_helper.to_array(init) + 1.0, init.name))
 
     edit(alter_weights)
-    refused("it was altered")
+    refused("its weights are not those it was exported with")
+
+    def flip_bytes() -> None:  # 4 KB inverted inside the largest weight matrix, on disk
+        assert main(["export", str(a)]) == 0
+        model = onnx.load(a / "model.onnx")
+        init = max(model.graph.initializer, key=lambda i: numpy_helper.to_array(i).size)
+        data = bytearray((a / "model.onnx").read_bytes())
+        at = data.find(numpy_helper.to_array(init).tobytes()[:256]) + 1024
+        data[at : at + 4096] = bytes(b ^ 0xFF for b in data[at : at + 4096])
+        (a / "model.onnx").write_bytes(bytes(data))
+
+    flip_bytes()
+    refused("its weights are not those it was exported with")
     def forget_weights(model) -> None:  # as an export not made by daor's would be
         del model.metadata_props[:]
 

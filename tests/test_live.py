@@ -191,6 +191,45 @@ def test_recognizer_no_revisit_rule_matches_the_live_mask() -> None:
     env.close()
 
 
+@pytest.mark.parametrize("joint_range", [(1.0, -1.0), (float("nan"), 1.0), (0.5, 0.5),
+                                         (0.0, float("inf"))])
+def test_a_reversed_or_non_finite_joint_range_is_refused_by_both(joint_range) -> None:
+    """The recognizer refuses what the live environment refuses, naming the argument,
+    instead of turning at every angle as if the range were empty."""
+    from daor.model import DAORNetwork
+    from daor.recognizer import ActiveRecognizer
+
+    net = DAORNetwork(6, 10, "dirichlet", 64)
+    with pytest.raises(InputError, match="`joint_range`"):
+        ActiveRecognizer(net, [str(i) for i in range(6)], [0.1] * 10, True,
+                         joint_range=joint_range)
+    with pytest.raises(InputError, match="`joint_range`"):
+        LiveRotationEnv(preset="tiny", joint_range=joint_range)
+
+
+def test_a_view_with_negative_strides_decides_as_its_copy() -> None:
+    """img[..., ::-1] (OpenCV's BGR flip of an RGB image) is accepted and decides exactly as
+    the same pixels laid out contiguously."""
+    import numpy as np
+    import torch
+
+    from daor.model import DAORNetwork
+    from daor.recognizer import ActiveRecognizer
+
+    torch.manual_seed(0)
+    net = DAORNetwork(6, 10, "dirichlet", 64)
+    image = np.random.default_rng(0).integers(0, 256, (64, 64, 3), dtype=np.uint8)
+    flipped = image[..., ::-1]
+    assert any(s < 0 for s in flipped.strides)
+    decisions = []
+    for view in (flipped, flipped.copy()):
+        rec = ActiveRecognizer(net, [str(i) for i in range(6)], [0.1 * i for i in range(10)],
+                               False)
+        decisions.append(rec.observe(view))
+    assert np.array_equal(decisions[0].belief, decisions[1].belief)
+    assert decisions[0].action == decisions[1].action
+
+
 @pytest.fixture(scope="module")
 def no_revisit_run(sim_run):
     """A run trained with no revisits (as DN is), on sim_run's store."""

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+from pathlib import Path
 
 from daor.cli.deprecated import DeprecatedFlag
 from daor.vocabulary import BTS, DAOR, LIVE_POLICIES, POLICIES, POLICY_CHOICES, policy_key
@@ -82,14 +84,13 @@ def run_evaluate(args: argparse.Namespace) -> int:
 def _run_static(run, args: argparse.Namespace) -> int:
     """The recorded tracks: the policy on every start frame (or a seeded sample)."""
     from daor.evaluation.accuracy import evaluate
-    from daor.evaluation.results import write_evaluation
 
     results, env = evaluate(
         run, [args.policy or DAOR], args.no_revisit, args.horizon, args.split, args.episodes,
         args.seed,
     )
     result = results[0].to_json(env, env.num_actions)
-    path = write_evaluation(run.path, result)
+    path = kept(run.path, result)
     if args.json:
         print(
             json.dumps(
@@ -104,14 +105,28 @@ def _run_static(run, args: argparse.Namespace) -> int:
         )
     else:
         print(format_accuracy(result))
-        print(f"wrote {path}")
+        if path is not None:
+            print(f"wrote {path}")
     return 0
+
+
+def kept(run_dir: Path, result: dict) -> Path | None:
+    """Write the evaluation into RUN/eval and return its path; on a run folder that cannot be
+    written (another's run on a read-only share), write nothing, say so in one line, and
+    return None: the result is printed all the same."""
+    from daor.atomic import can_write
+    from daor.evaluation.results import write_evaluation
+
+    if not can_write(run_dir):
+        sys.stderr.write(f"daor: {run_dir} cannot be written (read-only): the evaluation is "
+                         "printed, not kept\n")
+        return None
+    return write_evaluation(run_dir, result)
 
 
 def _run_live(run, args: argparse.Namespace) -> int:
     """`--live`: every closed-loop policy (or the one named) on the same episodes."""
     from daor.evaluation.live import evaluate_live
-    from daor.evaluation.results import write_evaluation
     from daor.train.run_dir import planned
 
     policies = [args.policy] if args.policy else [
@@ -119,12 +134,13 @@ def _run_live(run, args: argparse.Namespace) -> int:
     episodes = 200 if args.episodes is None else args.episodes
     results = evaluate_live(run, policies, episodes, args.horizon, args.no_revisit, args.seed)
     for result in results:
-        path = write_evaluation(run.path, result)
+        path = kept(run.path, result)
         if args.json:
             print(json.dumps({k: result[k] for k in (
                 "policy", "no_revisit", "trained_no_revisit", "horizon", "episodes", "split",
                 "accuracy")}))
         else:
             print(format_accuracy(result))
-            print(f"wrote {path}")
+            if path is not None:
+                print(f"wrote {path}")
     return 0

@@ -26,11 +26,13 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def run_plan(args: argparse.Namespace) -> int:
+    from daor.atomic import check_can_write
     from daor.cli.train import progress_bar
     from daor.experiments.planning import plan_run
 
     config = PlanConfig(**given_values(args, PlanConfig))
     config.validate()
+    check_can_write(args.run, "`daor plan` writes its policy into RUN/policies/bts")
     bar, update = progress_bar(config.iterations, "plan bts", args.no_progress,
                                show={"loss": "loss", "acc": "accuracy"})
     try:

@@ -14,11 +14,16 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def run_report(args: argparse.Namespace) -> int:
+    from daor.atomic import can_write
     from daor.report import write_report
     from daor.report.experiment import Experiment
 
     page = write_report(args.dir, args.out)
     for line in Experiment.load(args.dir).missing:  # said on the page too
         sys.stderr.write(f"daor: warning: {line}\n")
-    print(f"wrote {page} and {args.dir.rstrip('/')}/figures/*.png")
+    if can_write(args.dir):
+        print(f"wrote {page} and {args.dir.rstrip('/')}/figures/*.png")
+    else:
+        print(f"wrote {page} (the page holds the figures; {args.dir} is read-only and was "
+              "left as it is)")
     return 0

@@ -51,6 +51,8 @@ def safe_join(root: Path, relative: str, what: str, base: str = "") -> Path:
     text = relative.strip()
     if not text:
         raise InputError(f"{what}: empty path")
+    if "\0" in text:
+        raise InputError(f"{what}: {text!r} holds a NUL byte, which no path can")
     if PurePosixPath(text).is_absolute() or PureWindowsPath(text).anchor:
         raise InputError(f"{what}: {text!r} is an absolute path; paths must be inside {root}")
     parts: list[str] = list(PurePosixPath(base).parts) if base else []

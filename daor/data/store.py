@@ -216,6 +216,12 @@ def _require(f: h5py.File, name: str) -> h5py.Dataset:
     return f[name]
 
 
+#: What h5py raises on a damaged file, by where the damage lies: OSError for most of it,
+#: RuntimeError for overwritten metadata (a group's symbol table, a B-tree node), KeyError,
+#: ValueError and TypeError for fields that read as the wrong thing.
+READ_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError)
+
+
 class TrackStore:
     """A validated, read-only track store.
 
@@ -235,7 +241,7 @@ class TrackStore:
             self._file = h5py.File(self.path, "r")
         except PermissionError:
             raise StoreError(f"{self.path}: not readable (permission denied)") from None
-        except OSError as err:
+        except (OSError, RuntimeError) as err:
             raise StoreError(f"{self.path}: not a readable HDF5 file ({err})") from None
         try:
             self.arrays = self._read(self._file)
@@ -243,7 +249,7 @@ class TrackStore:
         except StoreError as err:
             self.close()
             raise StoreError(f"{self.path}: {err}") from None
-        except (OSError, KeyError, ValueError, TypeError) as err:
+        except READ_ERRORS as err:
             self.close()
             raise StoreError(f"{self.path}: damaged or truncated store ({err})") from None
         if in_memory:
@@ -290,7 +296,7 @@ class TrackStore:
         if self._file is not None and self.is_image_store:
             try:
                 self.arrays.images = np.asarray(self.arrays.images[()])
-            except OSError as err:
+            except READ_ERRORS as err:
                 raise StoreError(f"{self.path}: damaged or truncated store ({err})") from None
         self.close()
         return self
@@ -328,7 +334,7 @@ class TrackStore:
             frames = np.asarray(frames, dtype=np.int64)
             unique, inverse = np.unique(frames, return_inverse=True)
             return _read_runs(data, unique)[inverse]
-        except OSError as err:
+        except READ_ERRORS as err:
             raise StoreError(f"{self.path}: damaged or truncated store ({err})") from None
 
     def observations(self, frames: np.ndarray | None = None) -> np.ndarray:

@@ -17,7 +17,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from daor.checks import check_angles, check_count, check_number, renamed_argument
+from daor.checks import check_angles, check_count, check_joint_range, check_number, renamed_argument
 from daor.data.renderer import Renderer
 from daor.data.sim_config import PRESETS, SimConfig
 from daor.data.sim_scene import ObjectSpec
@@ -74,13 +74,11 @@ class LiveRotationEnv(gym.Env):
     ) -> None:
         if sim is None and preset not in PRESETS:
             raise InputError(f"unknown preset {preset!r}, expected one of {list(PRESETS)}")
-        if not joint_range[0] < joint_range[1]:
-            raise InputError(f"joint_range must be (low, high) with low < high, got {joint_range}")
         actions = check_angles(actions, "actions")
         horizon = check_count(renamed_argument(max_moves, "max_moves", horizon, "horizon"),
                               "horizon", minimum=1)
         max_turn = check_number(max_turn, "max_turn", minimum=0)
-        check_angles(joint_range, "joint_range")
+        joint_range = check_joint_range(joint_range)
         if arm is not None and arm not in ARMS:
             raise InputError(f"unknown arm {arm!r}, expected one of {list(ARMS)}")
         if session is not None and session not in SESSIONS:
@@ -91,7 +89,7 @@ class LiveRotationEnv(gym.Env):
         self.class_names = [o.name for o in self.objects]
         self.actions = tuple(float(a) for a in actions)
         self.continuous, self.max_turn = continuous, float(max_turn)
-        self.joint_range = (float(joint_range[0]), float(joint_range[1]))
+        self.joint_range = joint_range
         self.horizon, self.no_revisit = horizon, no_revisit
         self.revisit_tolerance = (
             float(revisit_tolerance) if revisit_tolerance is not None

@@ -15,7 +15,7 @@ from typing import Any
 import torch
 
 from daor.env.rotation import RotationEnv
-from daor.evaluation.policy_factory import make_policy
+from daor.evaluation.policy_factory import make_policy, ready_policy
 from daor.evaluation.trained_run import TrainedRun, per_frame_outputs
 from daor.model.calibration import expected_calibration_error
 from daor.model.network import DAORNetwork
@@ -208,6 +208,8 @@ def evaluate(
     if horizon < 0:
         raise ValueError("horizon must be non-negative")
     no_revisit = run.no_revisit(no_revisit)
+    # built first: a missing or damaged plan refuses the command before anything is written
+    ready = {name: ready_policy(name, run) for name in policies}
     device = next(run.net.parameters()).device
     store_path = run.config.data
     env = RotationEnv(
@@ -226,7 +228,7 @@ def evaluate(
     results = []
     for name in policies:
         began = time.perf_counter()
-        policy = make_policy(name, run, env, train_env, train_b)
+        policy = ready[name] or make_policy(name, run, env, train_env, train_b)
         g = torch.Generator().manual_seed(seed)
         parts = [
             run_episodes(run.net, env, policy, log_b, feat, starts[lo : lo + chunk], horizon, g)

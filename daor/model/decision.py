@@ -12,6 +12,7 @@ elementwise operations that ONNX has.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import warnings
@@ -28,6 +29,10 @@ INPUT_NAMES = ("observation", "state", "action_weights")
 OUTPUT_NAMES = ("next_state", "label_log_posterior", "q")
 #: The ONNX metadata entry that names the weights an export was made from (`weights_digest`).
 WEIGHTS_DIGEST_KEY = "daor_weights_sha256"
+#: The ONNX metadata entry that holds the digest of the file's own weights (its initializers,
+#: `initializers_digest`): what the file holds, where WEIGHTS_DIGEST_KEY names what it was
+#: made from.
+FILE_DIGEST_KEY = "daor_initializers_sha256"
 #: How far an export's beliefs may lie from torch's on the probe view (float32 rounding).
 PROBE_TOLERANCE = 1e-4
 
@@ -109,9 +114,29 @@ def export_onnx(net: DAORNetwork, path: str, opset: int = 18) -> None:
     import onnx
 
     model = onnx.load(path)
-    entry = model.metadata_props.add()
-    entry.key, entry.value = WEIGHTS_DIGEST_KEY, weights_digest(net)
+    for key, value in ((WEIGHTS_DIGEST_KEY, weights_digest(net)),
+                       (FILE_DIGEST_KEY, initializers_digest(model))):
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
     onnx.save(model, path)
+
+
+def initializers_digest(model: Any) -> str:
+    """SHA-256 of an ONNX model's initializers (name, type, shape and bytes of each, by
+    name): any byte of its weights changed changes it."""
+    from onnx import numpy_helper
+
+    h = hashlib.sha256()
+    for init in sorted(model.graph.initializer, key=lambda i: i.name):
+        array = numpy_helper.to_array(init)
+        h.update(f"{init.name}|{array.dtype.str}|{array.shape}|".encode())
+        h.update(array.tobytes())
+    return h.hexdigest()
+
+
+def recorded_file_digest(model: Any) -> str | None:
+    """The digest of its own weights an ONNX model records (None where it records none)."""
+    return {p.key: p.value for p in model.metadata_props}.get(FILE_DIGEST_KEY)
 
 
 def exported_digest(session: Any) -> str | None:

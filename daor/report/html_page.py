@@ -9,7 +9,8 @@ import re
 from datetime import datetime, timezone
 from pathlib import Path
 
-from daor.atomic import write_bytes_atomic, write_text_atomic
+from daor.atomic import can_write, write_bytes_atomic, write_text_atomic
+from daor.errors import InputError
 from daor.evaluation.document import Cell, Document, Heading, Paragraph
 from daor.evaluation.table import long_rows, table_document
 from daor.experiments.directory import write_tables
@@ -147,12 +148,20 @@ def _title(exp: Experiment) -> str:
 
 def write_report(directory: str | Path, out: str | Path | None = None) -> Path:
     """Rewrite DIR/table.md (and results.csv), save DIR/figures/*.png and write the
-    self-contained page (default DIR/report.html), all atomically; return the page's path."""
+    self-contained page (default DIR/report.html), all atomically; return the page's path.
+
+    Where DIR cannot be written (another's experiment on a read-only share), the page goes to
+    `out` alone, which must then be given, and DIR is left as it is."""
     exp = Experiment.load(directory)
-    write_tables(exp.path, exp.summaries, _title(exp))
+    in_place = can_write(exp.path)
+    if not in_place and out is None:
+        raise InputError(f"{exp.path}: cannot be written (read-only); pass --out PAGE to write "
+                         "the report elsewhere")
+    if in_place:
+        write_tables(exp.path, exp.summaries, _title(exp))
     table = table_document(long_rows(exp.summaries), _title(exp))
     figures = build_figures(exp)
-    for fig in figures.items:
+    for fig in figures.items if in_place else ():
         write_bytes_atomic(exp.path / FIGURE_DIR / f"{fig.name}.png", fig.png)
     page = Path(out) if out is not None else exp.path / PAGE_NAME
     write_text_atomic(page, render_page(exp, table, figures))

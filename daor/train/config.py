@@ -48,14 +48,16 @@ HELD_OUT = "validation"
 HEAD_BELIEF_SOURCES = (*BELIEF_SOURCES, HELD_OUT)
 
 #: Field groups: what every run reads, each recipe's own, and the value phase.
-RUN, ALGORITHM1_GROUP, TRUNK_GROUP, VALUES_GROUP = "run", "algorithm1", "trunk", "values"
+RUN, ALGORITHM1_GROUP, TRUNK_GROUP, VALUES_GROUP, JOINT_GROUP = (
+    "run", "algorithm1", "trunk", "values", "joint")
 GROUP_TITLES = {
     RUN: "the run",
     ALGORITHM1_GROUP: "Algorithm 1 (recipe algorithm1, preset paper)",
     TRUNK_GROUP: "the trunk phase (recipe two-phase, preset quick)",
     VALUES_GROUP: "the value phase (either recipe)",
+    JOINT_GROUP: "the joint phase (recipe two-phase, after the value phase)",
 }
-_RECIPE_GROUP = {ALGORITHM1: ALGORITHM1_GROUP, TWO_PHASE: TRUNK_GROUP}
+_RECIPE_GROUPS = {ALGORITHM1: (ALGORITHM1_GROUP,), TWO_PHASE: (TRUNK_GROUP, JOINT_GROUP)}
 
 
 @dataclass
@@ -204,6 +206,18 @@ class TrainConfig:
     head_members: int = option(5, VALUES_GROUP, "action heads trained together from fresh "
                                "weights; Q is their mean (1: the paper's one head)", minimum=1)
 
+    joint_iterations: int = option(0, JOINT_GROUP, "iterations of the paper's objective "
+                                   "(C_RL + C_CL) and C_CL of the fused label posterior, "
+                                   "trained through the fusion into the trunk and the heads "
+                                   "after the value phase (0: none; daor/train/joint_phase.py)",
+                                   minimum=0)
+    joint_batch: int = option(32, JOINT_GROUP, "episodes per joint iteration", minimum=1)
+    joint_lr: float = option(1e-4, JOINT_GROUP, "Adam learning rate of the joint phase")
+    joint_epsilon: float = option(0.1, JOINT_GROUP, "ε of the joint phase's episodes")
+    joint_fused_weight: float = option(1.0, JOINT_GROUP, "weight of the fused label "
+                                       "posterior's C_CL in the joint objective (0: Algorithm "
+                                       "1's loss alone)", minimum=0)
+
     def validate(self) -> None:
         """Raise InputError for impossible values: choices and minimums from the fields'
         metadata, then the checks that involve several fields."""
@@ -211,11 +225,12 @@ class TrainConfig:
         check_fields(self)
         check_device(self.device, available=False)  # whether it exists: where it is used
         for name in ("gamma", "lr", "trunk_lr", "head_lr", "alpha_lr", "momentum", "lr_decay",
-                     "epsilon_start", "epsilon_end", "dropout", "grad_clip"):
+                     "epsilon_start", "epsilon_end", "dropout", "grad_clip", "joint_lr",
+                     "joint_epsilon", "joint_fused_weight"):
             check_number(getattr(self, name), name)
         checks = [
             (0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}"),
-            (self.lr > 0 and self.trunk_lr > 0 and self.head_lr > 0,
+            (self.lr > 0 and self.trunk_lr > 0 and self.head_lr > 0 and self.joint_lr > 0,
              "learning rates must be positive"),
             (0.0 <= self.epsilon_end <= self.epsilon_start <= 1.0,
              "need 0 <= epsilon_end <= epsilon_start <= 1"),
@@ -230,6 +245,8 @@ class TrainConfig:
              f"alpha_penalties must be one or more numbers >= 0, got {self.alpha_penalties}"),
             (len(self.head_epsilon) == 2 and all(0.0 <= e <= 1.0 for e in self.head_epsilon),
              f"head_epsilon must be START END in [0, 1], got {self.head_epsilon}"),
+            (0.0 <= self.joint_epsilon <= 1.0,
+             f"joint_epsilon must be in [0, 1], got {self.joint_epsilon}"),
             (0.0 < self.head_epsilon_span <= 1.0,
              f"head_epsilon_span must be in (0, 1], got {self.head_epsilon_span}"),
             (self.folds == 0 or self.recipe == TWO_PHASE,
@@ -277,7 +294,7 @@ def trunk_options(config: TrainConfig) -> dict[str, Any]:
 def check_recipe_fields(config: TrainConfig) -> None:
     """InputError if a field of the other recipe's group is set (differs from its default):
     the run would silently ignore it."""
-    other = {g for r, g in _RECIPE_GROUP.items() if r != config.recipe}
+    other = {g for r, groups in _RECIPE_GROUPS.items() if r != config.recipe for g in groups}
     for f in dataclasses.fields(config):
         if f.metadata["group"] in other and getattr(config, f.name) != f.default:
             raise InputError(

@@ -16,6 +16,7 @@ into the beliefs it fuses.
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
 from dataclasses import dataclass
@@ -24,12 +25,15 @@ from typing import Protocol
 
 import torch
 
+from daor.atomic import is_read_only
 from daor.env.frame_index import positions
 from daor.model.network import FORWARD_BATCH, DAORNetwork, weights_digest
 from daor.train.checkpoint import read_safetensors, write_safetensors
 from daor.train.run_dir import FRAME_OUTPUTS_NAME
 
 FRAME_OUTPUTS_FORMAT = "daor-frame-outputs"
+log = logging.getLogger(__name__)
+_SAID_READ_ONLY: set[str] = set()  # run folders whose read-only note was given
 
 
 def trunk_digest(net: DAORNetwork) -> str:
@@ -125,10 +129,20 @@ def frame_outputs(net: DAORNetwork, env: _Frames, run_dir: str | Path | None = N
 
 def _add(run_dir: str | Path, kept: FrameOutputs | None, new: FrameOutputs,
          digest: str) -> None:
+    """Add `new` to the run's file; on a run folder that cannot be written (another's run on
+    a read-only share), keep nothing and say so once: the outputs are only computed again."""
     base = kept if kept is not None else FrameOutputs(
         torch.zeros(0, dtype=torch.long), new.scores[:0].cpu(), new.features[:0].cpu())
-    write_frame_outputs(run_dir, base.merged(new.global_frame, new.scores, new.features),
-                        digest)
+    try:
+        write_frame_outputs(run_dir, base.merged(new.global_frame, new.scores, new.features),
+                            digest)
+    except OSError as err:
+        if not is_read_only(err):
+            raise
+        if str(run_dir) not in _SAID_READ_ONLY:
+            _SAID_READ_ONLY.add(str(run_dir))
+            log.warning("daor: %s cannot be written (read-only): its trunk outputs are not "
+                        "kept, and are computed again by the next command", run_dir)
 
 
 def add_frame_outputs(run_dir: str | Path, net: DAORNetwork, outputs: FrameOutputs) -> None:

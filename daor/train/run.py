@@ -3,8 +3,9 @@
 A recipe is a list of phases (`recipe`). The paper's is Algorithm 1 (`daor/train/algorithm.py`),
 which may be followed by the value phase. The default, two-phase recipe is the trunk phase
 (`daor/train/trunk_phase.py`), the fold trunks where `folds` asks for them
-(`daor/train/out_of_fold.py`), and the value phase (`daor/train/value_phase.py`); a run that
-takes a shared trunk takes the first two from it (`daor/train/shared_trunk.py`).
+(`daor/train/out_of_fold.py`), the value phase (`daor/train/value_phase.py`), and the joint
+phase where `joint_iterations` asks for it (`daor/train/joint_phase.py`); a run that takes a
+shared trunk takes the first two from it (`daor/train/shared_trunk.py`).
 
 `train` builds the run's context once (`daor/train/context.py`) and runs each phase not yet
 done, keeping its result; after each, a checkpoint holds the results so far. Within a phase,
@@ -31,6 +32,7 @@ from daor.train.algorithm import Algorithm1Phase
 from daor.train.checkpoint import save_weights
 from daor.train.config import ALGORITHM1, TrainConfig
 from daor.train.context import Context, Phase, Progress, result_dict
+from daor.train.joint_phase import JointPhase
 from daor.train.out_of_fold import FoldsPhase
 from daor.train.run_dir import (
     CHECKPOINT_NAME,
@@ -50,13 +52,14 @@ from daor.train.value_phase import ValuePhase, has_value_phase
 def recipe(config: TrainConfig, trunk_from: Path | None = None) -> list[Phase]:
     """The phases of `config`'s recipe, in order; `trunk_from`: a trunk run to take the
     trunk (and fold trunks) from, checked to fit."""
+    joint = [JointPhase()] if config.joint_iterations else []
     if trunk_from is not None:
         shared = check_shared_trunk(trunk_from, config)
         folds = [SharedFoldsPhase(trunk_from, shared)] if config.folds else []
-        return [SharedTrunkPhase(trunk_from, shared), *folds, ValuePhase()]
+        return [SharedTrunkPhase(trunk_from, shared), *folds, ValuePhase(), *joint]
     if config.recipe == ALGORITHM1:
         return [Algorithm1Phase(), *([ValuePhase()] if has_value_phase(config) else [])]
-    return [TrunkPhase(), *([FoldsPhase()] if config.folds else []), ValuePhase()]
+    return [TrunkPhase(), *([FoldsPhase()] if config.folds else []), ValuePhase(), *joint]
 
 
 def train(

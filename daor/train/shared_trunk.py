@@ -35,10 +35,10 @@ from daor.vocabulary import NB_ENCODING
 
 def trunk_run_config(config: TrainConfig, out: str | Path) -> TrainConfig:
     """The config of the run that trains the trunk `config` would train, for others to share
-    (`train(..., trunk_from=out)`): the same trunk options, Naive Bayes fusion and no value
-    phase, so that it trains the trunk and nothing else."""
+    (`train(..., trunk_from=out)`): the same trunk options, Naive Bayes fusion and neither
+    value phase nor joint phase, so that it trains the trunk and nothing else."""
     return dataclasses.replace(config, out=str(out), encoding=NB_ENCODING, no_revisit=False,
-                               calibrate=False, head_iterations=0)
+                               calibrate=False, head_iterations=0, joint_iterations=0)
 
 
 def check_shared_trunk(trunk_dir: Path, config: TrainConfig) -> dict:

@@ -5,10 +5,11 @@ A run's summary is a JSON object. Its keys, each always of the same shape:
 - ``recipe``, ``classes``, ``actions``, ``image_shape``, ``store`` (the store's fingerprint,
   daor/data/fingerprint.py), ``final`` (the last row of metrics.csv) and ``seconds``: the
   wall time of this session's phases, ``trunk`` (the trunk phase or Algorithm 1), ``folds``
-  (the fold trunks), ``values`` (the value phase), each 0 where it ran in an earlier session
-  or not at all, and ``total``;
+  (the fold trunks), ``values`` (the value phase), ``joint`` (the joint phase), each 0 where
+  it ran in an earlier session or not at all, and ``total``;
 - one key for each phase that ran, holding its result: ``trunk`` (`TrunkResult`),
-  ``algorithm1`` (`Algorithm1Result`) and ``out_of_fold`` (`FoldsResult`); the value phase's
+  ``algorithm1`` (`Algorithm1Result`), ``out_of_fold`` (`FoldsResult`) and ``joint``
+  (`JointResult`); the value phase's
   result (`ValuesResult`) is written at the top level: ``validation_tracks``,
   ``in_fold_accuracy``, ``fitted``, and where they were run ``out_of_fold_accuracy``,
   ``calibration``, ``alpha_fit`` and ``head``.
@@ -26,14 +27,18 @@ from dataclasses import dataclass
 from typing import Any
 
 from daor.train.algorithm import Algorithm1Result
+from daor.train.joint_phase import JointResult
 from daor.train.out_of_fold import FoldsResult
 from daor.train.trunk_phase import TrunkResult
 from daor.train.value_phase import ValuesResult
 
 #: The keys of ``seconds``: the phases' `timed_as`, and the session.
-SECONDS = ("trunk", "folds", "values", "total")
+SECONDS = ("trunk", "folds", "values", "joint", "total")
+#: ``seconds`` of a run written before the joint phase existed: read as valid.
+SECONDS_BEFORE_JOINT = ("trunk", "folds", "values", "total")
 #: The phases' results kept under their own key, by phase name.
-NESTED = {"trunk": TrunkResult, "algorithm1": Algorithm1Result, "out_of_fold": FoldsResult}
+NESTED = {"trunk": TrunkResult, "algorithm1": Algorithm1Result, "out_of_fold": FoldsResult,
+          "joint": JointResult}
 #: The phase whose result is written at the top level.
 FLAT = ("values", ValuesResult)
 
@@ -81,7 +86,8 @@ def summary_problems(summary: dict[str, Any]) -> list[str]:
     if any(k in summary for k in _fields(FLAT[1])):
         problems += [f"no {key!r}" for key in _fields(FLAT[1])
                      if key not in summary and key not in _optional(FLAT[1])]
-    if isinstance(summary.get("seconds"), dict) and set(summary["seconds"]) != set(SECONDS):
+    if (isinstance(summary.get("seconds"), dict)
+            and set(summary["seconds"]) not in (set(SECONDS), set(SECONDS_BEFORE_JOINT))):
         problems.append(f"seconds holds {sorted(summary['seconds'])}, not {sorted(SECONDS)}")
     for key, value in summary.items():
         if key in fields:
