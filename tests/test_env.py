@@ -188,3 +188,40 @@ def test_gymnasium_reward_from_classifier(toy_path: Path) -> None:
     _, info = env.reset(options={"frame": info["frame"]})
     _, _, _, _, info_after = env.step(9)
     assert info_after["angle"] >= info["angle"]
+
+
+VECTOR_SCRIPT = """
+import functools, sys
+import gymnasium as gym, torch, daor
+
+if __name__ == "__main__":
+    x = torch.randn(1500, 1500)
+    (x @ x).sum()  # a parallel operation in the parent, before the fork
+    single = gym.make(daor.ENV_ID, store=sys.argv[1])
+    single.reset(seed=0)
+    single.step(0)  # one environment has run here
+    make = functools.partial(gym.make, daor.ENV_ID, store=sys.argv[1])
+    vec = gym.vector.AsyncVectorEnv([make] * 2,
+                                    context=None if sys.argv[2] == "default" else sys.argv[2])
+    obs, _ = vec.reset(seed=0)
+    vec.step(vec.action_space.sample())
+    vec.close()
+    print("ok", obs.shape)
+"""
+
+
+@pytest.mark.parametrize("context", ["default", "spawn"])
+def test_async_vector_env_after_a_single_env_ran_in_the_parent(toy_path, tmp_path,
+                                                               context: str) -> None:
+    """Gymnasium's AsyncVectorEnv of two environments, after a torch operation and one
+    environment in the parent: with fork (Linux's default) and spawn, each resets and steps
+    (a forked child kept torch's thread pool and hung before `one_thread_if_forked`)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "vec.py"
+    script.write_text(VECTOR_SCRIPT)
+    out = subprocess.run([sys.executable, str(script), str(toy_path), context],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("ok (2,")

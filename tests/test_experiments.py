@@ -18,6 +18,7 @@ from daor.evaluation.table import (
     results_csv,
 )
 from daor.experiments.reproduce import reproduce
+from daor.vocabulary import POLICY_KEYS
 
 
 def summary(variant: str, seed: int, daor: list[float], random: list[float], oracle=None):
@@ -180,3 +181,15 @@ def test_reproduce_into_another_experiment_refuses_or_extends(toy_path: Path, tm
     config.write_text(config.read_text().replace('"trunk_lr": 0.001', '"trunk_lr": 0.002'))
     with pytest.raises(InputError, match="other options than those given \\(trunk_lr\\)"):
         reproduce(str(toy_path), str(exp), **options)
+
+
+def test_reproduce_policies_take_keys_or_labels_and_always_keep_daor_and_random() -> None:
+    from daor.cli import build_parser
+    from daor.cli.experiments import grid_policies
+
+    args = build_parser().parse_args(["reproduce", "--data", "s.h5", "--out", "e",
+                                      "--policies", "InfoGain", "seq"])
+    assert args.policies == ["infogain", "sequential"]
+    assert grid_policies(args.policies) == ("random", "daor", "sequential", "infogain")
+    every = build_parser().parse_args(["reproduce", "--data", "s.h5", "--out", "e"]).policies
+    assert grid_policies(every) == POLICY_KEYS

@@ -34,10 +34,12 @@ def test_an_image_waits_for_its_state_and_a_late_state_goes_to_its_place() -> No
 
 
 def test_the_waiting_queue_is_bounded_and_a_passed_image_is_skipped() -> None:
+    """Images pushed out of the queue are dropped, oldest first (the receiver is behind);
+    images a later state has passed are skipped (no state near them will come)."""
     p = ViewPairing(tolerance=0.05)
     p.add_state(1 * S, 0.0)
     out = [o for k in range(WAITING_IMAGES + 5) for o in p.add_image((2 + k) * S, k)]
-    assert [o.kind for o in out] == ["skipped"] * 5 and [o.image for o in out] == list(range(5))
+    assert [o.kind for o in out] == ["dropped"] * 5 and [o.image for o in out] == list(range(5))
     assert len(p.waiting) == WAITING_IMAGES
     out = p.add_state(100 * S, 1.0)  # past every waiting image: none can pair any more
     assert [o.kind for o in out] == ["skipped"] * WAITING_IMAGES and not p.waiting
@@ -57,7 +59,7 @@ def test_reset_skips_the_images_still_waiting() -> None:
     p = ViewPairing(tolerance=0.05)
     p.add_image(3 * S, "a")
     p.add_image(4 * S, "b")
-    assert kinds(p.reset()) == [("skipped", "a", None), ("skipped", "b", None)]
+    assert kinds(p.reset()) == [("reset", "a", None), ("reset", "b", None)]
     assert not p.waiting
 
 

@@ -255,7 +255,7 @@ def test_the_node_decides_as_the_recognizer_does(run: Path, toy_path: Path) -> N
     finally:
         probe.close()
         log = out.stop()
-    assert "no joint state within" in log  # the image of the state without the wrist, at reset
+    assert "waiting at a ~/reset" in log  # the image of the state without the wrist
 
 
 @pytest.fixture
@@ -650,6 +650,14 @@ def test_hostile_messages_are_never_fused_and_the_next_good_view_is_answered(
     finally:
         node.destroy_node()
     assert sum("image skipped" in m for m in log.lines) == 4
+    # the flood is one line, said when the node ends (else every REPORT_SECONDS), its cause
+    # named: the images were pushed out while they waited, not left without a joint state
+    counted = [m for m in log.lines if "views fused in the last" in m]
+    assert len(counted) == 1
+    # the 6 images of the refused states and the 200 of the flood: 198 pushed out of the
+    # queue of 8, and the 8 left skipped once the next good view's state has passed them
+    assert "198 dropped while they waited for their joint state" in counted[0]
+    assert "8 skipped: no joint state within 0.05 s" in counted[0]
     for words in ("position nan", "position inf", "1 names and 2 positions",
                   "2 names and 1 positions", "no stamp (0)", "ahead of this node's clock"):
         assert any(words in m for m in log.lines), (words, log.lines)

@@ -268,8 +268,9 @@ def test_finished_run_reports_what_each_phase_did(toy_path: Path, tmp_path: Path
     assert summary["alpha_fit"]["nll"] <= summary["alpha_fit"]["nll_before"]
     assert summary["head"]["episodes"] == 5 * 3 * 64 and summary["head"]["members"] == 5
     assert set(summary["fitted"]) == {"temperature", "alpha", "action heads"}
-    assert set(summary["seconds"]) == {"trunk", "folds", "values", "total"}
+    assert set(summary["seconds"]) == {"trunk", "folds", "values", "joint", "total"}
     assert summary["seconds"]["folds"] == 0.0 and "out_of_fold" not in summary  # no folds
+    assert summary["seconds"]["joint"] == 0.0 and "joint" not in summary  # no joint phase
     net = TrainedRun.load(run).net
     assert float(net.temperature) == pytest.approx(cal["temperature"])
     rows = read_metrics(run)

@@ -6,7 +6,7 @@ import argparse
 from typing import Any
 
 from daor.train.config import PRESETS
-from daor.vocabulary import ARMS, VARIANT_NAMES
+from daor.vocabulary import ARMS, DAOR, POLICIES, POLICY_KEYS, RANDOM, VARIANT_NAMES, policy_key
 
 #: Training options that the grid sets itself, per run: not for --set.
 GRID_FIELDS = ("data", "out", "encoding", "no_revisit", "arm", "seed")
@@ -46,6 +46,12 @@ def register(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--variants", nargs="+", default=list(VARIANT_NAMES), choices=VARIANT_NAMES,
                    help="the models: NB (Naive Bayes), DR (Dirichlet), DN (Dirichlet, no "
                    "revisits)")
+    p.add_argument("--policies", nargs="+", default=list(POLICY_KEYS), choices=POLICY_KEYS,
+                   type=policy_key, metavar="POLICY",
+                   help="the policies each model is evaluated with, by key or table label ("
+                   + ", ".join(f"{k}/{POLICIES[k].label}" for k in POLICY_KEYS)
+                   + "); daor and random always, the table's rows and paired differences "
+                   "need them (bts plans a policy for every model, the costliest)")
     _add_grid_options(p)
     p.set_defaults(func=run_reproduce)
 
@@ -89,6 +95,12 @@ def progress_factory(disable: bool):
     return make
 
 
+def grid_policies(asked: list[str]) -> tuple[str, ...]:
+    """The policies asked for, with daor and random, in the grid's order."""
+    keep = {DAOR, RANDOM, *asked}
+    return tuple(p for p in POLICY_KEYS if p in keep)
+
+
 def run_reproduce(args: argparse.Namespace) -> int:
     from daor.experiments.reproduce import reproduce
 
@@ -102,6 +114,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
         ray_address=args.ray_address,
         overrides=parse_overrides(args),
         variants=tuple(args.variants),
+        policies=grid_policies(args.policies),
         progress_factory=progress_factory(args.no_progress),
         threads=args.threads,
     )

@@ -12,6 +12,7 @@ import torch
 from daor.checks import check_count, renamed_argument
 from daor.data.store import TrackStore, open_store
 from daor.env.actions import PAPER_ACTIONS
+from daor.env.forked import one_thread_if_forked
 from daor.env.reward import Classifier, classifier_reward
 from daor.env.rotation import RotationEnv
 
@@ -47,6 +48,7 @@ class ActiveRecognitionEnv(gym.Env):
     ) -> None:
         self.horizon = check_count(renamed_argument(max_moves, "max_moves", horizon, "horizon"),
                                    "horizon", minimum=1)
+        one_thread_if_forked()
         self._env = RotationEnv(open_store(store), split, arm, actions, no_revisit)
         self.classifier = classifier
         self.render_mode = render_mode

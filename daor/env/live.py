@@ -17,13 +17,20 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from daor.checks import check_angles, check_count, check_joint_range, check_number, renamed_argument
+from daor.checks import (
+    check_angles,
+    check_count,
+    check_joint_range,
+    check_number,
+    renamed_argument,
+)
 from daor.data.renderer import Renderer
 from daor.data.sim_config import PRESETS, SimConfig
 from daor.data.sim_scene import ObjectSpec
 from daor.data.sim_tracks import make_objects, random_scene
 from daor.env.actions import PAPER_ACTIONS, angle_seen, unseen_turns
 from daor.env.allowed import default_revisit_tolerance
+from daor.env.forked import one_thread_if_forked
 from daor.env.reward import Classifier, classifier_reward
 from daor.errors import InputError
 from daor.vocabulary import ARMS
@@ -72,6 +79,7 @@ class LiveRotationEnv(gym.Env):
         render_mode: str | None = None,
         max_moves: int | None = None,
     ) -> None:
+        one_thread_if_forked()
         if sim is None and preset not in PRESETS:
             raise InputError(f"unknown preset {preset!r}, expected one of {list(PRESETS)}")
         actions = check_angles(actions, "actions")

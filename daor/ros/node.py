@@ -23,8 +23,10 @@ the node stays up; nothing a message holds can crash it. A joint state whose nam
 positions differ in number, whose wrist position is not finite, or that is unstamped or
 stamped more than `FUTURE_STAMP` seconds ahead of the node's clock, is never kept; an
 image stamped so is never fused. Memory is bounded however fast messages come: ROS keeps at
-most 10 images and 50 joint states per subscription (keep-last), the pairing at most
-`WAITING_IMAGES` images waiting for their state and `JOINT_HISTORY` states.
+most `IMAGE_QUEUE` images and `JOINT_QUEUE` joint states per subscription (keep-last), the
+pairing at most `WAITING_IMAGES` images waiting for their state and `JOINT_HISTORY` states.
+Images not fused for want of time or of a joint state are counted, and said with their cause
+in one line every `REPORT_SECONDS` (`report_line`), not one line each.
 """
 
 from __future__ import annotations
@@ -32,12 +34,14 @@ from __future__ import annotations
 import math
 import signal
 import threading
+from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from enum import Enum
 from types import FrameType
 
 import rclpy
+import torch
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float32MultiArray, Float64, MultiArrayDimension, String
@@ -50,7 +54,13 @@ from daor.errors import DaorError
 from daor.recognizer import ActiveRecognizer
 from daor.ros.options import NodeOptions, Options, from_ros, ros_values
 from daor.ros.pairing import JOINT_HISTORY, Outcome, Refusal, ViewPairing, stamp_refusal
-from daor.vocabulary import BACKENDS, PROGRAM
+from daor.vocabulary import BACKENDS, ONNXRUNTIME, PROGRAM
+
+#: Subscription depths (keep-last): every joint state kept (5 s of a 100 Hz arm), the newest
+#: images only.
+JOINT_QUEUE, IMAGE_QUEUE = 500, 2
+#: Seconds between the lines that count the images not fused.
+REPORT_SECONDS = 10.0
 
 
 def stamp_ns(msg) -> int:
@@ -92,9 +102,16 @@ class RecognizerNode(Node):
         self.rotation_pub = self.create_publisher(Float64, "~/rotation", 10)
         self.command_pub = (self.create_publisher(JointTrajectory, self.opts.command_topic, 10)
                             if self.opts.command_topic else None)
-        self.create_subscription(JointState, self.opts.joint_topic, self.on_joints, 50)
-        self.create_subscription(Image, self.opts.image_topic, self.on_image, 10)
+        # Joint states are cheap and every one may pair an image: a deep queue, so that none
+        # is lost while a view is decided. Images are not: a shallow one, so that a node
+        # slower than its camera decides the newest image and the oldest go (as a sensor-data
+        # QoS does), rather than deciding ever older ones.
+        self.create_subscription(JointState, self.opts.joint_topic, self.on_joints,
+                                 JOINT_QUEUE)
+        self.create_subscription(Image, self.opts.image_topic, self.on_image, IMAGE_QUEUE)
         self.create_service(Trigger, "~/reset", self.on_reset)
+        self.counts: Counter[str] = Counter()  # outcomes since the last report
+        self.create_timer(REPORT_SECONDS, self.report)
         self.load()
 
     def _once(self, kind: Once, message: str, detail: str = "") -> None:
@@ -109,6 +126,8 @@ class RecognizerNode(Node):
         try:
             if self.opts.backend not in BACKENDS:
                 raise DaorError(f"unknown backend {self.opts.backend!r} ({'|'.join(BACKENDS)})")
+            if self.opts.threads and self.opts.backend != ONNXRUNTIME:
+                torch.set_num_threads(self.opts.threads)  # this process is the node's own
             self.recognizer = ActiveRecognizer.load(
                 self.opts.run, joint_range=self.opts.wrist_range, backend=self.opts.backend,
                 threads=self.opts.threads)
@@ -184,22 +203,31 @@ class RecognizerNode(Node):
         self.act_on(self.pairing.add_image(stamp_ns(msg), msg))
 
     def act_on(self, outcomes: list[Outcome]) -> None:
-        """Each image's outcome: fused, answered again, logged or dropped."""
+        """Each image's outcome: fused, answered again, logged, or counted for `report`."""
         for o in outcomes:
+            self.counts[o.kind] += 1
             if o.kind == "view":
                 self.fuse(o.image, o.angle)
             elif o.kind == "repeat" and self.command is not None:
                 self.command_pub.publish(self.command)  # should the first have been lost
-            elif o.kind == "stale":
+            elif o.kind == "stale":  # a camera that sends older stamps: said at once
                 self.get_logger().warning(f"daor: an image (stamp {o.ns / 1e9:.3f} s) older "
                                           "than the last view fused: skipped")
-            elif o.kind == "skipped":
-                self.get_logger().warning(f"daor: an image (stamp {o.ns / 1e9:.3f} s) with no "
-                                          f"joint state within {self.opts.tolerance} s: "
-                                          "skipped")
             elif o.kind == "moving" and self.pairing.settle_outlasts_history(o.ns):
                 self._once(Once.SETTLE, f"daor: settle {self.opts.settle} s is longer than the "
                            f"{JOINT_HISTORY} joint states kept; no image can be a view")
+
+    def report(self) -> None:
+        """One line, every `REPORT_SECONDS`, for the images not fused since the last and why:
+        a node under load drops many, and one line for each would bury the log."""
+        lost = {k: self.counts[k] for k in ("dropped", "skipped", "reset") if self.counts[k]}
+        if lost:
+            self.get_logger().warning(report_line(self.counts, self.opts.tolerance))
+        self.counts.clear()
+
+    def destroy_node(self) -> None:
+        self.report()  # what the last seconds dropped is said too
+        super().destroy_node()
 
     def fuse(self, msg: Image, angle: float) -> None:
         """One view into the recogniser, and its decision out."""
@@ -233,6 +261,17 @@ class RecognizerNode(Node):
             command.points = [JointTrajectoryPoint(positions=[float(target)])]
             self.command = command
             self.command_pub.publish(command)
+
+
+def report_line(counts: Counter[str], tolerance: float) -> str:
+    """The images fused and not fused since the last report, each kind with its cause."""
+    why = {"dropped": "dropped while they waited for their joint state, newer images behind "
+                      "them (the node is slower than its camera: the oldest go first)",
+           "skipped": f"skipped: no joint state within {tolerance} s of their stamp came",
+           "reset": "waiting at a ~/reset (views of the last object)"}
+    parts = [f"{counts[k]} {text}" for k, text in why.items() if counts[k]]
+    return (f"daor: {counts['view']} views fused in the last {REPORT_SECONDS:g} s or less; "
+            "images not fused: " + "; ".join(parts))
 
 
 @contextmanager

@@ -61,8 +61,10 @@ def bad_stamp(ns: int, now_ns: int) -> str | None:
 class Outcome:
     """What became of one image: `kind` is "view" (fuse it at `angle`), "repeat" (the last
     view again: answer with the last command), "stale" (older than the last view), "skipped"
-    (no joint state within the tolerance will come, or pushed out of the queue) or "moving"
-    (a frame of a stream that is no view)."""
+    (no joint state within the tolerance will come: a later state is already past it),
+    "dropped" (pushed out of the waiting queue by newer images before its state came: the
+    receiver is behind), "reset" (still waiting at a reset: a view of the last object) or
+    "moving" (a frame of a stream that is no view)."""
 
     kind: str
     image: Any
@@ -83,8 +85,8 @@ class ViewPairing:
         self.target: float | None = None  # the angle the last decision turns to
 
     def reset(self) -> list[Outcome]:
-        """A new object: the waiting images (views of the last one) are skipped."""
-        skipped = [Outcome("skipped", image, ns) for ns, image in self.waiting]
+        """A new object: the waiting images (views of the last one) are not fused."""
+        skipped = [Outcome("reset", image, ns) for ns, image in self.waiting]
         self.waiting.clear()
         self.fused_ns, self.target = -1, None
         return skipped
@@ -123,8 +125,8 @@ class ViewPairing:
 
     def drain(self) -> list[Outcome]:
         """The waiting images in order, each once a joint state lies within the tolerance; one
-        whose state can no longer come (a later state is already past it) or that is pushed
-        out of the queue is skipped."""
+        whose state can no longer come (a later state is already past it) is skipped, and the
+        oldest is dropped where more than `WAITING_IMAGES` wait."""
         out = []
         while self.waiting:
             ns, image = self.waiting[0]
@@ -138,7 +140,7 @@ class ViewPairing:
                 if not passed and len(self.waiting) <= WAITING_IMAGES:
                     break
                 self.waiting.popleft()
-                out.append(Outcome("skipped", image, ns))
+                out.append(Outcome("skipped" if passed else "dropped", image, ns))
                 continue
             self.waiting.popleft()
             if self.settle > 0 and not self.settled(ns, angle):
