@@ -16,8 +16,9 @@ class DaorError(Exception):
     """Base class of daor's own errors."""
 
 
-class InputError(DaorError):
-    """Bad input: a missing or invalid file, an impossible option. The message names it."""
+class InputError(DaorError, ValueError):
+    """Bad input: a missing or invalid file, an impossible option. The message names it. A
+    ValueError too, as Python's own bad arguments are, for callers of the API."""
 
 
 class StoreError(InputError):

@@ -200,7 +200,7 @@ def test_a_reversed_or_non_finite_joint_range_is_refused_by_both(joint_range) ->
     from daor.recognizer import ActiveRecognizer
 
     net = DAORNetwork(6, 10, "dirichlet", 64)
-    with pytest.raises(InputError, match="`joint_range`"):
+    with pytest.raises(ValueError, match="`joint_range`"):  # an InputError, a ValueError
         ActiveRecognizer(net, [str(i) for i in range(6)], [0.1] * 10, True,
                          joint_range=joint_range)
     with pytest.raises(InputError, match="`joint_range`"):

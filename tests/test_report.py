@@ -253,3 +253,23 @@ def test_the_legend_check_sees_a_legend_over_a_curve() -> None:
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2))
         assert legend_overlaps(fig) == []
         plt.close(fig)
+
+
+def test_a_read_only_experiment_reports_to_out_and_is_left_as_it_is(
+        experiment: Path, tmp_path: Path) -> None:
+    """Another's experiment on a read-only share: without --out, one line naming the folder
+    (exit 2); with it, the page (which holds the figures) goes there and the folder is
+    left byte for byte as it was."""
+    import shutil
+
+    from read_only import digests, read_only
+
+    src = tmp_path / "src"
+    shutil.copytree(experiment, src)
+    with read_only(src, tmp_path / "ro") as folder:
+        before = digests(folder)
+        with pytest.raises(InputError, match=r"cannot be written \(read-only\); pass --out"):
+            write_report(folder)
+        page = write_report(folder, tmp_path / "page.html")
+        assert page == tmp_path / "page.html" and "<img" in page.read_text()
+        assert digests(folder) == before
