@@ -735,3 +735,21 @@ def test_the_simulated_robot_closes_the_loop(run: Path) -> None:
         probe.close()
         logs = [stop(proc) for proc in (node, sim) if proc is not None]
         print(*logs, sep="\nnext process:\n")  # shown should it fail
+
+
+@pytest.mark.slow
+def test_under_a_cameras_load_the_node_logs_a_line_per_ten_seconds_and_memory_stays(
+        run: Path) -> None:
+    """20 s of 640×480 rgb8 images at 30 Hz and joint states at 100 Hz, from another
+    process (benchmarks/ros_node_load.py): whatever the machine lets the node decide, the
+    images it does not fuse are counted in a line every 10 s with their cause (not one line
+    each), and its memory does not grow. How many it decides a second is the benchmark's to
+    measure (docs/robot.md), not a test's."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from ros_node_load import load
+
+    result = load(str(run), seconds=20, rate=30, joint_rate=100, size=(640, 480))
+    assert result["decisions_per_s"] > 0
+    assert result["log_lines_per_minute"] < 10, result["log_lines"]
+    assert all("views fused in the last" in line for line in result["log_lines"])
+    assert result["rss_mb"]["max"] - result["rss_mb"]["first"] < 50
