@@ -65,18 +65,22 @@ def load(run: str, seconds: float = 60.0, rate: float = 30.0, joint_rate: float 
     counts = {"images": 0, "states": 0}
     angle = [0.0]
 
+    # one message of each, built once: converting 900 KB of pixels into a new message at
+    # every publish kept this publisher under 30 Hz on 2 cores
+    image_msg = Image(height=height, width=width, encoding="rgb8", is_bigendian=0,
+                      step=width * 3, data=pixels)
+    state_msg = JointState(name=["wrist"], position=[0.0])
+
     def publish_image() -> None:
-        msg = Image(height=height, width=width, encoding="rgb8", is_bigendian=0,
-                    step=width * 3, data=pixels)
-        msg.header.stamp = probe.get_clock().now().to_msg()
-        image_pub.publish(msg)
+        image_msg.header.stamp = probe.get_clock().now().to_msg()
+        image_pub.publish(image_msg)
         counts["images"] += 1
 
     def publish_state() -> None:
         angle[0] = (angle[0] + 0.002) % 1.5
-        msg = JointState(name=["wrist"], position=[angle[0]])
-        msg.header.stamp = probe.get_clock().now().to_msg()
-        joint_pub.publish(msg)
+        state_msg.position = [angle[0]]
+        state_msg.header.stamp = probe.get_clock().now().to_msg()
+        joint_pub.publish(state_msg)
         counts["states"] += 1
 
     executor = MultiThreadedExecutor(num_threads=2)
