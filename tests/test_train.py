@@ -162,15 +162,30 @@ def test_resume_equals_an_uninterrupted_run(toy_path: Path, tmp_path: Path) -> N
 
 
 def test_checkpoint_round_trip(toy_path: Path, tmp_path: Path) -> None:
-    run = train(tiny(toy_path, tmp_path / "r"), tensorboard=False)
-    ckpt = load_checkpoint(run)
-    assert ckpt["format"] == "daor-checkpoint" and ckpt["phase"] is None  # finished
-    assert ckpt["results"]["trunk"]["epochs"] == 3 and list(ckpt["results"]) == ["trunk",
-                                                                                "values"]
+    """Between phases the checkpoint holds the results so far and the network; a finished
+    run drops it (only a resume reads it), and resuming a finished run changes nothing."""
+    def stop_in_values(phase: str, done: int, total: int, metrics: dict) -> None:
+        if phase == "values":
+            raise KeyboardInterrupt
+
+    config = tiny(toy_path, tmp_path / "r")
+    with pytest.raises(KeyboardInterrupt):
+        train(config, progress=stop_in_values, tensorboard=False)
+    ckpt = load_checkpoint(tmp_path / "r")
+    assert ckpt["format"] == "daor-checkpoint" and ckpt["phase"] is None  # between phases
+    assert ckpt["results"]["trunk"]["epochs"] == 3 and list(ckpt["results"]) == ["trunk"]
+    run = train(config, resume=True, tensorboard=False)
+    assert not (run / "checkpoint.pt").exists()
     net = TrainedRun.load(run).net
-    assert_same_tensors(net.state_dict(), ckpt["model"])
-    config = json.loads((run / "config.json").read_text())
-    assert config["trunk_epochs"] == 3 and config["encoding"] == "dirichlet"
+    trunk = {k: v for k, v in ckpt["model"].items() if k.startswith("trunk.")}
+    assert_same_tensors({k: v for k, v in net.state_dict().items() if k in trunk}, trunk)
+    whole = train(tiny(toy_path, tmp_path / "whole"), tensorboard=False)
+    assert_same_tensors(TrainedRun.load(whole).net.state_dict(), net.state_dict())
+    before = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
+    assert train(config, resume=True, tensorboard=False) == run  # finished: nothing to do
+    assert {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()} == before
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["trunk_epochs"] == 3 and saved["encoding"] == "dirichlet"
 
 
 def test_recognizer_api_for_a_robot(toy_store, toy_path: Path, tmp_path: Path) -> None:

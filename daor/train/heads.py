@@ -29,8 +29,6 @@ from daor.train.q_learning import epsilon_greedy, shaping, td_target
 from daor.train.random_state import RandomState
 from daor.train.schedules import head_epsilon
 
-"""ε of the value phase: from 0.5 to 0.05."""
-
 
 def members_q(net: DAORNetwork, state: torch.Tensor, features: torch.Tensor,
               members: int) -> torch.Tensor:

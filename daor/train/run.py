@@ -8,7 +8,8 @@ phase where `joint_iterations` asks for it (`daor/train/joint_phase.py`); a run 
 shared trunk takes the first two from it (`daor/train/shared_trunk.py`).
 
 `train` builds the run's context once (`daor/train/context.py`) and runs each phase not yet
-done, keeping its result; after each, a checkpoint holds the results so far. Within a phase,
+done, keeping its result; after each, a checkpoint holds the results so far. A finished run
+drops its checkpoint (only a resume reads it); resuming a finished run does nothing. Within a phase,
 the phase checkpoints its own state. So a run interrupted anywhere resumes to the same
 weights and metrics as an uninterrupted one (on CPU). summary.json is the results written
 out (`daor/train/summary.py`).
@@ -38,6 +39,7 @@ from daor.train.run_dir import (
     CHECKPOINT_NAME,
     CONFIG_NAME,
     SUMMARY_NAME,
+    WEIGHTS_NAME,
     config_json,
     read_config,
     read_metrics,
@@ -86,6 +88,8 @@ def train(
     with writing(run_dir, comparable(config), resume, lambda: run_parts(run_dir),
                  lambda: saved_config(run_dir, config), "run",
                  "pass `resume` or another `out`") as config:
+        if resume and is_finished(run_dir):
+            return run_dir  # nothing to carry on: the run is whole
         phases = recipe(config, None if trunk_from is None else Path(trunk_from))
         ctx = Context.open(config, run_dir, device, progress, tensorboard)
         if resume and (run_dir / CHECKPOINT_NAME).exists():
@@ -101,7 +105,17 @@ def train(
         save_weights(run_dir, ctx.net)
         seconds["total"] = time.perf_counter() - began
         write_summary(ctx, seconds)
+        # only a resume reads the checkpoint, and a finished run has nothing to resume: it
+        # would keep a copy of the weights (and the optimiser's state) no one reads again
+        (run_dir / CHECKPOINT_NAME).unlink(missing_ok=True)
     return run_dir
+
+
+def is_finished(run_dir: Path) -> bool:
+    """Whether `run_dir` holds a finished run: its weights and summary, and no checkpoint
+    (which `train` removes once it has written them)."""
+    return ((run_dir / WEIGHTS_NAME).exists() and (run_dir / SUMMARY_NAME).exists()
+            and not (run_dir / CHECKPOINT_NAME).exists())
 
 
 def write_summary(ctx: Context, seconds: dict[str, float]) -> None:

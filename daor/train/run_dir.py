@@ -4,7 +4,8 @@
     RUN/summary.json         classes, actions, image shape, timings, the finish's numbers
     RUN/metrics.csv          one row per iteration (daor/train/metrics.py documents them)
     RUN/tb/                  the same as TensorBoard events
-    RUN/checkpoint.pt        everything a resume needs (daor/train/checkpoint.py)
+    RUN/checkpoint.pt        everything a resume needs (daor/train/checkpoint.py); removed
+                             once the run has finished
     RUN/model.safetensors    the final weights, with the network's constructor arguments
     RUN/out_of_fold.safetensors  with `folds`: every training frame's unscaled scores from
                              the fold trunk that did not train on it, and its store index
