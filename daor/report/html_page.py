@@ -9,8 +9,7 @@ import re
 from datetime import datetime, timezone
 from pathlib import Path
 
-from daor.atomic import can_write, write_bytes_atomic, write_text_atomic
-from daor.errors import InputError
+from daor.atomic import can_write, check_can_write, write_bytes_atomic, write_text_atomic
 from daor.evaluation.document import Cell, Document, Heading, Paragraph
 from daor.evaluation.table import long_rows, table_document
 from daor.experiments.directory import write_tables
@@ -153,10 +152,9 @@ def write_report(directory: str | Path, out: str | Path | None = None) -> Path:
     Where DIR cannot be written (another's experiment on a read-only share), the page goes to
     `out` alone, which must then be given, and DIR is left as it is."""
     exp = Experiment.load(directory)
-    in_place = can_write(exp.path)
-    if not in_place and out is None:
-        raise InputError(f"{exp.path}: cannot be written (read-only); pass --out PAGE to write "
-                         "the report elsewhere")
+    if out is None:
+        check_can_write(exp.path, "pass --out PAGE to write the report elsewhere")
+    in_place = out is None or can_write(exp.path)
     if in_place:
         write_tables(exp.path, exp.summaries, _title(exp))
     table = table_document(long_rows(exp.summaries), _title(exp))
