@@ -215,7 +215,7 @@ def test_async_vector_env_after_a_single_env_ran_in_the_parent(toy_path, tmp_pat
                                                                context: str) -> None:
     """Gymnasium's AsyncVectorEnv of two environments, after a torch operation and one
     environment in the parent: with fork (Linux's default) and spawn, each resets and steps
-    (a forked child kept torch's thread pool and hung before `one_thread_if_forked`)."""
+    (`one_thread_if_forked`: a forked child that kept torch's thread pool would hang)."""
     import subprocess
     import sys
 

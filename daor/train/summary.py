@@ -34,7 +34,7 @@ from daor.train.value_phase import ValuesResult
 
 #: The keys of ``seconds``: the phases' `timed_as`, and the session.
 SECONDS = ("trunk", "folds", "values", "joint", "total")
-#: ``seconds`` of a run written before the joint phase existed: read as valid.
+#: ``seconds`` without ``joint``, as runs of earlier versions wrote it: read as valid.
 SECONDS_BEFORE_JOINT = ("trunk", "folds", "values", "total")
 #: The phases' results kept under their own key, by phase name.
 NESTED = {"trunk": TrunkResult, "algorithm1": Algorithm1Result, "out_of_fold": FoldsResult,
