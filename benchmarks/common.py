@@ -14,12 +14,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from daor.data.store import TrackArrays, TrackStore, write_store
+from daor.data.store.tracks import TrackArrays, TrackStore, write_store
 from daor.env.rotation import RotationEnv
 from daor.model.network import DAORNetwork
 from daor.model.trunk import preprocess
+from daor.run.config import TrainConfig, preset
 from daor.train.algorithm import build_optimizer, train_iteration
-from daor.train.config import TrainConfig, preset
 from daor.train.context import build_network
 from daor.train.random_state import RandomState
 

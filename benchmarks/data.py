@@ -11,16 +11,16 @@ from pathlib import Path
 
 from common import Sizes, best_seconds, synthetic_arrays
 
-from daor.data.store import TrackStore, write_store
+from daor.data.store.tracks import TrackStore, write_store
 
 
 def bench_sim(sizes: Sizes) -> dict:
     """Frames per second of the simulator in one process (tiny preset, fewer objects)."""
     try:
-        from daor.data.sim import simulate
-        from daor.data.sim_config import config_from
+        from daor.data.sim.config import config_from
+        from daor.data.sim.simulate import simulate
     except ImportError as err:
-        return {"available": False, "reason": f"daor.data.sim: {err}"}
+        return {"available": False, "reason": f"daor.data.sim.simulate: {err}"}
     families = 1 if sizes.sim_objects >= 3 else 0
     cfg = config_from("tiny", num_objects=sizes.sim_objects, num_families=families)
     began = time.perf_counter()

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from common import Sizes, train_setup
 
-from daor.data.store import TrackStore
+from daor.data.store.tracks import TrackStore
 from daor.env.rotation import RotationEnv
 
 if TYPE_CHECKING:

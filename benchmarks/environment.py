@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from common import Sizes, best_seconds
 
-from daor.data.store import TrackStore
+from daor.data.store.tracks import TrackStore
 from daor.env.rotation import RotationEnv
 
 if TYPE_CHECKING:

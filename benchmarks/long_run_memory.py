@@ -62,9 +62,9 @@ def main(argv: list[str] | None = None) -> int:
 
     import torch
 
-    from daor.data.store import write_store
-    from daor.data.toy import make_toy
-    from daor.train.config import preset
+    from daor.data.sim.toy import make_toy
+    from daor.data.store.tracks import write_store
+    from daor.run.config import preset
     from daor.train.run import train
 
     out = Path(args.out)

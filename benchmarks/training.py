@@ -28,7 +28,7 @@ from common import (
 )
 from torch import nn
 
-from daor.data.store import write_store
+from daor.data.store.tracks import write_store
 from daor.model.trunk import VisualTrunk
 
 HERE = Path(__file__).resolve().parent
@@ -194,8 +194,8 @@ def bench_quick_model(tmp: Path, quick: bool, matmul: float) -> dict:
     `trunk_fraction_of_matmul`: the trunk phase's conv+linear FLOP/s (each epoch: forward and
     backward of every training frame, 3F, and a forward of every scored validation frame, F)
     over the large fp32 matmul's."""
-    from daor.data.sim import simulate
-    from daor.data.sim_config import PRESETS
+    from daor.data.sim.config import PRESETS
+    from daor.data.sim.simulate import simulate
     from daor.train import preset, train
 
     name = "tiny" if quick else "small"

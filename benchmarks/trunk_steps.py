@@ -18,12 +18,12 @@ import time
 
 import torch
 
-from daor.data.store import open_store
-from daor.data.validation import validation_tracks
+from daor.common.options import parse_text
+from daor.data.store.tracks import open_store
+from daor.data.store.validation import validation_tracks
 from daor.env.rotation import RotationEnv
-from daor.options import parse_text
+from daor.run.config import TrainConfig
 from daor.train import trunk_phase
-from daor.train.config import TrainConfig
 from daor.train.context import build_network
 from daor.train.random_state import RandomState
 from daor.train.schedules import trunk_schedule

@@ -25,10 +25,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from daor.checks import check_count, check_device, check_joint_range, check_number
+from daor.common.checks import check_count, check_device, check_joint_range, check_number
+from daor.common.errors import InputError, RunError
+from daor.common.vocabulary import BACKENDS, ONNXRUNTIME
 from daor.env.actions import unseen_turns
 from daor.env.allowed import best_allowed, default_revisit_tolerance
-from daor.errors import InputError, RunError
 from daor.model.decision import (
     PROBE_TOLERANCE,
     action_weights,
@@ -40,9 +41,8 @@ from daor.model.decision import (
     session_feeds,
 )
 from daor.model.network import DAORNetwork, weights_digest
-from daor.train.checkpoint import load_network
-from daor.train.run_dir import ONNX_NAME, read_config, read_summary
-from daor.vocabulary import BACKENDS, ONNXRUNTIME
+from daor.run.directory import ONNX_NAME, read_config, read_summary
+from daor.run.weights import load_network
 
 
 def onnx_session(path: Path, threads: int = 0) -> Any:

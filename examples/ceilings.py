@@ -17,11 +17,11 @@ import argparse
 
 import numpy as np
 
+from daor.common.vocabulary import ORACLE, RANDOM
 from daor.env.rotation import RotationEnv
 from daor.evaluation.ceilings import model_ceilings
 from daor.evaluation.statistics import mean_ci
 from daor.evaluation.trained_run import TrainedRun, per_frame_outputs
-from daor.vocabulary import ORACLE, RANDOM
 
 
 def main() -> None:

@@ -21,8 +21,8 @@ import time
 import torch
 import torch.nn.functional as F
 
-from daor.data.store import open_store
-from daor.data.validation import validation_tracks
+from daor.data.store.tracks import open_store
+from daor.data.store.validation import validation_tracks
 from daor.env.rotation import RotationEnv
 from daor.evaluation.trained_run import TrainedRun
 from daor.model.calibration import fit_temperature

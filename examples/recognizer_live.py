@@ -18,7 +18,7 @@ import numpy as np
 from daor.env.live import LiveRotationEnv
 from daor.evaluation.live import recorded_joint_range, sim_config_of
 from daor.recognizer import ActiveRecognizer
-from daor.train.run_dir import read_config
+from daor.run.directory import read_config
 
 
 def main() -> None:

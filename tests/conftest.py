@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from daor.data.store import TrackStore, write_store
-from daor.data.toy import make_toy
+from daor.data.sim.toy import make_toy
+from daor.data.store.tracks import TrackStore, write_store
 
 REPO = Path(__file__).resolve().parents[1]
 

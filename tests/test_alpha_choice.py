@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import torch
 
+from daor.common.vocabulary import SHARED_FORM
 from daor.model.dirichlet import (
     DirichletFusion,
     floored_log,
@@ -21,7 +22,6 @@ from daor.train.alpha_choice import (
     generative_nll,
     off_diagonal_penalty,
 )
-from daor.vocabulary import SHARED_FORM
 
 C, H, T = 5, 3, 4
 

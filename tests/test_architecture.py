@@ -12,16 +12,16 @@ from pathlib import Path
 import numpy as np
 
 PACKAGE = Path(__file__).resolve().parents[1] / "daor"
-#: The chain, lowest first. The package root, errors, atomic writes, value checks, folder locks
-#: and resuming, output paths, the vocabulary and the dataclass options sit below all; the
-#: robot API beside evaluation.
+#: The chain, lowest first: the package root and what every layer shares (`daor.common`) below
+#: all; a run's files (`daor.run`) between the network and training, which writes them, and
+#: everything that reads them; the robot API beside evaluation.
 LAYERS = (
-    ("daor", "daor.errors", "daor.atomic", "daor.vocabulary", "daor.options", "daor.checks",
-     "daor.folder_lock", "daor.resume", "daor.output_paths"),
+    ("daor", "daor.common"),
     ("daor.data",),
     ("daor.env",),
     ("daor.model",),
     ("daor.policies",),
+    ("daor.run",),
     ("daor.train",),
     ("daor.bts",),
     ("daor.evaluation", "daor.recognizer"),
@@ -71,6 +71,70 @@ def test_no_module_imports_from_a_later_layer() -> None:
     assert not upward, "\n".join(upward)
 
 
+
+#: The data package's rooms and what each may import of the others: the store below all;
+#: the simulator and the analyses read only the store; the importers also use the analyses
+#: (COIL-100's single-view baseline is the thumbnail 1-NN).
+DATA_ROOMS = {
+    "daor.data.store": {"daor.data.store"},
+    "daor.data.sim": {"daor.data.store", "daor.data.sim"},
+    "daor.data.analyses": {"daor.data.store", "daor.data.analyses"},
+    "daor.data.importers": {"daor.data.store", "daor.data.analyses", "daor.data.importers"},
+}
+
+
+def _room(module: str) -> str | None:
+    return next((r for r in DATA_ROOMS if module == r or module.startswith(r + ".")), None)
+
+
+def test_the_data_package_has_its_rooms_and_each_imports_only_below_it() -> None:
+    loose = [p.name for p in (PACKAGE / "data").glob("*.py") if p.name != "__init__.py"]
+    assert not loose, f"modules outside the data package's rooms: {loose}"
+    crossing = []
+    for path in sorted((PACKAGE / "data").rglob("*.py")):
+        source = _room(_module(path))
+        for target in _imports(path):
+            room = _room(target)
+            if source and target.startswith("daor.data") and room not in DATA_ROOMS[source]:
+                crossing.append(f"{_module(path)} imports {target}")
+    assert not crossing, "\n".join(crossing)
+
+
+def test_no_module_lies_loose_at_the_package_root() -> None:
+    """The root holds the package's own `__init__` and the robot API, nothing shared."""
+    assert sorted(p.name for p in PACKAGE.glob("*.py")) == ["__init__.py", "recognizer.py"]
+
+
+def test_readers_of_a_run_import_nothing_from_training() -> None:
+    """Belief tree search, evaluation, the robot API, the ROS node and the report read a run
+    through `daor.run`; only what trains imports `daor.train`."""
+    readers = ("daor.bts", "daor.evaluation", "daor.recognizer", "daor.ros", "daor.report")
+    found = [f"{_module(p)} imports {t}" for p in sorted(PACKAGE.rglob("*.py"))
+             if _module(p).startswith(readers)
+             for t in _imports(p) if t == "daor.train" or t.startswith("daor.train.")]
+    assert not found, "\n".join(found)
+
+
+def test_no_import_circle() -> None:
+    """No module imports, at the top or inside a function, one that imports it back, however
+    far round (the strongly connected components of the import graph are single modules)."""
+    modules = {_module(p): p for p in PACKAGE.rglob("*.py")}
+    graph = {m: {t for t in _imports(p) if t in modules and t != m} for m, p in modules.items()}
+    reach: dict[str, set[str]] = {}
+
+    def reached(start: str) -> set[str]:
+        seen, todo = set(), [start]
+        while todo:
+            for nxt in graph[todo.pop()] - seen:
+                seen.add(nxt)
+                todo.append(nxt)
+        return seen
+
+    for m in graph:
+        reach[m] = reached(m)
+    circles = sorted(f"{a} <-> {b}" for a in graph for b in reach[a] if a < b and a in reach[b])
+    assert not circles, "\n".join(circles)
+
 def _literals(path: Path) -> set[str]:
     """String constants of a module, except docstrings and the program's name (`prog=`)."""
     tree = ast.parse(path.read_text())
@@ -87,11 +151,11 @@ def _literals(path: Path) -> set[str]:
 
 def test_file_and_policy_names_are_spelled_in_one_module_each() -> None:
     homes = {
-        "daor/train/run_dir.py": {"config.json", "summary.json", "metrics.csv", "checkpoint.pt",
+        "daor/run/directory.py": {"config.json", "summary.json", "metrics.csv", "checkpoint.pt",
                                   "model.safetensors", "eval", "tb",
                                   "search.safetensors", "policy.safetensors"},
         "daor/experiments/directory.py": {"experiment.json", "results.csv", "table.md"},
-        "daor/vocabulary.py": {"daor", "random", "sequential", "infogain", "oracle", "bts"},
+        "daor/common/vocabulary.py": {"daor", "random", "sequential", "infogain", "oracle", "bts"},
     }
     for path in sorted(PACKAGE.rglob("*.py")):
         name = str(path.relative_to(PACKAGE.parent))
@@ -106,7 +170,7 @@ def test_file_and_policy_names_are_spelled_in_one_module_each() -> None:
 def test_reading_a_run_and_an_experiment_imports_no_torch(tmp_path: Path) -> None:
     from safetensors.numpy import save_file
 
-    from daor.train.config import preset
+    from daor.run.config import preset
 
     run = tmp_path / "exp" / "runs" / "DN-left-s0"
     run.mkdir(parents=True)
@@ -124,7 +188,7 @@ def test_reading_a_run_and_an_experiment_imports_no_torch(tmp_path: Path) -> Non
         {"policy": "daor", "no_revisit": True, "split": "test", "accuracy": [0.5, 0.6]}))
     code = f"""
 import sys
-from daor.train.run_dir import network_args, read_config, read_metrics, read_summary
+from daor.run.directory import network_args, read_config, read_metrics, read_summary
 from daor.report.experiment import Experiment
 run = {str(run)!r}
 assert read_config(run).data == {str(tmp_path / "s.h5")!r}, read_config(run).data

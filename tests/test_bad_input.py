@@ -24,10 +24,10 @@ from PIL import Image
 from safetensors.torch import save_file
 
 from daor.cli import main
-from daor.data.store import TrackStore, write_store
-from daor.data.toy import make_toy
-from daor.train.checkpoint import CHECKPOINT_NAME, WEIGHTS_NAME
-from daor.train.config import preset
+from daor.data.sim.toy import make_toy
+from daor.data.store.tracks import TrackStore, write_store
+from daor.run.config import preset
+from daor.run.directory import CHECKPOINT_NAME, WEIGHTS_NAME
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -356,7 +356,7 @@ def _trained_run(ws: Workspace) -> Path:
 
 def _damaged_plan(ws: Workspace) -> None:
     from daor.bts.policy import BTS_WEIGHTS
-    from daor.train.run_dir import bts_dir
+    from daor.run.directory import bts_dir
 
     _trained_run(ws)
     bts_dir(ws.out).mkdir(parents=True)

@@ -10,17 +10,17 @@ import pytest
 from PIL import Image
 
 from daor.cli import main
-from daor.data.coil100 import (
+from daor.common.errors import InputError
+from daor.data.analyses.nearest_neighbour import nearest_neighbour_labels
+from daor.data.importers.coil100 import (
     import_coil100,
     is_train_view,
     scan_coil100,
     single_view_nn_accuracy,
 )
-from daor.data.image_occluder import DISC_SPREAD, draw_discs, paint_discs
-from daor.data.images import load_image, load_images
-from daor.data.nearest_neighbour import nearest_neighbour_labels
-from daor.data.store import TrackStore, write_store
-from daor.errors import InputError
+from daor.data.importers.image_occluder import DISC_SPREAD, draw_discs, paint_discs
+from daor.data.store.images import load_image, load_images
+from daor.data.store.tracks import TrackStore, write_store
 
 _DEFAULT_REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "coil-100"
 REAL = Path(os.environ.get("DAOR_COIL100", _DEFAULT_REAL))
@@ -228,7 +228,7 @@ def test_real_single_view_accuracy_of_the_default_protocol() -> None:
 
 
 def test_second_training_track_for_validation(tmp_path: Path) -> None:
-    from daor.data.validation import validation_tracks
+    from daor.data.store.validation import validation_tracks
 
     arrays = import_coil100(_write_coil(tmp_path / "c"), train_every_deg=90, image_size=8,
                             warn=_quiet, second_train_offset_deg=30)

@@ -12,10 +12,10 @@ import torch
 from gymnasium.utils.env_checker import check_env
 
 import daor  # noqa: F401  (registers the Gymnasium environment)
-from daor.data.store import TrackArrays, write_store
+from daor.common.errors import InputError
+from daor.data.store.tracks import TrackArrays, write_store
 from daor.env import PAPER_ACTIONS, RotationEnv, transition_table
 from daor.env.allowed import or_all_where_none
-from daor.errors import InputError
 
 
 def brute_force(track: np.ndarray, angle: np.ndarray, offsets) -> np.ndarray:

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from daor.cli import main
-from daor.data.store import TrackArrays, write_store
+from daor.data.store.tracks import TrackArrays, write_store
 from daor.evaluation.accuracy import POLICIES, evaluate
 from daor.evaluation.trained_run import TrainedRun
 from daor.train import preset, train

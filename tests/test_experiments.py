@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from daor.common.vocabulary import POLICY_KEYS
 from daor.evaluation.statistics import mean_ci
 from daor.evaluation.table import (
     PAPER_TABLE3,
@@ -18,7 +19,6 @@ from daor.evaluation.table import (
     results_csv,
 )
 from daor.experiments.reproduce import reproduce
-from daor.vocabulary import POLICY_KEYS
 
 
 def summary(variant: str, seed: int, daor: list[float], random: list[float], oracle=None):
@@ -146,9 +146,9 @@ def test_reproduce_into_another_experiment_refuses_or_extends(toy_path: Path, tm
     """A folder of other options, store, preset or first seed is refused in one line and left
     as it was; more seeds, arms, variants or policies extend it, and a call asking for less
     runs and tables all of it: no run or row drops out, none of other options is tabled."""
-    from daor.data.store import write_store
-    from daor.data.toy import make_toy
-    from daor.errors import InputError
+    from daor.common.errors import InputError
+    from daor.data.sim.toy import make_toy
+    from daor.data.store.tracks import write_store
 
     exp = tmp_path / "exp"
     tiny = {"trunk_epochs": 1, "head_iterations": 1, "head_batch": 4}

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from daor.cli import main
-from daor.data.store import TrackStore
-from daor.errors import InputError, RunError
+from daor.common.errors import InputError, RunError
+from daor.data.store.tracks import TrackStore
 from daor.recognizer import ActiveRecognizer
 from daor.train import preset, train
 

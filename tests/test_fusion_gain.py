@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from daor.data.fusion_gain import (
+from daor.data.analyses.fusion_gain import (
     fusion_curve,
     random_view_sets,
     random_walk_view_sets,
@@ -60,7 +60,7 @@ def test_votes_count_and_ties_go_to_the_closer_class() -> None:
 
 
 def test_class_distances_match_brute_force() -> None:
-    from daor.data.nearest_neighbour import class_distances, nearest_neighbour_labels
+    from daor.data.analyses.nearest_neighbour import class_distances, nearest_neighbour_labels
 
     rng = np.random.default_rng(0)
     train, test = rng.normal(size=(40, 5)), rng.normal(size=(13, 5))

@@ -13,11 +13,11 @@ import pytest
 from PIL import Image
 
 from daor.cli import main
-from daor.data.germs import first_at_each_angle, units_to_radians
-from daor.data.germs_beliefs import import_germs_beliefs, read_belief_pickle
-from daor.data.germs_frames import import_germs_frames, safe_join
-from daor.data.store import TrackStore, write_store
-from daor.errors import InputError
+from daor.common.errors import InputError
+from daor.data.importers.germs import first_at_each_angle, units_to_radians
+from daor.data.importers.germs_beliefs import import_germs_beliefs, read_belief_pickle
+from daor.data.importers.germs_frames import import_germs_frames, safe_join
+from daor.data.store.tracks import TrackStore, write_store
 
 # ---------------------------------------------------------------- helpers
 

@@ -11,13 +11,13 @@ import pytest
 import torch
 
 from daor.cli import main
-from daor.data.informativeness import (
+from daor.common.errors import InputError
+from daor.data.analyses.informativeness import (
     relative_angles,
     view_informativeness,
 )
-from daor.data.nearest_neighbour import nearest_neighbour_labels
-from daor.data.store import TrackArrays, write_store
-from daor.errors import InputError
+from daor.data.analyses.nearest_neighbour import nearest_neighbour_labels
+from daor.data.store.tracks import TrackArrays, write_store
 
 FRAMES = 24
 

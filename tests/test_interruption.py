@@ -25,8 +25,8 @@ import pytest
 from safetensors.torch import load_file
 from same_tensors import assert_same_tensors
 
-from daor.data.store import TrackStore
-from daor.errors import StoreError
+from daor.common.errors import StoreError
+from daor.data.store.tracks import TrackStore
 
 pytestmark = pytest.mark.slow
 

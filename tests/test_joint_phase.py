@@ -12,11 +12,11 @@ import torch
 from safetensors.torch import load_file
 from same_tensors import assert_same_tensors
 
+from daor.common.errors import InputError
 from daor.env.rotation import RotationEnv
-from daor.errors import InputError
 from daor.evaluation.trained_run import TrainedRun
+from daor.run.checkpoint import load_checkpoint
 from daor.train import preset, train
-from daor.train.checkpoint import load_checkpoint
 from daor.train.joint_phase import joint_loss
 from daor.train.random_state import RandomState
 from daor.train.summary import summary_problems

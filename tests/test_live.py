@@ -12,10 +12,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import daor
-from daor.data.renderer import Renderer
+from daor.common.errors import InputError
+from daor.data.sim.renderer import Renderer
 from daor.env.actions import angle_seen
 from daor.env.live import LiveRotationEnv
-from daor.errors import InputError
 
 pytest.importorskip("pybullet")
 
@@ -233,8 +233,8 @@ def test_a_view_with_negative_strides_decides_as_its_copy() -> None:
 @pytest.fixture(scope="module")
 def no_revisit_run(sim_run):
     """A run trained with no revisits (as DN is), on sim_run's store."""
+    from daor.run.directory import read_config
     from daor.train import preset, train
-    from daor.train.run_dir import read_config
 
     return train(preset("quick", data=str(read_config(sim_run).data),
                         out=str(sim_run.parent / "no-revisit"), trunk_epochs=3,

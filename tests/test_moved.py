@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 
 from daor.cli import main
-from daor.data.store import write_store
-from daor.data.toy import make_toy
+from daor.data.sim.toy import make_toy
+from daor.data.store.tracks import write_store
 from daor.experiments.reproduce import reproduce
-from daor.train.run_dir import resolve_store, store_reference
+from daor.run.directory import resolve_store, store_reference
 
 
 def test_store_references_by_hand(tmp_path: Path) -> None:

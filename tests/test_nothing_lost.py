@@ -22,17 +22,17 @@ from safetensors.torch import load_file, save_file
 from same_tensors import assert_same_tensors
 from test_bad_input import assert_bad_input
 
-from daor.checks import check_angles, check_count, check_device, check_number, check_threads
 from daor.cli import main
-from daor.data.fingerprint import fingerprint_difference, store_fingerprint
-from daor.data.store import TrackStore, write_store
-from daor.data.toy import make_toy
-from daor.errors import InputError, RunError
+from daor.common.checks import check_angles, check_count, check_device, check_number, check_threads
+from daor.common.errors import InputError, RunError
+from daor.common.folder_lock import folder_lock
+from daor.common.output_paths import check_output_file, check_output_folder
+from daor.data.sim.toy import make_toy
+from daor.data.store.fingerprint import fingerprint_difference, store_fingerprint
+from daor.data.store.tracks import TrackStore, write_store
 from daor.evaluation.accuracy import evaluate
 from daor.evaluation.trained_run import TrainedRun
-from daor.folder_lock import folder_lock
-from daor.output_paths import check_output_file, check_output_folder
-from daor.train.run_dir import RUN_PARTS
+from daor.run.directory import RUN_PARTS
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -149,7 +149,7 @@ def test_weights_without_their_metadata_are_read(ws: Path, capsys) -> None:
 
 def test_a_second_writer_is_refused_and_a_killed_one_blocks_nothing(ws: Path, capsys) -> None:
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from daor.folder_lock import folder_lock\n"
+        [sys.executable, "-c", "import sys, time; from daor.common.folder_lock import folder_lock\n"
          "with folder_lock(sys.argv[1]):\n print('held', flush=True); time.sleep(60)",
          str(ws / "run")], stdout=subprocess.PIPE, text=True,
         env={**os.environ, "PYTHONPATH": str(REPO)})
@@ -168,8 +168,8 @@ def test_a_second_writer_is_refused_and_a_killed_one_blocks_nothing(ws: Path, ca
 def test_folder_lock_is_reentrant_and_exclusive(tmp_path: Path) -> None:
     with folder_lock(tmp_path / "f"), folder_lock(tmp_path / "f"):
         code = subprocess.run(
-            [sys.executable, "-c", "import sys\nfrom daor.folder_lock import folder_lock\n"
-             "from daor.errors import RunError\n"
+            [sys.executable, "-c", "import sys\nfrom daor.common.folder_lock import folder_lock\n"
+             "from daor.common.errors import RunError\n"
              "try:\n with folder_lock(sys.argv[1]): sys.exit(0)\n"
              "except RunError: sys.exit(3)", str(tmp_path / "f")],
             env={**os.environ, "PYTHONPATH": str(REPO)}).returncode

@@ -213,10 +213,10 @@ def test_alpha_positive_under_huge_learning_rate(tmp_path: Path, optimizer: str,
 
     The paper preset learns α online and refits nothing afterwards, so the α saved is the one
     those steps left."""
-    from daor.data.store import write_store
-    from daor.data.toy import make_toy
-    from daor.train.checkpoint import load_weights
-    from daor.train.config import preset
+    from daor.data.sim.toy import make_toy
+    from daor.data.store.tracks import write_store
+    from daor.run.config import preset
+    from daor.run.weights import load_weights
     from daor.train.run import train
 
     store = write_store(tmp_path / "toy.h5",

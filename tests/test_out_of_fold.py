@@ -13,13 +13,13 @@ from safetensors.torch import load_file
 from same_tensors import assert_same_tensors
 
 from daor.bts.plan import PlanConfig, plan
-from daor.data.folds import NO_FOLD, frame_folds
-from daor.data.store import TrackArrays, open_store, write_store
-from daor.data.toy import make_toy
-from daor.errors import InputError
+from daor.common.errors import InputError
+from daor.data.sim.toy import make_toy
+from daor.data.store.folds import NO_FOLD, frame_folds
+from daor.data.store.tracks import TrackArrays, open_store, write_store
 from daor.evaluation.trained_run import TrainedRun
+from daor.run.config import TrainConfig
 from daor.train import preset, train
-from daor.train.config import TrainConfig
 
 
 def quick(data: Path, out: Path, **kw) -> TrainConfig:

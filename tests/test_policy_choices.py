@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from daor.data.store import TrackArrays, write_store
-from daor.errors import InputError
+from daor.common.errors import InputError
+from daor.data.store.tracks import TrackArrays, write_store
 from daor.evaluation.accuracy import evaluate
 from daor.evaluation.trained_run import TrainedRun
 from daor.model.dirichlet import BELIEF_FLOOR

@@ -3,28 +3,27 @@ recipe's trunk selection, batched head ensemble and resume in either phase."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
 import pytest
 import torch
+from reference_weights import QUICK, REFERENCE, train_quick
+from reference_weights import check as check_reference
 from safetensors.torch import load_file
 from same_tensors import assert_same_tensors, same_tensors
 
-from daor.data.store import write_store
-from daor.data.toy import make_toy
+from daor.common.errors import InputError
+from daor.data.sim.toy import make_toy
+from daor.data.store.tracks import write_store
 from daor.env.rotation import RotationEnv
-from daor.errors import InputError
 from daor.model import DAORNetwork
 from daor.model.action_head import ActionEnsemble
+from daor.run.checkpoint import load_checkpoint
 from daor.train import preset, train
-from daor.train.checkpoint import load_checkpoint
 from daor.train.heads import train_heads
 from daor.train.metrics import read_metrics
 from daor.train.random_state import RandomState
-
-REFERENCE = Path(__file__).resolve().parent / "data" / "paper_reference.json"
 
 
 def quick(toy_path: Path, out: Path, **kw) -> object:
@@ -41,10 +40,9 @@ def weights(run: Path) -> dict[str, torch.Tensor]:
 @pytest.mark.parametrize("name", ["dirichlet", "nb"])
 def test_paper_preset_gives_the_stored_reference_weights(tmp_path: Path, name: str) -> None:
     """Algorithm 1 (the paper preset) gives the weights the code before the two-phase recipe
-    gave (tests/data/paper_reference.json: sums and sampled values of every tensor, made with
-    one thread). Bit for bit on the machine that made it (the SHA-256 digests); within float
-    rounding on CPUs whose kernels round differently."""
-    ref = json.loads(REFERENCE.read_text())
+    gave (tests/data/paper_reference.json, made with one thread; tests/reference_weights.py
+    says how it is checked)."""
+    ref = json.loads(REFERENCE["paper"].read_text())
     store = write_store(tmp_path / "toy.h5", make_toy(seed=0))
     threads = torch.get_num_threads()
     torch.set_num_threads(ref["threads"])
@@ -56,19 +54,21 @@ def test_paper_preset_gives_the_stored_reference_weights(tmp_path: Path, name: s
         got = weights(train(config, tensorboard=False))
     finally:
         torch.set_num_threads(threads)
-    want = ref["weights"][name]
-    assert sorted(got) == sorted(want)
-    identical = 0
-    for key, expect in want.items():
-        flat = got[key].double().flatten()
-        assert list(got[key].shape) == expect["shape"], key
-        torch.testing.assert_close(flat[expect["index"]], torch.tensor(expect["values"],
-                                   dtype=torch.float64), rtol=1e-4, atol=1e-6)
-        assert float(flat.abs().sum()) == pytest.approx(expect["abs_sum"], rel=1e-5), key
-        digest = hashlib.sha256(got[key].contiguous().numpy().tobytes()).hexdigest()
-        identical += digest == expect["sha256"]
-    print(f"{identical}/{len(want)} tensors bit-identical to the reference")
+    identical = check_reference(got, ref["weights"][name])
+    print(f"{identical}/{len(got)} tensors bit-identical to the reference")
 
+
+@pytest.mark.parametrize("name", ["dirichlet", "nb"])
+def test_quick_preset_gives_the_stored_reference_weights(tmp_path: Path, name: str) -> None:
+    """The default recipe (`quick`: trunk phase, α chosen and fitted, heads) on the toy store
+    gives the weights pinned in tests/data/quick_reference.json. A change to what the
+    default recipe computes fails here, and updates the reference in the same commit
+    (`python tests/reference_weights.py quick`) with its paired evidence in docs."""
+    ref = json.loads(REFERENCE["quick"].read_text())
+    assert {k: ref[k] for k in QUICK} == QUICK, "the reference was made with other options"
+    got = train_quick(tmp_path, name)
+    identical = check_reference(got, ref["weights"][name])
+    print(f"{identical}/{len(got)} tensors bit-identical to the reference")
 
 def test_batched_ensemble_equals_heads_trained_apart(toy_path: Path) -> None:
     """K members trained together (stacked weights, one step per move) end with the weights
@@ -212,7 +212,7 @@ def test_short_epochs_get_more_of_them_and_long_ones_stop_early(toy_path: Path) 
     """With `trunk_epochs` 0 the trunk phase runs 4 epochs, or as many as give 12 steps per
     class, or stops after 32 steps per class, the milestones at the same fractions of the
     phase; a given `trunk_epochs` is used as it is."""
-    from daor.train.config import TrainConfig
+    from daor.run.config import TrainConfig
     from daor.train.schedules import TrunkSchedule, trunk_schedule
 
     frames = RotationEnv(str(toy_path), "train", "left").num_frames  # 4 classes, 192
@@ -233,7 +233,7 @@ def test_short_epochs_get_more_of_them_and_long_ones_stop_early(toy_path: Path) 
 
 
 def test_warm_up_raises_the_rate_linearly_then_keeps_the_schedule() -> None:
-    from daor.train.config import TrainConfig
+    from daor.run.config import TrainConfig
     from daor.train.schedules import TrunkSchedule
 
     schedule = TrunkSchedule(16, 48, (24, 36), 10)
@@ -272,8 +272,8 @@ def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path,
 def test_the_schedules_and_the_augmentation_follow_their_config_fields() -> None:
     """`trunk_lr_decay`, `head_epsilon_span` and the augmentation's strengths are read from
     the config: known answers, and no augmentation where all three are 0."""
+    from daor.run.config import TrainConfig
     from daor.train.augment import augment_as
-    from daor.train.config import TrainConfig
     from daor.train.schedules import TrunkSchedule, head_epsilon
 
     schedule = TrunkSchedule(4, 40, (10, 20), 0)

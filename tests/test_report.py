@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from daor.cli import main
-from daor.errors import InputError
+from daor.common.errors import InputError
 from daor.evaluation.document import Cell, Heading, Paragraph, Table, to_markdown
 from daor.evaluation.results import eval_name
 from daor.evaluation.table import long_rows, results_csv
@@ -65,8 +65,8 @@ def _run(root: Path, variant: str, seed: int, rng: np.random.Generator) -> str:
 @pytest.fixture(scope="module")
 def experiment(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A hand-written experiment directory: NB, DR and DN, two seeds, the left arm."""
-    from daor.data.store import write_store
-    from daor.data.toy import make_toy
+    from daor.data.sim.toy import make_toy
+    from daor.data.store.tracks import write_store
 
     root = tmp_path_factory.mktemp("exp")
     store = write_store(root / "toy.h5", make_toy(seed=0, frames_per_track=6))

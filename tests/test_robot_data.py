@@ -13,8 +13,8 @@ from PIL import Image
 from test_bad_input import assert_bad_input
 
 from daor.cli import main
-from daor.data.images import camera_image
-from daor.data.store import TrackStore
+from daor.data.store.images import camera_image
+from daor.data.store.tracks import TrackStore
 
 rosbags = pytest.importorskip("rosbags", reason="the ros extra (rosbags) is not installed")
 

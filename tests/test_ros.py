@@ -21,9 +21,9 @@ from std_msgs.msg import Float32MultiArray, Float64, String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
 
-from daor.data.images import camera_image  # noqa: E402
-from daor.data.store import TrackStore  # noqa: E402
-from daor.errors import InputError  # noqa: E402
+from daor.common.errors import InputError  # noqa: E402
+from daor.data.store.images import camera_image  # noqa: E402
+from daor.data.store.tracks import TrackStore  # noqa: E402
 from daor.recognizer import ActiveRecognizer  # noqa: E402
 from daor.ros.node import NodeOptions, RecognizerNode  # noqa: E402
 from daor.ros.sim_robot import SimOptions, SimulatedRobot  # noqa: E402

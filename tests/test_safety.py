@@ -20,13 +20,13 @@ import torch
 from PIL import Image
 
 from daor.cli import main
-from daor.data.germs_beliefs import read_belief_pickle
-from daor.data.germs_frames import import_germs_frames, safe_join
-from daor.data.store import write_store
-from daor.data.toy import make_toy
-from daor.errors import InputError, RunError
-from daor.train.checkpoint import CHECKPOINT_NAME, CHECKPOINT_VERSION, load_checkpoint
-from daor.train.config import preset
+from daor.common.errors import InputError, RunError
+from daor.data.importers.germs_beliefs import read_belief_pickle
+from daor.data.importers.germs_frames import import_germs_frames, safe_join
+from daor.data.sim.toy import make_toy
+from daor.data.store.tracks import write_store
+from daor.run.checkpoint import CHECKPOINT_NAME, CHECKPOINT_VERSION, load_checkpoint
+from daor.run.config import preset
 
 
 class Payload:

@@ -2,7 +2,7 @@
 
 The grid's NB, DR and DN models of one seed share their trunk: the same weights, trained once,
 and a model that takes the shared trunk ends as it would have had it trained its own. The
-trunk's outputs are kept per run (daor/train/frame_cache.py): evaluating a model puts its test
+trunk's outputs are kept per run (daor/run/frame_cache.py): evaluating a model puts its test
 frames through the trunk at most once, and a model of a shared trunk not even that.
 """
 
@@ -16,14 +16,14 @@ import torch
 from safetensors.torch import load_file
 from same_tensors import assert_same_tensors
 
+from daor.common.errors import RunError
 from daor.env.rotation import RotationEnv
-from daor.errors import RunError
 from daor.evaluation.accuracy import evaluate
 from daor.evaluation.trained_run import TrainedRun
 from daor.experiments.reproduce import reproduce
 from daor.model.trunk import VisualTrunk
+from daor.run.frame_cache import read_frame_outputs, trunk_digest
 from daor.train import preset, train
-from daor.train.frame_cache import read_frame_outputs, trunk_digest
 from daor.train.shared_trunk import trunk_run_config
 
 SMALL = {"trunk_epochs": 2, "trunk_batch": 16, "head_iterations": 3, "head_batch": 16,

@@ -9,9 +9,9 @@ import pytest
 from PIL import Image
 
 from daor.cli import main
-from daor.data.sheet import make_sheet, pick_tracks, track_columns
-from daor.data.store import TrackArrays, TrackStore, write_store
-from daor.errors import InputError
+from daor.common.errors import InputError
+from daor.data.analyses.sheet import make_sheet, pick_tracks, track_columns
+from daor.data.store.tracks import TrackArrays, TrackStore, write_store
 
 
 def test_sheet_is_a_png_with_a_cell_per_track_and_frame(toy_path: Path, tmp_path: Path) -> None:

@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 from daor.cli import main
-from daor.data.meshes import decimate, load_mesh
-from daor.data.renderer import Renderer
-from daor.data.sim import simulate
-from daor.data.sim_config import PRESETS, config_from
-from daor.data.sim_scene import PALETTE
-from daor.data.sim_tracks import draw_tracks, make_objects
-from daor.data.store import TrackStore, validate_arrays
-from daor.errors import InputError
+from daor.common.errors import InputError
+from daor.data.sim.config import PRESETS, config_from
+from daor.data.sim.meshes import decimate, load_mesh
+from daor.data.sim.renderer import Renderer
+from daor.data.sim.scene import PALETTE
+from daor.data.sim.simulate import simulate
+from daor.data.sim.tracks import draw_tracks, make_objects
+from daor.data.store.tracks import TrackStore, validate_arrays
 
 TINY = PRESETS["tiny"]
 FAST = replace(TINY, num_objects=3, num_families=1, frames=4, frames_std=0.0, image_size=32)
@@ -33,7 +33,7 @@ def test_tiny_store_validates_and_is_described(tiny) -> None:
     validate_arrays(tiny)
     assert tiny.images.shape[1:] == (64, 64, 3)
     assert tiny.num_tracks == 6 * 10
-    assert tiny.source["generator"] == "daor.data.sim"
+    assert tiny.source["generator"] == "daor.data.sim.simulate"
     assert tiny.source["preset"] == "tiny" and tiny.source["seed"] == 3
     assert tiny.source["config"]["frames"] == 16
     assert set(tiny.source["meshes"]) == set(tiny.class_names)

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from daor.cli import main
-from daor.data.store import TrackArrays, TrackStore, validate_arrays, write_store
-from daor.data.summary import summarize
-from daor.data.toy import make_toy
-from daor.errors import StoreError
+from daor.common.errors import StoreError
+from daor.data.sim.toy import make_toy
+from daor.data.store.summary import summarize
+from daor.data.store.tracks import TrackArrays, TrackStore, validate_arrays, write_store
 
 
 def small() -> TrackArrays:
@@ -50,7 +50,7 @@ def test_file_is_readable_with_h5py_alone(tmp_path: Path) -> None:
         assert f.attrs["format"] == "daor-tracks" and f.attrs["version"] == 1
         assert f["frames/track"].dtype == np.int32 and f["frames/angle"].dtype == np.float32
         assert f["frames/image"].shape == (40, 8, 8, 3)
-        assert json.loads(f.attrs["source"])["generator"] == "daor.data.toy"
+        assert json.loads(f.attrs["source"])["generator"] == "daor.data.sim.toy"
         assert set(f["tracks/split"].asstr()[()]) == {"train", "test"}
 
 

@@ -11,8 +11,8 @@ import pytest
 from safetensors.torch import load_file
 from same_tensors import assert_same_tensors
 
+from daor.run.config import TrainConfig
 from daor.train import preset, train
-from daor.train.config import TrainConfig
 from daor.train.shared_trunk import trunk_run_config
 from daor.train.summary import SECONDS, summary_problems
 

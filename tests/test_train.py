@@ -12,20 +12,20 @@ import torch
 from safetensors.torch import load_file
 from same_tensors import assert_same_tensors, same_tensors
 
-from daor.data.store import write_store
-from daor.data.toy import make_toy
+from daor.common.errors import InputError
+from daor.data.sim.toy import make_toy
+from daor.data.store.tracks import write_store
 from daor.env.rotation import RotationEnv
-from daor.errors import InputError
 from daor.evaluation.accuracy import evaluate
 from daor.evaluation.trained_run import TrainedRun
 from daor.model import DAORNetwork
 from daor.model.dirichlet import init_alpha
 from daor.recognizer import ActiveRecognizer
+from daor.run.checkpoint import load_checkpoint
+from daor.run.config import TrainConfig
 from daor.train import preset, train
 from daor.train.algorithm import epsilon_greedy
 from daor.train.alpha_choice import Candidate
-from daor.train.checkpoint import load_checkpoint
-from daor.train.config import TrainConfig
 from daor.train.metrics import read_metrics
 from daor.train.schedules import epsilon_at, lr_at
 
@@ -252,8 +252,8 @@ def test_cached_head_step_equals_the_full_step(toy_path: Path) -> None:
 
 
 def test_validation_tracks_are_whole_held_out_training_tracks(toy_path: Path) -> None:
-    from daor.data.store import open_store
-    from daor.data.validation import validation_tracks
+    from daor.data.store.tracks import open_store
+    from daor.data.store.validation import validation_tracks
     from daor.env.rotation import RotationEnv
 
     a = open_store(toy_path).arrays

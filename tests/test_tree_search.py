@@ -16,14 +16,14 @@ from daor.bts.plan import PlanConfig, fuse_with, plan
 from daor.bts.policy import load_policy
 from daor.bts.search import LOG_FLOOR, TIE_BREAK, beam_width, search
 from daor.cli import main
-from daor.data.store import TrackArrays, write_store
+from daor.data.store.tracks import TrackArrays, write_store
 from daor.env.rotation import RotationEnv
 from daor.evaluation.accuracy import evaluate
 from daor.evaluation.trained_run import TrainedRun
 from daor.model.dirichlet import BELIEF_FLOOR
 from daor.model.network import DAORNetwork
+from daor.run.directory import BTS_WEIGHTS, bts_dir
 from daor.train import preset, train
-from daor.train.run_dir import BTS_WEIGHTS, bts_dir
 
 # One track of `a` (label 0), five frames at angles 0..4, two actions (-1, +1 rad).
 BELIEFS = [[0.9, 0.1], [0.4, 0.6], [0.5, 0.5], [0.7, 0.3], [0.6, 0.4]]
@@ -208,8 +208,8 @@ def test_plan_and_reproduce_leave_the_same_bts_files(toy_path: Path, tmp_path: P
     import json
     import shutil
 
-    from daor.train.checkpoint import read_safetensors
-    from daor.train.run_dir import BTS_EXAMPLES, BTS_SUMMARY, EVAL_DIR
+    from daor.run.directory import BTS_EXAMPLES, BTS_SUMMARY, EVAL_DIR
+    from daor.run.weights import read_safetensors
 
     exp = tmp_path / "exp"
     assert main(["reproduce", "--data", str(toy_path), "--out", str(exp), "--arms", "left",

@@ -12,7 +12,7 @@ recurrent policy (Malmir & Cottrell, "Belief Tree Search for Active Object Recog
    several actions tie for the best value (frequent: ±1 rewards, saturated posteriors), the
    target is the set of them, and the loss is −log P(policy picks one of them).
 
-Everything goes into RUN/policies/bts/ (file names in `daor.train.run_dir`): the searched
+Everything goes into RUN/policies/bts/ (file names in `daor.run.directory`): the searched
 examples and their statistics, a checkpoint, the policy's weights with its constructor
 arguments, its config and a summary. Like `daor train`, an interrupted plan resumes: a
 finished search is not redone, and training carries on from its last checkpoint to the same
@@ -31,7 +31,6 @@ from typing import Any
 
 import torch
 
-from daor.atomic import write_text_atomic
 from daor.bts.policy import RecurrentPolicyNet
 from daor.bts.search import (
     OBJECTIVES,
@@ -41,24 +40,17 @@ from daor.bts.search import (
     search,
     top_per_start,
 )
-from daor.data.store import open_store
-from daor.data.validation import validation_tracks
+from daor.common.atomic import write_text_atomic
+from daor.common.errors import InputError, RunError
+from daor.common.options import check_fields, from_values, option
+from daor.data.store.tracks import open_store
+from daor.data.store.validation import validation_tracks
 from daor.env.frame_index import positions
 from daor.env.rotation import RotationEnv
-from daor.errors import InputError, RunError
 from daor.model.network import DAORNetwork
-from daor.options import check_fields, from_values, option
-from daor.resume import writing
-from daor.train.checkpoint import (
-    load_checkpoint,
-    load_network,
-    read_safetensors,
-    save_checkpoint,
-    write_safetensors,
-)
-from daor.train.config import BELIEF_SOURCES, OUT_OF_FOLD, TrainConfig
-from daor.train.frame_cache import frame_beliefs
-from daor.train.run_dir import (
+from daor.run.checkpoint import load_checkpoint, save_checkpoint
+from daor.run.config import BELIEF_SOURCES, OUT_OF_FOLD, TrainConfig
+from daor.run.directory import (
     BTS_CHECKPOINT,
     BTS_CONFIG,
     BTS_EXAMPLES,
@@ -71,6 +63,9 @@ from daor.train.run_dir import (
     check_store_fits,
     read_config,
 )
+from daor.run.frame_cache import frame_beliefs
+from daor.run.resume import writing
+from daor.run.weights import load_network, read_safetensors, write_safetensors
 
 PLAN_FORMAT = "daor-bts"
 PLAN_TRACKS = ("train", "validation")

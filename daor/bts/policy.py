@@ -14,12 +14,12 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from daor.common.errors import RunError
+from daor.common.vocabulary import BTS
 from daor.env.allowed import best_allowed
-from daor.errors import RunError
 from daor.policies.base import Situation
-from daor.train.checkpoint import read_safetensors
-from daor.train.run_dir import BTS_WEIGHTS, bts_dir
-from daor.vocabulary import BTS
+from daor.run.directory import BTS_WEIGHTS, bts_dir
+from daor.run.weights import read_safetensors
 
 
 class RecurrentPolicyNet(nn.Module):

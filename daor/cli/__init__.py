@@ -18,8 +18,8 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
-from daor.atomic import no_space_left
-from daor.errors import InputError, as_flag_message
+from daor.common.atomic import no_space_left
+from daor.common.errors import InputError, as_flag_message
 
 
 class _DefaultsFormatter(argparse.HelpFormatter):

@@ -7,10 +7,10 @@ import sys
 import time
 from pathlib import Path
 
-from daor.checks import check_count
-from daor.data.store import TrackArrays, write_store
-from daor.output_paths import check_output_file
-from daor.vocabulary import ARMS
+from daor.common.checks import check_count
+from daor.common.output_paths import check_output_file
+from daor.common.vocabulary import ARMS
+from daor.data.store.tracks import TrackArrays, write_store
 
 
 def _warn(message: str) -> None:
@@ -125,7 +125,7 @@ def _report(path: Path, arrays: TrackArrays, seconds: float, extra: str = "") ->
 
 
 def run_coil100(args: argparse.Namespace) -> int:
-    from daor.data.coil100 import import_coil100, single_view_nn_accuracy
+    from daor.data.importers.coil100 import import_coil100, single_view_nn_accuracy
 
     check_output_file(args.out)
     start = time.perf_counter()
@@ -144,7 +144,7 @@ def run_coil100(args: argparse.Namespace) -> int:
 
 
 def run_germs_frames(args: argparse.Namespace) -> int:
-    from daor.data.germs_frames import import_germs_frames
+    from daor.data.importers.germs_frames import import_germs_frames
 
     check_output_file(args.out)
     start = time.perf_counter()
@@ -156,7 +156,7 @@ def run_germs_frames(args: argparse.Namespace) -> int:
 
 
 def run_folder(args: argparse.Namespace) -> int:
-    from daor.data.folder_import import import_folder
+    from daor.data.importers.folder import import_folder
 
     check_output_file(args.out)
     check_count(args.image_size, "image_size", minimum=1)
@@ -168,12 +168,12 @@ def run_folder(args: argparse.Namespace) -> int:
 
 
 def run_rosbag(args: argparse.Namespace) -> int:
-    from daor.errors import InputError
+    from daor.common.errors import InputError
 
     try:
         import rosbags  # noqa: F401
 
-        from daor.data.rosbag_import import BagLabel, import_rosbags, read_bag_labels
+        from daor.data.importers.rosbag import BagLabel, import_rosbags, read_bag_labels
     except ModuleNotFoundError:
         raise InputError("`daor data rosbag` needs rosbags: pip install \"daor[ros]\"") from None
     check_output_file(args.out)
@@ -199,7 +199,7 @@ def run_rosbag(args: argparse.Namespace) -> int:
 
 
 def run_germs_beliefs(args: argparse.Namespace) -> int:
-    from daor.data.germs_beliefs import import_germs_beliefs
+    from daor.data.importers.germs_beliefs import import_germs_beliefs
 
     check_output_file(args.out)
     start = time.perf_counter()

@@ -7,12 +7,12 @@ import json
 import time
 
 from daor.cli.deprecated import DeprecatedFlag
-from daor.vocabulary import ARMS
+from daor.common.vocabulary import ARMS
 
 
 def _by_preset(name: str) -> str:
     """'(default: the preset's: tiny 6, small 20, paper 136)' for a SimConfig field."""
-    from daor.data.sim_config import PRESETS
+    from daor.data.sim.config import PRESETS
 
     values = ", ".join(f"{p} {getattr(c, name)}" for p, c in PRESETS.items())
     return f"(default: the preset's: {values})"
@@ -20,7 +20,7 @@ def _by_preset(name: str) -> str:
 
 def register(commands: argparse._SubParsersAction) -> None:
     """Add this group's commands to `daor data`."""
-    from daor.data.sim_config import PRESETS
+    from daor.data.sim.config import PRESETS
 
     sim = commands.add_parser("sim", help="render a GERMS-like store with the built-in simulator")
     sim.add_argument("out", help="output store (.h5)")
@@ -70,7 +70,7 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def _sim_config(args: argparse.Namespace):
-    from daor.data.sim_config import PRESETS, config_from
+    from daor.data.sim.config import PRESETS, config_from
 
     families = args.families
     if families is None and args.objects is not None:
@@ -86,10 +86,10 @@ def _sim_config(args: argparse.Namespace):
 
 
 def run_sim(args: argparse.Namespace) -> int:
-    from daor.checks import check_count
-    from daor.data.sim import default_workers, simulate
-    from daor.data.store import write_store
-    from daor.output_paths import check_output_file
+    from daor.common.checks import check_count
+    from daor.common.output_paths import check_output_file
+    from daor.data.sim.simulate import default_workers, simulate
+    from daor.data.store.tracks import write_store
 
     check_output_file(args.out)
     cfg = _sim_config(args)
@@ -106,8 +106,8 @@ def run_sim(args: argparse.Namespace) -> int:
 
 
 def run_sheet(args: argparse.Namespace) -> int:
-    from daor.data.sheet import make_sheet
-    from daor.output_paths import check_output_file
+    from daor.common.output_paths import check_output_file
+    from daor.data.analyses.sheet import make_sheet
 
     check_output_file(args.out, "out")
     path = make_sheet(args.store, args.out, tracks=args.tracks, frames=args.frames, seed=args.seed)
@@ -116,7 +116,7 @@ def run_sheet(args: argparse.Namespace) -> int:
 
 
 def run_views(args: argparse.Namespace) -> int:
-    from daor.data.informativeness import format_informativeness, view_informativeness
+    from daor.data.analyses.informativeness import format_informativeness, view_informativeness
     from daor.env.actions import PAPER_ACTIONS
     from daor.env.transitions import transition_table
 

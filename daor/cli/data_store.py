@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 
-from daor.data.store import TrackStore, write_store
-from daor.data.summary import format_summary, summarize
-from daor.data.toy import make_toy
+from daor.data.sim.toy import make_toy
+from daor.data.store.summary import format_summary, summarize
+from daor.data.store.tracks import TrackStore, write_store
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -29,10 +29,10 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def run_toy(args: argparse.Namespace) -> int:
-    from daor.output_paths import check_output_file
+    from daor.common.output_paths import check_output_file
 
     check_output_file(args.out)
-    from daor.checks import check_count
+    from daor.common.checks import check_count
 
     for name in ("objects", "frames", "image_size"):
         check_count(getattr(args, name), name, minimum=1)

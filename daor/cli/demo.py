@@ -13,16 +13,16 @@ import time
 from pathlib import Path
 from typing import Any
 
-from daor.checks import check_threads
-from daor.data.sim import default_workers, simulate
-from daor.data.sim_config import config_from
-from daor.data.store import write_store
+from daor.common.checks import check_threads
+from daor.common.output_paths import check_output_folder
+from daor.common.vocabulary import ARMS, BTS
+from daor.data.sim.config import config_from
+from daor.data.sim.simulate import default_workers, simulate
+from daor.data.store.tracks import write_store
 from daor.experiments.directory import RESULTS_NAME, TABLE_NAME
 from daor.experiments.grid import GRID_POLICIES
 from daor.experiments.reproduce import reproduce
-from daor.output_paths import check_output_folder
 from daor.report import write_report
-from daor.vocabulary import ARMS, BTS
 
 #: The demo shows the paper's comparison; BTS (`daor plan`, the slowest step after training,
 #: docs/performance.md) is left to `daor reproduce`.

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from daor.cli.deprecated import DeprecatedFlag
-from daor.vocabulary import BTS, DAOR, LIVE_POLICIES, POLICIES, POLICY_CHOICES, policy_key
+from daor.common.vocabulary import BTS, DAOR, LIVE_POLICIES, POLICIES, POLICY_CHOICES, policy_key
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -69,9 +69,9 @@ def format_accuracy(result: dict) -> str:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    from daor.checks import check_count
+    from daor.common.checks import check_count
+    from daor.common.folder_lock import folder_lock
     from daor.evaluation.trained_run import TrainedRun
-    from daor.folder_lock import folder_lock
 
     check_count(args.horizon, "horizon", minimum=0)
     if args.episodes is not None:
@@ -114,7 +114,7 @@ def kept(run_dir: Path, result: dict) -> Path | None:
     """Write the evaluation into RUN/eval and return its path; on a run folder that cannot be
     written (another's run on a read-only share), write nothing, say so in one line, and
     return None: the result is printed all the same."""
-    from daor.atomic import can_write
+    from daor.common.atomic import can_write
     from daor.evaluation.results import write_evaluation
 
     if not can_write(run_dir):
@@ -127,7 +127,7 @@ def kept(run_dir: Path, result: dict) -> Path | None:
 def _run_live(run, args: argparse.Namespace) -> int:
     """`--live`: every closed-loop policy (or the one named) on the same episodes."""
     from daor.evaluation.live import evaluate_live
-    from daor.train.run_dir import planned
+    from daor.run.directory import planned
 
     policies = [args.policy] if args.policy else [
         p for p in LIVE_POLICIES if p != BTS or planned(run.path)]

@@ -5,8 +5,16 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from daor.train.config import PRESETS
-from daor.vocabulary import ARMS, DAOR, POLICIES, POLICY_KEYS, RANDOM, VARIANT_NAMES, policy_key
+from daor.common.vocabulary import (
+    ARMS,
+    DAOR,
+    POLICIES,
+    POLICY_KEYS,
+    RANDOM,
+    VARIANT_NAMES,
+    policy_key,
+)
+from daor.run.config import PRESETS
 
 #: Training options that the grid sets itself, per run: not for --set.
 GRID_FIELDS = ("data", "out", "encoding", "no_revisit", "arm", "seed")
@@ -69,8 +77,8 @@ def register(commands: argparse._SubParsersAction) -> None:
 def parse_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """--iterations, --batch-size and --set KEY=VALUE as typed TrainConfig overrides."""
     from daor.cli.deprecated import deprecated_name
-    from daor.options import parse_assignments
-    from daor.train.config import RENAMED, TrainConfig
+    from daor.common.options import parse_assignments
+    from daor.run.config import RENAMED, TrainConfig
 
     out = parse_assignments(args.set, TrainConfig, "--set", forbidden=GRID_FIELDS,
                             renamed=RENAMED,
@@ -80,7 +88,7 @@ def parse_overrides(args: argparse.Namespace) -> dict[str, Any]:
         out["iterations"] = args.iterations
     if args.batch_size is not None:
         out["batch_size"] = args.batch_size
-    from daor.train.config import preset
+    from daor.run.config import preset
 
     preset(args.preset, data="x", out="x", **out).validate()
     return out

@@ -21,14 +21,14 @@ def register(commands: argparse._SubParsersAction) -> None:
 def run_export(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from daor.atomic import atomic_path
-    from daor.errors import InputError
-    from daor.folder_lock import folder_lock
+    from daor.common.atomic import atomic_path
+    from daor.common.errors import InputError
+    from daor.common.folder_lock import folder_lock
+    from daor.common.output_paths import check_output_file
     from daor.model.decision import PROBE_TOLERANCE, export_onnx, probe_gap
-    from daor.output_paths import check_output_file
     from daor.recognizer import onnx_session
-    from daor.train.checkpoint import load_network
-    from daor.train.run_dir import ONNX_NAME, read_summary, require_run_dir
+    from daor.run.directory import ONNX_NAME, read_summary, require_run_dir
+    from daor.run.weights import load_network
 
     try:
         import onnx  # noqa: F401  (torch's exporter needs both)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 from daor.bts.plan import PlanConfig
-from daor.options import add_flags, given_values
+from daor.common.options import add_flags, given_values
 
 
 def register(commands: argparse._SubParsersAction) -> None:
@@ -26,8 +26,8 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def run_plan(args: argparse.Namespace) -> int:
-    from daor.atomic import check_can_write
     from daor.cli.train import progress_bar
+    from daor.common.atomic import check_can_write
     from daor.experiments.planning import plan_run
 
     config = PlanConfig(**given_values(args, PlanConfig))

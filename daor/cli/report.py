@@ -14,7 +14,7 @@ def register(commands: argparse._SubParsersAction) -> None:
 
 
 def run_report(args: argparse.Namespace) -> int:
-    from daor.atomic import can_write
+    from daor.common.atomic import can_write
     from daor.report import write_report
     from daor.report.experiment import Experiment
 

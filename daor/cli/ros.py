@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 
 from daor.cli.deprecated import DeprecatedFlag
-from daor.options import add_flags, given_values
+from daor.common.options import add_flags, given_values
 from daor.ros.options import NodeOptions, SimOptions
 
 
@@ -42,20 +42,20 @@ def _require_rclpy() -> None:
     try:
         import rclpy  # noqa: F401
     except ModuleNotFoundError:
-        from daor.errors import InputError
+        from daor.common.errors import InputError
 
         raise InputError("`daor ros` needs ROS 2's rclpy: pip install \"daor[ros]\"") from None
 
 
 def _ros_args(args: argparse.Namespace) -> list[str] | None:
-    from daor.vocabulary import PROGRAM
+    from daor.common.vocabulary import PROGRAM
 
     return None if args.ros_args is None else [PROGRAM, *args.ros_args]
 
 
 def run_node(args: argparse.Namespace) -> int:
-    from daor.errors import InputError
-    from daor.train.run_dir import WEIGHTS_NAME, read_config, read_summary
+    from daor.common.errors import InputError
+    from daor.run.directory import WEIGHTS_NAME, read_config, read_summary
 
     options = NodeOptions(run=args.run, **given_values(args, NodeOptions, skip=("run",)))
     options.validate()

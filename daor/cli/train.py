@@ -12,8 +12,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from daor.cli.deprecated import DeprecatedFlag
-from daor.options import add_flags, given_values
-from daor.train.config import GROUP_TITLES, PRESETS, TrainConfig, preset
+from daor.common.options import add_flags, given_values
+from daor.run.config import GROUP_TITLES, PRESETS, TrainConfig, preset
 
 _REQUIRED = ("data", "out")
 #: What the training bar shows, label → metric key, where the step's metrics have the key.
@@ -121,8 +121,8 @@ def check_resume(config: TrainConfig) -> None:
 
     A started run with no checkpoint yet (interrupted before the first) starts over.
     """
-    from daor.errors import RunError
-    from daor.train.run_dir import CHECKPOINT_NAME, CONFIG_NAME
+    from daor.common.errors import RunError
+    from daor.run.directory import CHECKPOINT_NAME, CONFIG_NAME
 
     run_dir = Path(config.out)
     if not run_dir.exists():

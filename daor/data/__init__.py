@@ -1,17 +1,14 @@
-"""Data: the track store, what makes stores, and what reads them.
+"""Data: the track store, what makes stores, and what reads them, in four rooms.
 
-- the store: `store` (format, reading, atomic writing), `validation` (held-out tracks),
-  `images` (images to the network's input size);
-- the simulator: `sim` (presets, objects, tracks), `sim_scene` (the described scene),
-  `meshes`, `quaternions`, `renderer`;
-- importers: `coil100`, `germs` (shared), `germs_frames`, `germs_beliefs`, `toy`,
-  `image_occluder` (COIL-100's occlusion protocol);
-- analyses of a store, without a trained model: `summary` (Table 1), `informativeness` and
-  `fusion_gain` (what views of a track can add, `daor data views`), `nearest_neighbour` (the
-  thumbnail 1-NN they use), `sheet` (a contact sheet).
+- `daor.data.store`: the store's file, fingerprint and summary, images as the network sees
+  them, validation tracks and folds;
+- `daor.data.importers`: COIL-100, GERMS (frames or beliefs), image folders, ROS bags;
+- `daor.data.sim`: the GERMS-like simulator, and the toy store of the tests;
+- `daor.data.analyses`: what a store's views say without a trained model (`daor data views`,
+  the contact sheet).
 """
 
-from daor.data.store import (
+from daor.data.store.tracks import (
     ARMS,
     FORMAT,
     SPLITS,

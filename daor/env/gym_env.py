@@ -9,8 +9,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from daor.checks import check_count, renamed_argument
-from daor.data.store import TrackStore, open_store
+from daor.common.checks import check_count, renamed_argument
+from daor.data.store.tracks import TrackStore, open_store
 from daor.env.actions import PAPER_ACTIONS
 from daor.env.forked import one_thread_if_forked
 from daor.env.reward import Classifier, classifier_reward

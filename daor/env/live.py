@@ -17,23 +17,23 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from daor.checks import (
+from daor.common.checks import (
     check_angles,
     check_count,
     check_joint_range,
     check_number,
     renamed_argument,
 )
-from daor.data.renderer import Renderer
-from daor.data.sim_config import PRESETS, SimConfig
-from daor.data.sim_scene import ObjectSpec
-from daor.data.sim_tracks import make_objects, random_scene
+from daor.common.errors import InputError
+from daor.common.vocabulary import ARMS
+from daor.data.sim.config import PRESETS, SimConfig
+from daor.data.sim.renderer import Renderer
+from daor.data.sim.scene import ObjectSpec
+from daor.data.sim.tracks import make_objects, random_scene
 from daor.env.actions import PAPER_ACTIONS, angle_seen, unseen_turns
 from daor.env.allowed import default_revisit_tolerance
 from daor.env.forked import one_thread_if_forked
 from daor.env.reward import Classifier, classifier_reward
-from daor.errors import InputError
-from daor.vocabulary import ARMS
 
 SESSIONS = ("day1", "day2")
 

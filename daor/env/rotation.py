@@ -12,13 +12,13 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from daor.checks import check_angles
-from daor.data.store import TrackStore, open_store
+from daor.common.checks import check_angles
+from daor.common.errors import InputError
+from daor.common.vocabulary import ARMS, SPLITS
+from daor.data.store.tracks import TrackStore, open_store
 from daor.env.actions import PAPER_ACTIONS
 from daor.env.allowed import or_all_where_none
 from daor.env.transitions import frames_of_tracks, transition_table
-from daor.errors import InputError
-from daor.vocabulary import ARMS, SPLITS
 
 
 class RotationEnv:

@@ -14,13 +14,13 @@ from typing import Any
 
 import torch
 
+from daor.common.vocabulary import BTS, INFOGAIN, POLICY_CHOICES
 from daor.env.rotation import RotationEnv
 from daor.evaluation.policy_factory import make_policy, ready_policy
 from daor.evaluation.trained_run import TrainedRun, per_frame_outputs
 from daor.model.calibration import expected_calibration_error
 from daor.model.network import DAORNetwork
 from daor.policies.base import LookAhead, Policy, Situation
-from daor.vocabulary import BTS, INFOGAIN, POLICY_CHOICES
 
 #: The policies a trained run can play as it is (bts needs `daor plan` first).
 POLICIES = tuple(p for p in POLICY_CHOICES if p != BTS)
@@ -202,7 +202,7 @@ def evaluate(
     `no_revisit` None plays by the run's own rule (`TrainedRun.no_revisit`).
 
     The trunk's outputs are read from the run's kept outputs, and those it lacks are added
-    there (`daor/train/frame_cache.py`); `cache` lets several calls in one process skip
+    there (`daor/run/frame_cache.py`); `cache` lets several calls in one process skip
     reading them again.
     """
     if horizon < 0:

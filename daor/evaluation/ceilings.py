@@ -38,13 +38,13 @@ from __future__ import annotations
 
 import torch
 
+from daor.common.vocabulary import ORACLE, RANDOM
 from daor.env.rotation import RotationEnv
 from daor.evaluation.accuracy import look_ahead
 from daor.model.network import DAORNetwork
 from daor.policies.base import LookAhead, Situation
 from daor.policies.infogain import angle_bins
 from daor.policies.simple import GreedyPolicy, OracleLookahead
-from daor.vocabulary import ORACLE, RANDOM
 
 PLACE_BINS = 12
 """Parts of the joint range that "per place" and "by angle" tell apart."""

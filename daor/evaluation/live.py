@@ -21,16 +21,16 @@ from typing import Any
 import numpy as np
 import torch
 
-from daor.data.sim_config import SimConfig
-from daor.data.store import open_store
+from daor.common.errors import InputError
+from daor.common.vocabulary import INFOGAIN, LIVE_POLICIES
+from daor.data.sim.config import SimConfig
+from daor.data.store.tracks import open_store
 from daor.env.live import LiveRotationEnv
 from daor.env.rotation import RotationEnv
-from daor.errors import InputError
 from daor.evaluation.policy_factory import ready_policy
 from daor.evaluation.trained_run import TrainedRun, per_frame_outputs
 from daor.policies.base import Policy, Situation
 from daor.policies.infogain import InfoGainPolicy, angle_bins, confusion_by_view
-from daor.vocabulary import INFOGAIN, LIVE_POLICIES
 
 ANGLE_GRID = 1e-3  # radians: live angles as "frames" for the policies that compare frames
 INFOGAIN_BINS = 12
@@ -44,7 +44,7 @@ EPISODE_SEED_STRIDE = 1_000_003
 def sim_config_of(store_path: str) -> SimConfig:
     """The simulator configuration a store was generated with; InputError for other stores."""
     source = open_store(store_path).arrays.source
-    if source.get("generator") != "daor.data.sim" or "config" not in source:
+    if source.get("generator") != "daor.data.sim.simulate" or "config" not in source:
         raise InputError(f"{store_path}: not a simulator store (daor data sim); "
                          "live evaluation renders the simulator's objects")
     names = {f.name for f in dataclasses.fields(SimConfig)}

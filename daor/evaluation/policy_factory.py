@@ -7,12 +7,12 @@ from __future__ import annotations
 import torch
 
 from daor.bts.policy import load_policy
+from daor.common.vocabulary import BTS, DAOR, INFOGAIN, ORACLE, RANDOM, SEQUENTIAL
 from daor.env.rotation import RotationEnv
 from daor.evaluation.trained_run import TrainedRun
 from daor.policies.base import Policy
 from daor.policies.infogain import InfoGainPolicy, angle_bins, confusion_by_view
 from daor.policies.simple import GreedyPolicy, OracleLookahead, RandomPolicy, SequentialPolicy
-from daor.vocabulary import BTS, DAOR, INFOGAIN, ORACLE, RANDOM, SEQUENTIAL
 
 
 def ready_policy(name: str, run: TrainedRun) -> Policy | None:

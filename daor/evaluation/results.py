@@ -8,9 +8,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from daor.atomic import write_text_atomic
-from daor.errors import RunError
-from daor.train.run_dir import TABLE_HORIZON, eval_name, eval_path
+from daor.common.atomic import write_text_atomic
+from daor.common.errors import RunError
+from daor.run.directory import TABLE_HORIZON, eval_name, eval_path
 
 __all__ = ["eval_name", "eval_path", "horizon_of", "read_evaluation", "write_evaluation"]
 

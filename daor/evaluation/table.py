@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from daor.common.vocabulary import DAOR, POLICY_KEYS, RANDOM, RowName
 from daor.evaluation.document import Cell, Document, Heading, Paragraph, Table, to_markdown
 from daor.evaluation.statistics import excludes_zero, mean_ci
-from daor.vocabulary import DAOR, POLICY_KEYS, RANDOM, RowName
 
 #: Table 3 of Malmir et al. (2016), GERMS, accuracy (%) after 0-5 actions.
 PAPER_TABLE3: dict[str, dict[str, list[float]]] = {

@@ -7,14 +7,14 @@ from pathlib import Path
 
 import torch
 
-from daor.checks import check_device
-from daor.data.store import TrackStore, open_store
+from daor.common.checks import check_device
+from daor.data.store.tracks import TrackStore, open_store
 from daor.env.rotation import RotationEnv
 from daor.model.network import FORWARD_BATCH, DAORNetwork
-from daor.train.checkpoint import load_network
-from daor.train.config import TrainConfig
-from daor.train.frame_cache import frame_beliefs
-from daor.train.run_dir import check_store_fits, read_config
+from daor.run.config import TrainConfig
+from daor.run.directory import check_store_fits, read_config
+from daor.run.frame_cache import frame_beliefs
+from daor.run.weights import load_network
 
 
 @dataclass

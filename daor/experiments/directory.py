@@ -3,7 +3,7 @@
     EXP/experiment.json   the manifest: store, seeds, arms, preset, variants, policies, runs
     EXP/results.csv       one row per run, policy and number of actions
     EXP/table.md          the analogue of Table 3 (daor/evaluation/table.py)
-    EXP/runs/NAME/        one run directory per model (daor/train/run_dir.py), NAME a RunName
+    EXP/runs/NAME/        one run directory per model (daor/run/directory.py), NAME a RunName
     EXP/trunks/ARM-sSEED/ the trunk the models of one arm and seed share (two-phase recipe):
                           a run of `trunk_run_config`, with the trunk outputs of every frame
                           of its arm and its timings.json (daor/experiments/grid.py)
@@ -18,11 +18,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from daor.atomic import write_text_atomic
-from daor.errors import InputError
+from daor.common.atomic import write_text_atomic
+from daor.common.errors import InputError
+from daor.common.vocabulary import ARMS, POLICY_KEYS, VARIANT_NAMES
 from daor.evaluation.table import long_rows, markdown_table, results_csv
-from daor.train.run_dir import resolve_store, store_reference
-from daor.vocabulary import ARMS, POLICY_KEYS, VARIANT_NAMES
+from daor.run.directory import resolve_store, store_reference
 
 MANIFEST_NAME = "experiment.json"
 RESULTS_NAME = "results.csv"

@@ -6,7 +6,7 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-from daor.errors import InputError
+from daor.common.errors import InputError
 from daor.experiments.grid import RunSpec, TrunkSpec, is_finished, run_one, run_trunk
 
 EXECUTORS = ("local", "ray")

@@ -7,7 +7,7 @@ revisit rule: the paper's DN-RND is also forced to visit novel poses.
 
 The two-phase recipe's trunk reads neither the encoding nor the revisit rule, so the models
 of one arm and seed share one trunk: it is trained once, into EXP/trunks/ARM-sSEED (with
-the trunk outputs of every frame of the arm, `daor/train/frame_cache.py`), and each model
+the trunk outputs of every frame of the arm, `daor/run/frame_cache.py`), and each model
 takes a copy of it and fits its own value phase (`train(..., trunk_from=...)`). Algorithm 1
 trains each model whole.
 """
@@ -22,18 +22,17 @@ from typing import Any
 
 import torch
 
-from daor.atomic import remove_stale_temporaries, write_text_atomic
 from daor.bts.plan import PlanConfig
+from daor.common.atomic import remove_stale_temporaries, write_text_atomic
+from daor.common.vocabulary import BTS, DAOR, POLICY_KEYS, VARIANT_NAMES, VARIANTS, RunName
 from daor.env.rotation import RotationEnv
 from daor.evaluation.accuracy import SplitOutputs, evaluate
 from daor.evaluation.results import read_evaluation, write_evaluation
 from daor.evaluation.trained_run import TrainedRun
 from daor.experiments.directory import TRUNKS_DIR, run_path
 from daor.experiments.planning import plan_run
-from daor.train.config import TWO_PHASE, TrainConfig, preset
-from daor.train.frame_cache import frame_outputs
-from daor.train.run import check_same_run, train
-from daor.train.run_dir import (
+from daor.run.config import TWO_PHASE, TrainConfig, preset
+from daor.run.directory import (
     CONFIG_NAME,
     EVAL_DIR,
     SUMMARY_NAME,
@@ -43,8 +42,9 @@ from daor.train.run_dir import (
     planned,
     read_config,
 )
+from daor.run.frame_cache import frame_outputs
+from daor.train.run import check_same_run, train
 from daor.train.shared_trunk import trunk_run_config
-from daor.vocabulary import BTS, DAOR, POLICY_KEYS, VARIANT_NAMES, VARIANTS, RunName
 
 #: The policies of Table 3 first, then the extra baselines.
 GRID_POLICIES = POLICY_KEYS

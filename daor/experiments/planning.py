@@ -13,13 +13,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from daor.atomic import write_text_atomic
 from daor.bts.plan import PlanConfig, plan
+from daor.common.atomic import write_text_atomic
+from daor.common.vocabulary import ORACLE
 from daor.evaluation.accuracy import SplitOutputs, evaluate
 from daor.evaluation.results import write_evaluation
 from daor.evaluation.trained_run import TrainedRun
-from daor.train.run_dir import BTS_SUMMARY
-from daor.vocabulary import ORACLE
+from daor.run.directory import BTS_SUMMARY
 
 
 def plan_run(run_dir: str | Path, config: PlanConfig, resume: bool = False,

@@ -6,16 +6,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from daor.checks import check_threads
-from daor.data.fingerprint import fingerprint_difference, store_fingerprint
-from daor.data.store import TrackStore
-from daor.errors import InputError
+from daor.common.checks import check_threads
+from daor.common.errors import InputError
+from daor.common.folder_lock import folder_lock
+from daor.common.output_paths import check_output_folder
+from daor.common.vocabulary import ARMS, DAOR, SPLITS, VARIANT_NAMES
+from daor.data.store.fingerprint import fingerprint_difference, store_fingerprint
+from daor.data.store.tracks import TrackStore
 from daor.experiments.directory import extended_manifest, write_manifest, write_tables
 from daor.experiments.executors import run_all
 from daor.experiments.grid import GRID_POLICIES, RunSpec, check_run_folder, grid
-from daor.folder_lock import folder_lock
-from daor.output_paths import check_output_folder
-from daor.vocabulary import ARMS, DAOR, SPLITS, VARIANT_NAMES
 
 
 def check_grid_inputs(data: str, seeds: int, arms: list[str]) -> None:

@@ -16,7 +16,7 @@ stored beliefs) are safe. α = exp(ρ) is positive by construction, and finite (
 ±10); ρ starts at log(1 + e_o), for which Dirichlet fusion equals Naive Bayes exactly
 (see `init_alpha`).
 
-α comes in two forms (`daor.vocabulary.ALPHA_FORMS`): the paper's full α, one vector per
+α comes in two forms (`daor.common.vocabulary.ALPHA_FORMS`): the paper's full α, one vector per
 object and action (C·H·C numbers), and α shared over actions, one vector per object (C·C),
 the same in every column. The shared form is what can be fitted at 136 objects from a run's
 held-out beliefs; its likelihood is a linear map of log B plus a per-object constant, the

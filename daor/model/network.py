@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from daor.common.vocabulary import DIRICHLET_ENCODING, ENCODINGS
 from daor.model.action_head import ActionEnsemble, ActionHead
 from daor.model.dirichlet import DirichletFusion, floored_log
 from daor.model.naive_bayes import NaiveBayesFusion
 from daor.model.trunk import FEATURE_DIM, VisualTrunk, preprocess
-from daor.vocabulary import DIRICHLET_ENCODING, ENCODINGS
 
 #: Images per forward pass where many go through the trunk without a gradient: on CPU, 128
 #: runs about 1.8 times as fast as 512, whose maps no longer fit the caches (docs/performance.md).
@@ -64,7 +64,7 @@ class DAORNetwork(nn.Module):
         head_members: int = 1,
     ) -> None:
         super().__init__()
-        #: what rebuilds this network: saved with its weights (`daor.train.checkpoint`)
+        #: what rebuilds this network: saved with its weights (`daor.run.checkpoint`)
         self.constructor_args = {"num_classes": num_classes, "num_actions": num_actions,
                                  "encoding": encoding, "image_size": image_size,
                                  "dropout": dropout}

@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from daor.errors import InputError
+from daor.common.errors import InputError
 
 FEATURE_DIM = 256
 

@@ -11,7 +11,7 @@ from typing import Protocol
 
 import torch
 
-from daor.errors import InputError
+from daor.common.errors import InputError
 
 
 class LookAhead:

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import torch
 
+from daor.common.vocabulary import INFOGAIN
 from daor.env.allowed import best_allowed
 from daor.policies.base import Situation
-from daor.vocabulary import INFOGAIN
 
 
 def confusion_by_view(

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import torch
 
+from daor.common.vocabulary import DAOR, ORACLE, RANDOM, SEQUENTIAL
 from daor.env.allowed import best_allowed, random_allowed
 from daor.policies.base import Situation
-from daor.vocabulary import DAOR, ORACLE, RANDOM, SEQUENTIAL
 
 
 class GreedyPolicy:

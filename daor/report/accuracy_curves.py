@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from daor.common.vocabulary import DAOR, POLICY_CHOICES, RANDOM, REFERENCE_POLICIES, VARIANT_NAMES
 from daor.evaluation.table import aggregate, long_rows, row_name
 from daor.report.style import (
     POLICY_LINES,
@@ -15,7 +16,6 @@ from daor.report.style import (
     report_style,
     variant_colour,
 )
-from daor.vocabulary import DAOR, POLICY_CHOICES, RANDOM, REFERENCE_POLICIES, VARIANT_NAMES
 
 Curves = dict[str, dict[str, np.ndarray]]  # row name ("DN-DAOR") → {"mean", "ci", "n", ...}
 #: (title, variants compared) of the variant panels, as in the paper's Figures 3 and 4.

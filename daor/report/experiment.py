@@ -9,12 +9,12 @@ from typing import Any
 
 import numpy as np
 
-from daor.errors import InputError
+from daor.common.errors import InputError
+from daor.common.vocabulary import POLICY_KEYS, RUN_GLOB, VARIANTS, RunName, variant_order
 from daor.evaluation.table import read_results_csv
 from daor.experiments.directory import RESULTS_NAME, RUNS_DIR, read_manifest, run_path
-from daor.train.run_dir import CONFIG_NAME, eval_path
-from daor.train.run_dir import read_metrics as read_metric_rows
-from daor.vocabulary import POLICY_KEYS, RUN_GLOB, VARIANTS, RunName, variant_order
+from daor.run.directory import CONFIG_NAME, eval_path
+from daor.run.directory import read_metrics as read_metric_rows
 
 
 @dataclass(frozen=True)

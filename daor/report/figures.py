@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from daor.common.vocabulary import BTS, DAOR, SPLITS, VARIANT_NAMES
 from daor.evaluation.results import horizon_of
 from daor.evaluation.table import row_name
 from daor.report.accuracy_curves import accuracy_by_arm, accuracy_figure, baseline_variant
@@ -14,7 +15,6 @@ from daor.report.experiment import Experiment
 from daor.report.policy_graph import policy_figure, pooled
 from daor.report.style import png_bytes
 from daor.report.view_strips import strips_figure
-from daor.vocabulary import BTS, DAOR, SPLITS, VARIANT_NAMES
 
 SPLIT_NAMES = {"train": "training", "test": "test"}
 #: The variants compared in the policy graphs, as in the paper's Figures 7 and 8.
@@ -147,8 +147,8 @@ def training_figures(exp: Experiment, notes: list[str]) -> list[Figure]:
 
 
 def _open_store(exp: Experiment, notes: list[str]) -> Any:
-    from daor.data.store import TrackStore
-    from daor.errors import InputError
+    from daor.common.errors import InputError
+    from daor.data.store.tracks import TrackStore
 
     data = exp.manifest.get("data")
     if not data:

@@ -9,7 +9,7 @@ import re
 from datetime import datetime, timezone
 from pathlib import Path
 
-from daor.atomic import can_write, check_can_write, write_bytes_atomic, write_text_atomic
+from daor.common.atomic import can_write, check_can_write, write_bytes_atomic, write_text_atomic
 from daor.evaluation.document import Cell, Document, Heading, Paragraph
 from daor.evaluation.table import long_rows, table_document
 from daor.experiments.directory import write_tables

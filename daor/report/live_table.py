@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from daor.common.vocabulary import POLICY_KEYS, VARIANT_NAMES
 from daor.evaluation.document import Cell, Document, Heading, Table, to_markdown
 from daor.evaluation.statistics import mean_ci
 from daor.evaluation.table import format_cell, row_name
 from daor.report.experiment import Experiment
-from daor.vocabulary import POLICY_KEYS, VARIANT_NAMES
 
 
 def live_document(exp: Experiment) -> Document | None:

@@ -7,7 +7,7 @@ import io
 from collections.abc import Iterator
 from typing import Any
 
-from daor.vocabulary import BTS, DAOR, INFOGAIN, ORACLE, POLICIES, RANDOM, SEQUENTIAL
+from daor.common.vocabulary import BTS, DAOR, INFOGAIN, ORACLE, POLICIES, RANDOM, SEQUENTIAL
 
 DPI = 160
 #: One colour per state encoding (variant), used in every figure.

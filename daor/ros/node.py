@@ -5,7 +5,7 @@ joint states (`sensor_msgs/JointState`; the joint is `joint`, or the only one th
 name). Which images are views, and at what wrist angle, is `daor/ros/pairing.py`'s
 `ViewPairing` (within `tolerance` seconds, in order, once each; with `settle` > 0, a
 streaming camera's image once the wrist is still). A view is turned into the network's input
-by `daor.data.images.camera_image` (as the importers do) and fused by an `ActiveRecognizer`;
+by `daor.data.store.images.camera_image` (as the importers do) and fused by an `ActiveRecognizer`;
 a repeat of the last view (as `daor ros sim` publishes while it waits) gets the last joint
 command again rather than a second decision. After each view it publishes:
 
@@ -48,13 +48,13 @@ from std_msgs.msg import Float32MultiArray, Float64, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from daor.data.images import camera_image
-from daor.data.rosbag_import import joint_index
-from daor.errors import DaorError
+from daor.common.errors import DaorError
+from daor.common.vocabulary import BACKENDS, ONNXRUNTIME, PROGRAM
+from daor.data.importers.rosbag import joint_index
+from daor.data.store.images import camera_image
 from daor.recognizer import ActiveRecognizer
 from daor.ros.options import NodeOptions, Options, from_ros, ros_values
 from daor.ros.pairing import JOINT_HISTORY, Outcome, Refusal, ViewPairing, stamp_refusal
-from daor.vocabulary import BACKENDS, ONNXRUNTIME, PROGRAM
 
 #: Subscription depths (keep-last): every joint state kept (5 s of a 100 Hz arm), the newest
 #: images only.

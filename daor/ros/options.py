@@ -1,5 +1,5 @@
 """The options of `daor ros node` and `daor ros sim`: each node's ROS parameters, their
-defaults and their flags, spelled once (`daor.options`). Free of rclpy and torch, so that
+defaults and their flags, spelled once (`daor.common.options`). Free of rclpy and torch, so that
 the CLI can list the flags of a machine without ROS.
 
 Each field's ROS parameter has the type its annotation names (`ros_values`, `from_ros`): a
@@ -11,10 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from daor.data.sim_config import PRESETS
-from daor.errors import InputError
-from daor.options import check_fields, field_types, option
-from daor.vocabulary import BACKENDS, TORCH
+from daor.common.errors import InputError
+from daor.common.options import check_fields, field_types, option
+from daor.common.vocabulary import BACKENDS, TORCH
+from daor.data.sim.config import PRESETS
 
 #: An empty `tuple[float, ...]` as its ROS parameter holds it. ROS types a parameter by its
 #: default's value, and an empty list has no element type (rclpy makes it a byte array);

@@ -29,11 +29,11 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from daor.common.vocabulary import PROGRAM
 from daor.env.live import LiveRotationEnv
 from daor.ros.node import declare_options, spin_node, stamp_ns
 from daor.ros.options import SimOptions
 from daor.ros.pairing import bad_stamp
-from daor.vocabulary import PROGRAM
 
 
 class SimulatedRobot(Node):

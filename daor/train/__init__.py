@@ -2,13 +2,13 @@
 and the value phase), their configuration and schedules, checkpoints, metrics, summaries and
 run directories. `train` (daor/train/run.py) runs a recipe.
 
-`train` is imported on first use, so that reading a run's config (`daor.train.run_dir`)
+`train` is imported on first use, so that reading a run's config (`daor.run.directory`)
 does not import torch.
 """
 
 from typing import Any
 
-from daor.train.config import TrainConfig, preset
+from daor.run.config import TrainConfig, preset
 
 __all__ = ["TrainConfig", "preset", "train"]
 

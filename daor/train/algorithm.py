@@ -32,9 +32,9 @@ import torch.nn.functional as F
 from daor.env.reward import correct_label_reward
 from daor.env.rotation import RotationEnv
 from daor.model.network import DAORNetwork
+from daor.run.config import TrainConfig
 from daor.train.adam import adam
 from daor.train.augment import augment_as
-from daor.train.config import TrainConfig
 from daor.train.metrics import ALGORITHM1_METRICS
 from daor.train.q_learning import epsilon_greedy, td_target
 from daor.train.random_state import RandomState

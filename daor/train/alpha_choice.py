@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import torch
 
+from daor.common.vocabulary import FULL_FORM, SHARED_FORM
 from daor.env.rotation import RotationEnv
 from daor.model.dirichlet import (
     LOG_ALPHA_BOUND,
@@ -34,7 +35,6 @@ from daor.model.dirichlet import (
     sequence_log_posterior,
 )
 from daor.train.belief_fit import random_episode_beliefs
-from daor.vocabulary import FULL_FORM, SHARED_FORM
 
 NAIVE_BAYES = "naive_bayes"
 

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import torch
 
 if TYPE_CHECKING:
-    from daor.train.config import TrainConfig
+    from daor.run.config import TrainConfig
 
 
 def augment_images(

@@ -3,7 +3,7 @@
 A trunk that gets 95% of its training frames right teaches whatever is fitted on those
 frames that its beliefs are reliable; on a new track it is right far less often, yet as
 sure. So, after training, two things are fitted on the validation tracks
-(`daor/data/validation.py`), with the trunk fixed:
+(`daor/data/store/validation.py`), with the trunk fixed:
 
 1. the belief temperature T (B = softmax(logits / T)), by held-out likelihood
    (`daor/model/calibration.py`);

@@ -6,7 +6,7 @@ the context; it reports its progress under its own name (`Context.reporter`), ch
 its own resumable state (`Context.save`), and returns a typed result, which the run keeps in
 `Context.results` and writes into summary.json.
 
-The checkpoint (RUN/checkpoint.pt, `daor/train/checkpoint.py`) holds the network's
+The checkpoint (RUN/checkpoint.pt, `daor/run/checkpoint.py`) holds the network's
 constructor arguments and weights, every generator, the results of the phases done, and the
 name and state of the phase under way: a resumed run rebuilds the network it holds and
 carries on in that phase.
@@ -24,17 +24,17 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from daor.data.folds import frame_folds
-from daor.data.store import TrackStore, open_store
-from daor.data.validation import validation_tracks
+from daor.common.errors import InputError
+from daor.data.store.folds import frame_folds
+from daor.data.store.tracks import TrackStore, open_store
+from daor.data.store.validation import validation_tracks
 from daor.env.rotation import RotationEnv
-from daor.errors import InputError
 from daor.model.network import DAORNetwork
-from daor.train.checkpoint import load_checkpoint, save_checkpoint
-from daor.train.config import TrainConfig
+from daor.run.checkpoint import load_checkpoint, save_checkpoint
+from daor.run.config import TrainConfig
+from daor.run.directory import network_args_of
 from daor.train.metrics import MetricsLog
 from daor.train.random_state import RandomState
-from daor.train.run_dir import network_args_of
 
 #: `progress(phase, done, total, metrics)`: after every step of every phase.
 Progress = Callable[[str, int, int, dict[str, float]], None]

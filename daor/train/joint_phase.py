@@ -31,14 +31,14 @@ from typing import TYPE_CHECKING
 import torch
 import torch.nn.functional as F
 
+from daor.common.errors import InputError
 from daor.env.reward import correct_label_reward
 from daor.env.rotation import RotationEnv
-from daor.errors import InputError
 from daor.model.network import DAORNetwork
+from daor.run.config import TrainConfig
 from daor.train.adam import adam
 from daor.train.augment import augment_as
 from daor.train.belief_fit import calibrate_temperature
-from daor.train.config import TrainConfig
 from daor.train.q_learning import epsilon_greedy, td_target
 from daor.train.random_state import JOINT_SEED_OFFSET, RandomState
 

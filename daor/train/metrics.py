@@ -37,8 +37,8 @@ import csv
 import io
 from pathlib import Path
 
-from daor.atomic import write_text_atomic
-from daor.train.run_dir import METRICS_NAME, TENSORBOARD_DIR, read_metrics
+from daor.common.atomic import write_text_atomic
+from daor.run.directory import METRICS_NAME, TENSORBOARD_DIR, read_metrics
 
 ALGORITHM1_METRICS = (
     "losses/total",

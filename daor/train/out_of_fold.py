@@ -1,7 +1,7 @@
 """Out-of-fold beliefs: every training frame scored by a trunk that never trained on it.
 
 Readable top to bottom. The training frames (the validation tracks left out) are dealt into
-`folds` folds (`daor/data/folds.py`). For each fold f in turn, a fold trunk is trained by the
+`folds` folds (`daor/data/store/folds.py`). For each fold f in turn, a fold trunk is trained by the
 trunk phase (`train_trunk`, the run's trunk options, the epoch kept by the same validation
 tracks) on the frames of the other folds, and it scores fold f. The unscaled scores of the
 frames, each from the trunk that did not see it, are the out-of-fold table.
@@ -24,14 +24,14 @@ from pathlib import Path
 
 import torch
 
-from daor.data.folds import fold_kinds
-from daor.errors import InputError
+from daor.common.errors import InputError
+from daor.data.store.folds import fold_kinds
 from daor.model.network import DAORNetwork
-from daor.train.checkpoint import read_safetensors, write_safetensors
-from daor.train.config import TrainConfig
+from daor.run.config import TrainConfig
+from daor.run.directory import OUT_OF_FOLD_FORMAT, OUT_OF_FOLD_NAME
+from daor.run.weights import read_safetensors, write_safetensors
 from daor.train.context import Context, OnStep, build_network
 from daor.train.random_state import FOLD_SEED_OFFSET, RandomState
-from daor.train.run_dir import OUT_OF_FOLD_FORMAT, OUT_OF_FOLD_NAME
 from daor.train.schedules import trunk_schedule
 from daor.train.trunk_phase import (
     CheckpointClock,

@@ -24,18 +24,12 @@ from pathlib import Path
 
 import torch
 
-from daor.atomic import write_text_atomic
-from daor.checks import check_device
-from daor.data.fingerprint import store_fingerprint
-from daor.output_paths import check_output_folder
-from daor.resume import check_same_options, writing
-from daor.train.algorithm import Algorithm1Phase
-from daor.train.checkpoint import save_weights
-from daor.train.config import ALGORITHM1, TrainConfig
-from daor.train.context import Context, Phase, Progress, result_dict
-from daor.train.joint_phase import JointPhase
-from daor.train.out_of_fold import FoldsPhase
-from daor.train.run_dir import (
+from daor.common.atomic import write_text_atomic
+from daor.common.checks import check_device
+from daor.common.output_paths import check_output_folder
+from daor.data.store.fingerprint import store_fingerprint
+from daor.run.config import ALGORITHM1, TrainConfig
+from daor.run.directory import (
     CHECKPOINT_NAME,
     CONFIG_NAME,
     SUMMARY_NAME,
@@ -45,6 +39,12 @@ from daor.train.run_dir import (
     read_metrics,
     run_parts,
 )
+from daor.run.resume import check_same_options, writing
+from daor.run.weights import save_weights
+from daor.train.algorithm import Algorithm1Phase
+from daor.train.context import Context, Phase, Progress, result_dict
+from daor.train.joint_phase import JointPhase
+from daor.train.out_of_fold import FoldsPhase
 from daor.train.shared_trunk import SharedFoldsPhase, SharedTrunkPhase, check_shared_trunk
 from daor.train.summary import SECONDS, RunSummary, summary_of
 from daor.train.trunk_phase import TrunkPhase

@@ -5,23 +5,15 @@
 - `trunk_schedule`: the trunk phase's length, learning-rate milestones and warm-up;
 - `head_epsilon`: the ε of the value phase's action heads.
 
-`scale_milestones` is the one rule that moves milestones with the length of a schedule.
+Milestones move with a schedule's length by one rule, `scale_milestones`
+(daor/run/config.py, where the presets use it too).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:
-    from daor.train.config import TrainConfig
-
-
-def scale_milestones(milestones: tuple[int, ...], length: int, new_length: int,
-                     ) -> tuple[int, ...]:
-    """`milestones` of a schedule of `length` steps at the same fractions of `new_length`
-    (rounded, never before the first step)."""
-    return tuple(max(1, round(m * new_length / length)) for m in milestones)
+from daor.run.config import TrainConfig, scale_milestones
 
 
 def lr_at(config: TrainConfig, iteration: int) -> float:

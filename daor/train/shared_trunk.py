@@ -15,22 +15,22 @@ import os
 import shutil
 from pathlib import Path
 
-from daor.atomic import write_text_atomic
-from daor.errors import InputError, RunError
-from daor.train.checkpoint import load_weights
-from daor.train.config import TWO_PHASE, TrainConfig, trunk_options
-from daor.train.context import Context
-from daor.train.frame_cache import share_frame_outputs
-from daor.train.out_of_fold import FoldsResult, read_out_of_fold, write_out_of_fold
-from daor.train.run_dir import (
+from daor.common.atomic import write_text_atomic
+from daor.common.errors import InputError, RunError
+from daor.common.vocabulary import NB_ENCODING
+from daor.run.config import TWO_PHASE, TrainConfig, trunk_options
+from daor.run.directory import (
     METRICS_NAME,
     SUMMARY_NAME,
     TENSORBOARD_DIR,
     read_config,
     read_summary,
 )
+from daor.run.frame_cache import share_frame_outputs
+from daor.run.weights import load_weights
+from daor.train.context import Context
+from daor.train.out_of_fold import FoldsResult, read_out_of_fold, write_out_of_fold
 from daor.train.trunk_phase import TrunkResult
-from daor.vocabulary import NB_ENCODING
 
 
 def trunk_run_config(config: TrainConfig, out: str | Path) -> TrainConfig:

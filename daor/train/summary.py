@@ -3,7 +3,7 @@
 A run's summary is a JSON object. Its keys, each always of the same shape:
 
 - ``recipe``, ``classes``, ``actions``, ``image_shape``, ``store`` (the store's fingerprint,
-  daor/data/fingerprint.py), ``final`` (the last row of metrics.csv) and ``seconds``: the
+  daor/data/store/fingerprint.py), ``final`` (the last row of metrics.csv) and ``seconds``: the
   wall time of this session's phases, ``trunk`` (the trunk phase or Algorithm 1), ``folds``
   (the fold trunks), ``values`` (the value phase), ``joint`` (the joint phase), each 0 where
   it ran in an earlier session or not at all, and ``total``;

@@ -27,11 +27,11 @@ import torch.nn.functional as F
 
 from daor.model.calibration import TEMPERATURE_GRID, nll_at_temperatures
 from daor.model.network import DAORNetwork
+from daor.run.config import TrainConfig
+from daor.run.frame_cache import FrameOutputs, add_frame_outputs
 from daor.train.adam import adam
 from daor.train.augment import augment_as
-from daor.train.config import TrainConfig
 from daor.train.context import Context, OnStep
-from daor.train.frame_cache import FrameOutputs, add_frame_outputs
 from daor.train.metrics import TRUNK_METRICS
 from daor.train.random_state import RandomState
 from daor.train.schedules import steps_per_epoch, trunk_schedule

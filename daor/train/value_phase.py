@@ -35,14 +35,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from daor.common.vocabulary import DIRICHLET_ENCODING, FULL_FORM, SHARED_FORM
 from daor.env.frame_index import positions
 from daor.env.rotation import RotationEnv
 from daor.model.network import DAORNetwork
+from daor.run.config import ALGORITHM1, HELD_OUT, OUT_OF_FOLD, TrainConfig
+from daor.run.frame_cache import frame_outputs
 from daor.train.alpha_choice import NAIVE_BAYES, Candidate, choose_alpha, sample_episodes
 from daor.train.belief_fit import calibrate_temperature
-from daor.train.config import ALGORITHM1, HELD_OUT, OUT_OF_FOLD, TrainConfig
 from daor.train.context import Context, OnStep
-from daor.train.frame_cache import frame_outputs
 from daor.train.heads import train_heads
 from daor.train.out_of_fold import read_out_of_fold, write_out_of_fold
 from daor.train.random_state import (
@@ -51,7 +52,6 @@ from daor.train.random_state import (
     HEAD_INIT_SEED_OFFSET,
     RandomState,
 )
-from daor.vocabulary import DIRICHLET_ENCODING, FULL_FORM, SHARED_FORM
 
 log = logging.getLogger(__name__)
 
@@ -152,7 +152,7 @@ def fit_values(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
     folds).
 
     The training frames' trunk outputs are read from, or added to, `run_dir`'s kept outputs
-    (`daor/train/frame_cache.py`; the trunk phase has put the validation frames it scored
+    (`daor/run/frame_cache.py`; the trunk phase has put the validation frames it scored
     there). `out_of_fold`: (store frames, their out-of-fold unscaled scores) of the training
     frames outside the validation tracks, where the run has fold trunks; the validation
     frames keep the final trunk's scores, as it never saw them."""
