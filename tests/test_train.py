@@ -273,6 +273,52 @@ def test_validation_tracks_are_whole_held_out_training_tracks(toy_path: Path) ->
     assert len(validation_tracks(a, "left", 5, seed=0)) == num_classes  # keeps one to train
 
 
+
+def test_validation_tracks_are_held_out_only_where_their_frames_could_fit_alpha(
+        toy_path: Path) -> None:
+    """`where_alpha_fits`: the toy store's 96 validation frames fit the 4·10·4 = 160 α
+    parameters at one frame per 5 (or fewer) parameters, not at one per 1; `always` holds
+    them out regardless; a run of an older daor (no `validation_rule` in config.json) held
+    them out always."""
+    from daor.data.store.tracks import open_store
+    from daor.data.store.validation import validation_tracks
+
+    a = open_store(toy_path).arrays
+    held = validation_tracks(a, "left", 1, seed=0)
+    frames = int(np.isin(a.frame_track, held).sum())
+    assert frames == 96
+    for per_frame, kept in ((5.0, True), (160 / 96, True), (1.6, False), (1.0, False)):
+        config = TrainConfig(arm="left", alpha_parameters_per_belief=per_frame)
+        split, note = config.validation_split(a)
+        assert np.array_equal(split, held if kept else held[:0]), per_frame
+        assert (note == "") == kept
+        if not kept:
+            assert note == (f"none held out: their 96 frames could fit no α (160 parameters, "
+                            f"a frame for every {per_frame:g} needed); the trunk trains on them")
+        always = TrainConfig(arm="left", alpha_parameters_per_belief=per_frame,
+                             validation_rule="always")
+        assert np.array_equal(always.validation_split(a)[0], held)
+    assert TrainConfig.from_dict({"arm": "left"}).validation_rule == "always"
+    assert TrainConfig().validation_rule == "where_alpha_fits"
+
+
+def test_a_run_whose_validation_tracks_could_fit_no_alpha_trains_on_them(
+        toy_path: Path, tmp_path: Path) -> None:
+    """Given back by `validation_rule`, the validation tracks are trained on exactly as if
+    none had been asked for (the same weights, bit for bit), and the run says why."""
+    given_back = train(tiny(toy_path, tmp_path / "back", alpha_parameters_per_belief=1.0),
+                       tensorboard=False)
+    none = train(tiny(toy_path, tmp_path / "none", alpha_parameters_per_belief=1.0,
+                      validation_tracks=0), tensorboard=False)
+    assert_same_tensors(load_file(str(given_back / "model.safetensors")),
+                        load_file(str(none / "model.safetensors")))
+    summary = json.loads((given_back / "summary.json").read_text())
+    assert summary["validation_tracks"] == []
+    assert summary["fitted"]["validation tracks"].startswith("none held out: their 96 frames")
+    assert "validation tracks" not in json.loads((none / "summary.json").read_text())["fitted"]
+    saved = json.loads((given_back / "config.json").read_text())
+    assert saved["validation_rule"] == "where_alpha_fits" and saved["validation_tracks"] == 1
+
 def test_finished_run_reports_what_each_phase_did(toy_path: Path, tmp_path: Path) -> None:
     run = train(tiny(toy_path, tmp_path / "r", head_iterations=3, head_batch=64), tensorboard=False)
     summary = json.loads((run / "summary.json").read_text())
@@ -312,11 +358,12 @@ def test_alpha_with_too_few_held_out_beliefs_stays_naive_bayes(tmp_path: Path, c
     """Twelve objects, one 8-frame validation track each: 96 beliefs for 12·H·12 α parameters,
     more than ten per belief. Asked for the full α, the run keeps the Naive Bayes point and
     says why; left to choose, it scores the Naive Bayes point and the shared α only, and
-    records why the full α was not a candidate."""
+    records why the full α was not a candidate. (The validation tracks are held out
+    `always` here: by default such a run gives them back to the trunk, the test below.)"""
     store = write_store(tmp_path / "many.h5", make_toy(seed=2, num_objects=12, frames_per_track=8))
     with caplog.at_level("WARNING", logger="daor"):
-        run = train(tiny(store, tmp_path / "r", validation_tracks=1, alpha_form="full"),
-                    tensorboard=False)
+        run = train(tiny(store, tmp_path / "r", validation_tracks=1, alpha_form="full",
+                         validation_rule="always"), tensorboard=False)
     summary = json.loads((run / "summary.json").read_text())
     net = TrainedRun.load(run).net
     beliefs, parameters = 12 * 8, net.fusion.log_alpha.numel()
@@ -331,8 +378,8 @@ def test_alpha_with_too_few_held_out_beliefs_stays_naive_bayes(tmp_path: Path, c
     assert torch.allclose(net.fusion.log_alpha.exp(), naive, rtol=1e-6)
     assert sum("alpha not fitted" in r.getMessage() for r in caplog.records) == 1
 
-    chose = train(tiny(store, tmp_path / "auto", validation_tracks=1, alpha_form="auto"),
-                  tensorboard=False)
+    chose = train(tiny(store, tmp_path / "auto", validation_tracks=1, alpha_form="auto",
+                       validation_rule="always"), tensorboard=False)
     fit = json.loads((chose / "summary.json").read_text())["alpha_fit"]
     assert fit["refused"] == refused
     assert set(fit["held_out_nll"]) == {"naive_bayes", "shared (λ 0.3)", "shared (λ 3)"}

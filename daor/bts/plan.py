@@ -44,7 +44,6 @@ from daor.common.atomic import write_text_atomic
 from daor.common.errors import InputError, RunError
 from daor.common.options import check_fields, from_values, option
 from daor.data.store.tracks import open_store
-from daor.data.store.validation import validation_tracks
 from daor.env.frame_index import positions
 from daor.env.rotation import RotationEnv
 from daor.model.network import DAORNetwork
@@ -326,8 +325,7 @@ def _searched(run_dir: Path, run_config: TrainConfig, net: DAORNetwork, config: 
         return training
     store = open_store(run_config.data, in_memory=True)
     check_store_fits(run_dir, store)
-    held_out = validation_tracks(store.arrays, run_config.arm, run_config.validation_tracks,
-                                 run_config.seed)
+    held_out, _ = run_config.validation_split(store.arrays)
     if config.tracks == "validation" and held_out.size == 0:
         raise InputError(f"{run_dir}: the run held out no validation tracks to search")
     env = RotationEnv(store, "train", run_config.arm, run_config.actions, run_config.no_revisit,

@@ -24,10 +24,14 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from daor.common.checks import check_angles, check_device, check_number
 from daor.common.errors import InputError
 from daor.common.options import check_fields, from_values, option
 from daor.common.vocabulary import ALPHA_FORMS, ARMS, DIRICHLET_ENCODING, ENCODINGS
+from daor.data.store.tracks import TrackArrays
+from daor.data.store.validation import validation_tracks
 from daor.env.actions import PAPER_ACTIONS
 
 ALGORITHM1, TWO_PHASE = "algorithm1", "two-phase"
@@ -45,6 +49,10 @@ IN_FOLD, OUT_OF_FOLD = "in_fold", "out_of_fold"
 BELIEF_SOURCES = (IN_FOLD, OUT_OF_FOLD)
 HELD_OUT = "validation"
 HEAD_BELIEF_SOURCES = (*BELIEF_SOURCES, HELD_OUT)
+WHERE_ALPHA_FITS, ALWAYS = "where_alpha_fits", "always"
+VALIDATION_RULES = (WHERE_ALPHA_FITS, ALWAYS)
+#: What a config.json without `validation_rule` (a run of an older daor) held out by.
+VALIDATION_RULE_BEFORE = ALWAYS
 
 #: Field groups: what every run reads, each recipe's own, and the value phase.
 RUN, ALGORITHM1_GROUP, TRUNK_GROUP, VALUES_GROUP, JOINT_GROUP = (
@@ -95,7 +103,14 @@ class TrainConfig:
                                    "fraction of full scale", minimum=0)
     grad_clip: float = option(10.0, RUN, "max gradient norm of the network (0: none)", minimum=0)
     validation_tracks: int = option(1, RUN, "tracks per object held out of training, for "
-                                    "model selection and the value phase", minimum=0)
+                                    "model selection and the value phase (where "
+                                    "validation_rule lets them)", minimum=0)
+    validation_rule: str = option(WHERE_ALPHA_FITS, RUN, "hold the validation tracks out "
+                                  "always, or only where their frames could fit the paper's "
+                                  "α (where_alpha_fits: a frame for every "
+                                  "alpha_parameters_per_belief of its classes × actions × "
+                                  "classes parameters; elsewhere the trunk trains on them)",
+                                  VALIDATION_RULES)
 
     iterations: int = option(4000, ALGORITHM1_GROUP, "training iterations", minimum=1)
     batch_size: int = option(128, ALGORITHM1_GROUP, "episodes per iteration", minimum=1)
@@ -180,7 +195,7 @@ class TrainConfig:
     # each; the `small` store, 20 classes) where the fit helps DAOR; 20,517 for 184,960 (9.0;
     # the `paper` store, 136 classes) and 600 for 100,000 (167; COIL-100) where it breaks
     # the fusion.
-    alpha_parameters_per_belief: float = option(5.0, VALUES_GROUP, "α is fitted only where "
+    alpha_parameters_per_belief: float = option(5.0, RUN, "α is fitted only where "
                                                 "there is a held-out belief for every this "
                                                 "many of its parameters (else Naive Bayes)",
                                                 minimum=0)
@@ -270,9 +285,28 @@ class TrainConfig:
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), indent=2, sort_keys=True)
 
+    def validation_split(self, arrays: TrackArrays) -> tuple[np.ndarray, str]:
+        """The run's validation tracks (store track ids, sorted), and why none are held out
+        where `validation_rule` gives them back to training: their frames could fit no
+        α of the paper's form, so they would buy only a temperature, which moves no
+        Naive Bayes decision, and the trunk reads more with them (docs/results.md)."""
+        held = validation_tracks(arrays, self.arm, self.validation_tracks, self.seed)
+        if self.validation_rule == ALWAYS or held.size == 0:
+            return held, ""
+        frames = int(np.isin(arrays.frame_track, held).sum())
+        classes = len(arrays.class_names)
+        parameters = classes * len(self.actions) * classes
+        if parameters <= self.alpha_parameters_per_belief * frames:
+            return held, ""
+        return held[:0], (f"none held out: their {frames:,} frames could fit no α "
+                          f"({parameters:,} parameters, a frame for every "
+                          f"{self.alpha_parameters_per_belief:g} needed); the trunk trains "
+                          "on them")
+
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
         """From config.json's values; an older run's names (`RENAMED`) read as today's."""
+        values = {"validation_rule": VALIDATION_RULE_BEFORE, **values}
         return from_values(cls, {RENAMED.get(k, k): v for k, v in values.items()}, "training")
 
     @classmethod

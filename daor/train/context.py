@@ -27,7 +27,6 @@ import torch
 from daor.common.errors import InputError
 from daor.data.store.folds import frame_folds
 from daor.data.store.tracks import TrackStore, open_store
-from daor.data.store.validation import validation_tracks
 from daor.env.rotation import RotationEnv
 from daor.model.network import DAORNetwork
 from daor.run.checkpoint import load_checkpoint, save_checkpoint
@@ -60,6 +59,7 @@ class Context:
     device: torch.device
     store: TrackStore
     held_out: np.ndarray  # the validation tracks (store track ids)
+    held_out_note: str  # why none are held out, where `validation_rule` gave them back
     env: RotationEnv  # the training tracks of the arm, the validation tracks left out
     val_env: RotationEnv | None  # the validation tracks
     net: DAORNetwork
@@ -76,8 +76,7 @@ class Context:
         """The run's context from its config alone: the store read into memory, its
         validation tracks drawn, the network built from the seed."""
         store = open_store(config.data, in_memory=True)
-        held_out = validation_tracks(store.arrays, config.arm, config.validation_tracks,
-                                     config.seed)
+        held_out, held_out_note = config.validation_split(store.arrays)
         env = RotationEnv(store, "train", config.arm, config.actions,
                           no_revisit=config.no_revisit, device=device, exclude_tracks=held_out)
         val_env = None
@@ -92,8 +91,8 @@ class Context:
                 raise InputError("`folds` needs an image store: a belief store has no trunk")
             store_fold = frame_folds(store.arrays, config.arm, config.folds, config.seed,
                                      held_out)
-        return cls(config, run_dir, device, store, held_out, env, val_env, net, rng,
-                   store_fold, progress, tensorboard)
+        return cls(config, run_dir, device, store, held_out, held_out_note, env, val_env, net,
+                   rng, store_fold, progress, tensorboard)
 
     def resume(self) -> None:
         """Carry on from the run's checkpoint: the network it holds, its generators, the

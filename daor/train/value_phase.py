@@ -56,6 +56,7 @@ from daor.train.random_state import (
 log = logging.getLogger(__name__)
 
 NAIVE_BAYES_POINT = "the Naive Bayes point"
+VALIDATION_PART = "validation tracks"  # the first part of `fitted`, where none are held out
 
 
 def _skip(fitted: dict, part: str, why: str) -> None:
@@ -66,7 +67,7 @@ def fitted_line(fitted: dict[str, str]) -> str:
     """What the value phase fitted and did not, in one line: on stderr from `daor train`, and
     from any command where a part was not fitted."""
     def part(name: str, how: str) -> str:
-        if how.startswith("not fitted"):
+        if how.startswith("not fitted") or name == VALIDATION_PART:
             return f"{name} {how}"
         if how == NAIVE_BAYES_POINT:
             return f"{name} set to {how}"
@@ -133,7 +134,7 @@ class ValuePhase:
         result, oof_scores = fit_values(
             ctx.net, config, env, ctx.val_env, ctx.held_out, out_of_fold, ctx.run_dir,
             lambda done: report(done, {}),
-            lambda done, metrics: report(alpha_steps + done, metrics))
+            lambda done, metrics: report(alpha_steps + done, metrics), ctx.held_out_note)
         if oof_scores is not None:
             write_out_of_fold(ctx.run_dir, env.global_frame, oof_scores, config.folds)
         return result
@@ -144,7 +145,7 @@ def fit_values(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
                out_of_fold: tuple[torch.Tensor, torch.Tensor] | None = None,
                run_dir: Path | None = None,
                on_alpha_step: Callable[[int], None] | None = None,
-               on_head_step: OnStep | None = None,
+               on_head_step: OnStep | None = None, held_out_note: str = "",
                ) -> tuple[ValuesResult, torch.Tensor | None]:
     """Fit the temperature, α and the action heads of `net` after its trunk on `env` (every
     training track of the arm), of which `val_env` holds the validation tracks `held_out`;
@@ -155,8 +156,9 @@ def fit_values(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
     (`daor/run/frame_cache.py`; the trunk phase has put the validation frames it scored
     there). `out_of_fold`: (store frames, their out-of-fold unscaled scores) of the training
     frames outside the validation tracks, where the run has fold trunks; the validation
-    frames keep the final trunk's scores, as it never saw them."""
-    fitted: dict[str, str] = {}
+    frames keep the final trunk's scores, as it never saw them. `held_out_note`: why the run
+    holds out no validation tracks, where `validation_rule` gave them back (said first)."""
+    fitted: dict[str, str] = {VALIDATION_PART: held_out_note} if held_out_note else {}
     val = None if val_env is None else positions(env.global_frame, val_env.global_frame)
     scores, features = frame_outputs(net, env, run_dir)
     result = ValuesResult([int(t) for t in held_out],
