@@ -170,6 +170,18 @@ def test_an_interrupted_plan_resumes_to_the_same_policy(planned_run: Path,
     assert load_policy(run).net.constructor_args["hidden"] == config.hidden
 
 
+def test_a_finished_plan_keeps_what_is_read_and_its_resume_changes_nothing(
+        planned_run: Path) -> None:
+    """The searched examples and the checkpoint are read only by a resume: a finished plan
+    has removed them, and resuming it rewrites nothing (nor searches again)."""
+    out = bts_dir(planned_run)
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "policy.safetensors",
+                                                     "summary.json"]
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    plan(planned_run, PlanConfig(depth=3, iterations=30, checkpoint_every=10), resume=True)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
 def test_plan_and_evaluate_from_the_command_line(planned_run: Path, tmp_path: Path,
                                                  capsys) -> None:
     import shutil
@@ -208,7 +220,7 @@ def test_plan_and_reproduce_leave_the_same_bts_files(toy_path: Path, tmp_path: P
     import json
     import shutil
 
-    from daor.run.directory import BTS_EXAMPLES, BTS_SUMMARY, EVAL_DIR
+    from daor.run.directory import BTS_SUMMARY, EVAL_DIR
     from daor.run.weights import read_safetensors
 
     exp = tmp_path / "exp"
@@ -233,10 +245,6 @@ def test_plan_and_reproduce_leave_the_same_bts_files(toy_path: Path, tmp_path: P
     assert (a / "config.json").read_text() == (b / "config.json").read_text()
     assert _without_timings((a / BTS_SUMMARY).read_text()) == _without_timings(
         (b / BTS_SUMMARY).read_text())
-    (meta_a, ex_a), (meta_b, ex_b) = read_safetensors(a / BTS_EXAMPLES), read_safetensors(
-        b / BTS_EXAMPLES)
-    assert_same_tensors(ex_a, ex_b)
-    assert meta_a.keys() == meta_b.keys()
     for name in oracle_train:
         assert json.loads((ran / EVAL_DIR / name).read_text()) == json.loads(
             (copy / EVAL_DIR / name).read_text())

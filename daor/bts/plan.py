@@ -341,6 +341,8 @@ def _plan(run_dir: Path, run_config: TrainConfig, net: DAORNetwork, config: Plan
     """`plan`, with the run directory's writer lock held and the plan checked to carry on
     (or start) in RUN/policies/bts."""
     out = bts_dir(run_dir)
+    if plan_finished(out):  # a resume of a finished plan: nothing left to do
+        return out
     searched = None  # what is needed is read before anything is written
     if not (out / BTS_EXAMPLES).exists():
         searched = _searched(run_dir, run_config, net, config, training)
@@ -391,4 +393,12 @@ def _plan(run_dir: Path, run_config: TrainConfig, net: DAORNetwork, config: Plan
     summary = {**stats, "train_seconds_this_session": time.perf_counter() - began,
                "final_loss": metrics["loss"], "imitation_accuracy": imitation}
     write_text_atomic(out / BTS_SUMMARY, json.dumps(summary, indent=2))
+    for name in (BTS_EXAMPLES, BTS_CHECKPOINT):  # only a resume reads them (402 MB a
+        (out / name).unlink(missing_ok=True)     # paper-scale Dirichlet model's examples)
     return out
+
+
+def plan_finished(out: Path) -> bool:
+    """Whether the plan in `out` is done: its policy's weights and summary are written (the
+    summary last)."""
+    return (out / BTS_WEIGHTS).exists() and (out / BTS_SUMMARY).exists()

@@ -18,9 +18,10 @@
     RUN/timings.json         where `daor reproduce` spent a run's time: train, plan, each
                              policy's evaluation (seconds)
     RUN/policies/bts/        the belief-tree-search policy of `daor plan` (daor/bts/plan.py):
-                             config.json, search.safetensors (the searched examples and the
-                             search's statistics), checkpoint.pt, policy.safetensors,
-                             summary.json
+                             config.json, policy.safetensors, summary.json; while it
+                             runs also search.safetensors (the searched examples and the
+                             search's statistics) and checkpoint.pt, which only a resume
+                             reads and a finished plan removes
 
 Everything here is torch-free, so the report and other tools can read runs without torch.
 """
