@@ -19,6 +19,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 #: Loopback only, and a domain of this process's own.
@@ -40,7 +41,7 @@ def load(run: str, seconds: float = 60.0, rate: float = 30.0, joint_rate: float 
     os.environ.update(ROS_ENV)
     import numpy as np
     import rclpy
-    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import Image, JointState
     from std_msgs.msg import Float64
 
@@ -83,10 +84,23 @@ def load(run: str, seconds: float = 60.0, rate: float = 30.0, joint_rate: float 
         joint_pub.publish(state_msg)
         counts["states"] += 1
 
-    executor = MultiThreadedExecutor(num_threads=2)
+    # The decisions are counted by an executor of their own; the images and states are sent
+    # by two paced threads, not by executor timers: timers of a Python executor fall behind
+    # under a 900 KB image at 30 Hz, and a state published late leaves images with no state
+    # near their stamp, which the node would rightly drop.
+    executor = SingleThreadedExecutor()
     executor.add_node(probe)
     spinner = threading.Thread(target=executor.spin, daemon=True)
     spinner.start()
+    stop = threading.Event()
+
+    def paced(hz: float, send: Callable[[], None]) -> None:
+        due = time.perf_counter()
+        while not stop.is_set():
+            send()
+            due += 1.0 / hz
+            stop.wait(max(0.0, due - time.perf_counter()))
+
     try:
         deadline = time.time() + 60
         while not any("ready" in x for _, x in lines):
@@ -95,20 +109,24 @@ def load(run: str, seconds: float = 60.0, rate: float = 30.0, joint_rate: float 
             time.sleep(0.1)
         while image_pub.get_subscription_count() == 0 and time.time() < deadline:
             time.sleep(0.1)
-        joint_timer = probe.create_timer(1.0 / joint_rate, publish_state)
+        senders = [threading.Thread(target=paced, args=(joint_rate, publish_state), daemon=True)]
+        senders[0].start()
         began = time.time()
         first_logs = len(lines)
-        image_timer = probe.create_timer(1.0 / rate, publish_image)
+        senders.append(threading.Thread(target=paced, args=(rate, publish_image), daemon=True))
+        senders[1].start()
         memory = []
         while time.time() - began < seconds:
             time.sleep(1.0)
             memory.append(rss_mb(node_proc.pid))
-        probe.destroy_timer(image_timer)
-        probe.destroy_timer(joint_timer)
+        stop.set()
+        for sender in senders:
+            sender.join(timeout=5)
         elapsed = time.time() - began
         time.sleep(0.5)
         images = counts["images"]
     finally:
+        stop.set()
         node_proc.terminate()
         node_proc.wait(timeout=20)
         reader.join(timeout=5)

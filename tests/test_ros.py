@@ -740,16 +740,17 @@ def test_the_simulated_robot_closes_the_loop(run: Path) -> None:
 @pytest.mark.slow
 def test_under_a_cameras_load_the_node_logs_a_line_per_ten_seconds_and_memory_stays(
         run: Path) -> None:
-    """20 s of 640×480 rgb8 images at 30 Hz and joint states at 100 Hz, from another
-    process (benchmarks/ros_node_load.py): whatever the machine lets the node decide, the
-    images it does not fuse are counted in a line every 10 s with their cause (not one line
-    each), and its memory does not grow. How many it decides a second is the benchmark's to
-    measure (docs/robot.md), not a test's."""
+    """60 s of 640×480 rgb8 images at 30 Hz and joint states at 100 Hz, from another
+    process (benchmarks/ros_node_load.py): the node decides, the images it does not fuse are
+    counted in a line every 10 s with their cause (not one line each: fewer than 10 a
+    minute), and its memory does not grow. How many it decides a second depends on the
+    machine: the benchmark measures it (docs/robot.md: 28.8-30.0 of 30 on a 2-core machine),
+    a test does not assert it."""
     sys.path.insert(0, str(REPO / "benchmarks"))
     from ros_node_load import load
 
-    result = load(str(run), seconds=20, rate=30, joint_rate=100, size=(640, 480))
-    assert result["decisions_per_s"] > 0
+    result = load(str(run), seconds=60, rate=30, joint_rate=100, size=(640, 480))
+    assert result["images_per_s"] > 0 and result["decisions_per_s"] > 0
     assert result["log_lines_per_minute"] < 10, result["log_lines"]
     assert all("views fused in the last" in line for line in result["log_lines"])
     assert result["rss_mb"]["max"] - result["rss_mb"]["first"] < 50
