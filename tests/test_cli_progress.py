@@ -16,6 +16,7 @@ import pytest
 
 from daor.cli import main
 from daor.cli.train import training_bars
+from daor.data.store.tracks import TrackStore
 
 
 def bars_on(err: str) -> dict[str, str]:
@@ -55,7 +56,9 @@ def test_training_shows_every_phase_and_other_commands_their_bar(
     assert bars_on(capsys.readouterr().err) == {"plan bts": "5/5"}
     assert main(["data", "sim", str(tmp_path / "sim.h5"), "--preset", "tiny", "--objects", "3",
                  "--frames", "8", "--workers", "1"]) == 0
-    assert "frame" in capsys.readouterr().err
+    with TrackStore(tmp_path / "sim.h5") as store:  # one bar, counting every frame rendered
+        frames = store.arrays.num_frames
+        assert bars_on(capsys.readouterr().err) == {"daor data sim": f"{frames}/{frames}"}
 
 
 #: A tqdm bar as it is drawn: its elapsed time in brackets.

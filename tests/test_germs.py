@@ -290,4 +290,11 @@ def test_cli_germs_beliefs(tmp_path: Path, capsys) -> None:
     out = tmp_path / "beliefs.h5"
     assert main(["data", "germs-beliefs", *files, str(out), "--trust-pickle"]) == 0
     assert "3 classes, 4 tracks (2 train, 2 test), 9 frames" in capsys.readouterr().out
+    want = import_germs_beliefs(files, trust_pickle=True)  # the store holds what the API gives
+    with TrackStore(out, in_memory=True) as store:
+        got = store.arrays
+        assert got.class_names == want.class_names
+        for name in ("frame_track", "frame_angle", "track_label", "track_arm", "track_split",
+                     "beliefs"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name), name)
     assert main(["data", "info", str(out)]) == 0

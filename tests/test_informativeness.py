@@ -18,6 +18,8 @@ from daor.data.analyses.informativeness import (
 )
 from daor.data.analyses.nearest_neighbour import nearest_neighbour_labels
 from daor.data.store.tracks import TrackArrays, write_store
+from daor.env.actions import PAPER_ACTIONS
+from daor.env.transitions import transition_table
 
 FRAMES = 24
 
@@ -106,7 +108,14 @@ def test_cli_views_table_and_json(store_path: Path, capsys: pytest.CaptureFixtur
     out = capsys.readouterr().out
     assert "accuracy" in out and "150 - 180" in out and "overall" in out
     assert main(["data", "views", str(store_path), "--json"]) == 0
-    assert len(json.loads(capsys.readouterr().out)["bins"]) == 12
+    said = json.loads(capsys.readouterr().out)
+    assert len(said["bins"]) == 12
+
+    def turns(frame_track: np.ndarray, frame_angle: np.ndarray) -> torch.Tensor:
+        return transition_table(frame_track, frame_angle, PAPER_ACTIONS)
+
+    # the JSON is the library's result, number for number (JSON round-trips its floats)
+    assert said == json.loads(json.dumps(view_informativeness(store_path, turns=turns)))
     assert main(["data", "views", str(store_path.parent / "missing.h5")]) == 2
 
 

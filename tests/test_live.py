@@ -169,7 +169,16 @@ def test_recognizer_example_drives_the_live_env(sim_run) -> None:
     example = Path(__file__).resolve().parents[1] / "examples" / "recognizer_live.py"
     out = subprocess.run([sys.executable, str(example), str(sim_run), "--episodes", "3",
                           "--horizon", "2"], check=True, capture_output=True, text=True).stdout
-    assert "episode 0:" in out and out.splitlines()[-1].startswith("accuracy")
+    lines = out.splitlines()
+    episodes = [line for line in lines if line.startswith("episode ")]
+    assert [line.split(":")[0] for line in episodes] == ["episode 0", "episode 1", "episode 2"]
+    for line in episodes:  # the angles seen: the first view and one per action
+        assert len(line.split("angles ")[1].split()) == 3
+    assert lines[-2].split() == ["actions", "0", "1", "2"]
+    shares = [float(x.rstrip("%")) for x in lines[-1].split()[1:]]
+    assert lines[-1].startswith("accuracy") and len(shares) == 3
+    for share in shares:  # each the share of the 3 episodes that named the object
+        assert any(abs(share - 100 * k / 3) < 0.06 for k in range(4)), share
 
 
 def test_recognizer_no_revisit_rule_matches_the_live_mask() -> None:

@@ -14,7 +14,7 @@ from daor.cli import main
 from daor.data.sim.toy import make_toy
 from daor.data.store.tracks import write_store
 from daor.experiments.reproduce import reproduce
-from daor.run.directory import resolve_store, store_reference
+from daor.run.directory import eval_path, resolve_store, store_reference
 
 
 def test_store_references_by_hand(tmp_path: Path) -> None:
@@ -40,12 +40,18 @@ def test_a_moved_experiment_still_evaluates_and_reports(tmp_path: Path, capsys) 
     run = exp / "runs" / "DN-left-s0"
     assert json.loads((run / "config.json").read_text())["data"] == "../../data/toy.h5"
     assert json.loads((exp / "experiment.json").read_text())["data"] == "data/toy.h5"
+    def random_turns(run: Path) -> list[float]:
+        """The accuracy `daor evaluate --policy random --horizon 2` gives the run."""
+        assert main(["evaluate", str(run), "--policy", "random", "--horizon", "2"]) == 0
+        assert "policy random" in capsys.readouterr().out
+        return json.loads(eval_path(run, "random", True, "test", 2).read_text())["accuracy"]
+
+    before = random_turns(run)
     moved = tmp_path / "exp2"
     shutil.move(exp, moved)
     run = moved / "runs" / "DN-left-s0"
     capsys.readouterr()
-    assert main(["evaluate", str(run), "--policy", "random", "--horizon", "2"]) == 0
-    assert "policy random" in capsys.readouterr().out
+    assert random_turns(run) == before  # the moved run reads the same store
     assert main(["report", str(moved)]) == 0
     assert 'id="views-left"' in (moved / "report.html").read_text()  # strips found the store
 

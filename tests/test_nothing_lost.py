@@ -207,6 +207,8 @@ def test_two_trainings_on_one_folder(tmp_path: Path) -> None:
         time.sleep(0.2)
     killed.send_signal(signal.SIGKILL)
     killed.wait()
+    assert killed.returncode == -signal.SIGKILL, "the run ended before the kill"
+    assert not (tmp_path / "killed" / "model.safetensors").exists()  # killed mid-work
     resumed = start(tmp_path / "killed", "--trunk-epochs", "40", "--resume")
     whole = start(tmp_path / "whole", "--trunk-epochs", "40")
     assert resumed.wait(timeout=600) == 0, resumed.stderr.read()

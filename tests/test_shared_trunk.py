@@ -39,6 +39,15 @@ def trunk_weights(run: Path) -> dict[str, torch.Tensor]:
             if k.startswith("trunk.")}
 
 
+def without_timings(value: object) -> object:
+    """A summary with every key that holds seconds left out, at any depth."""
+    if isinstance(value, dict):
+        return {k: without_timings(v) for k, v in value.items() if "seconds" not in k}
+    if isinstance(value, list):
+        return [without_timings(v) for v in value]
+    return value
+
+
 class TrunkCounter:
     """Counts the images that go through any VisualTrunk while it is installed."""
 
@@ -65,10 +74,8 @@ def test_a_run_on_a_shared_trunk_equals_one_that_trains_its_own(toy_path: Path,
                 load_file(str(shared / "model.safetensors")))
     assert (own / "metrics.csv").read_text() == (shared / "metrics.csv").read_text()
     a, b = (json.loads((r / "summary.json").read_text()) for r in (own, shared))
-    for key in ("fitted", "calibration", "in_fold_accuracy", "alpha_fit", "classes"):
-        assert a[key] == b[key], key
-    assert b["trunk"]["shared_from"] == "../trunk"
-    assert b["trunk"]["selected_epoch"] == a["trunk"]["selected_epoch"]
+    assert b["trunk"].pop("shared_from") == "../trunk"
+    assert without_timings(a) == without_timings(b)  # the whole summary, timings aside
 
 
 def test_a_trunk_of_other_options_is_refused(toy_path: Path, tmp_path: Path) -> None:
