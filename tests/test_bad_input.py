@@ -396,6 +396,7 @@ RUN_CASES: dict[str, tuple[Callable[[Workspace], object], str, tuple[str, ...]]]
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(RUN_CASES))
 def test_bad_run_folder(case: str, ws: Workspace, capsys: pytest.CaptureFixture[str]) -> None:
     make, command, words = RUN_CASES[case]

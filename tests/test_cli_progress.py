@@ -38,6 +38,7 @@ def test_each_phase_has_a_bar_of_its_own(capsys: pytest.CaptureFixture[str]) -> 
     assert "cl=1.5" in err and "rl=0.25" in err
 
 
+@pytest.mark.slow
 def test_training_shows_every_phase_and_other_commands_their_bar(
         toy_path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     run = tmp_path / "run"
@@ -65,6 +66,7 @@ def test_training_shows_every_phase_and_other_commands_their_bar(
 BAR = re.compile(r"\[\d\d:\d\d[<,\]]")
 
 
+@pytest.mark.slow
 def test_the_demo_writes_nothing_but_progress_bars_on_stderr(
         toy_path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """No library warning (matplotlib's empty legend, a torch note) and no stray print reaches

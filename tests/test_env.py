@@ -210,6 +210,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("context", ["default", "spawn"])
 def test_async_vector_env_after_a_single_env_ran_in_the_parent(toy_path, tmp_path,
                                                                context: str) -> None:

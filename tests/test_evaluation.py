@@ -62,6 +62,7 @@ def test_known_accuracy_for_every_policy(tmp_path: Path) -> None:
     np.testing.assert_allclose(no_revisit[0].accuracy, EXPECTED, rtol=0, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_cli_evaluate_json_and_files(toy_path: Path, tmp_path: Path, capsys) -> None:
     run = train(preset("quick", data=str(toy_path), out=str(tmp_path / "r"), trunk_epochs=1,
                        head_iterations=1, head_batch=4), tensorboard=False)
@@ -141,6 +142,7 @@ def test_cross_fitted_best_across_folds() -> None:
     assert math.isnan(one["across_tracks_by_class"])
 
 
+@pytest.mark.slow
 def test_model_ceilings_agree_with_the_evaluation(toy_path: Path, tmp_path: Path) -> None:
     """The head's and the oracle's one-move accuracy are the evaluator's after one action;
     the ceilings are ordered: random and fixed ≤ per class."""

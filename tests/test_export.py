@@ -20,6 +20,7 @@ pytest.importorskip("onnxruntime", reason="the onnx extra (onnxruntime) is not i
 pytest.importorskip("onnx", reason="the onnx extra (onnx) is not installed")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("encoding", ["dirichlet", "nb"])
 def test_onnx_decisions_equal_torch_decisions(encoding: str, toy_path: Path,
                                               tmp_path: Path, capsys) -> None:
@@ -44,6 +45,7 @@ def test_onnx_decisions_equal_torch_decisions(encoding: str, toy_path: Path,
                 np.testing.assert_allclose(d_onnx.belief, d_torch.belief, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_the_onnx_backend_needs_an_export(toy_path: Path, tmp_path: Path) -> None:
     run = train(preset("quick", data=str(toy_path), out=str(tmp_path / "r"), trunk_epochs=1,
                        trunk_batch=32, head_iterations=1, head_batch=8), tensorboard=False)
@@ -56,6 +58,7 @@ def test_the_onnx_backend_needs_an_export(toy_path: Path, tmp_path: Path) -> Non
         ActiveRecognizer.load(run, backend="onnxruntime")
 
 
+@pytest.mark.slow
 def test_an_export_of_other_weights_or_altered_since_is_refused(toy_path: Path,
                                                                 tmp_path: Path) -> None:
     import onnx

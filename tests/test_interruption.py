@@ -146,6 +146,7 @@ TRAIN = ["train", "--data", "toy.h5", "--trunk-epochs", "20", "--trunk-batch", "
          "--head-iterations", "2", "--head-batch", "16", "--no-progress"]
 
 
+@pytest.mark.slow
 def test_train_killed_and_resumed_equals_uninterrupted(work: Path) -> None:
     rng = random.Random(7)
     daor(*TRAIN, "--out", "train-ref", cwd=work)
@@ -173,6 +174,7 @@ def test_train_killed_and_resumed_equals_uninterrupted(work: Path) -> None:
     assert not list(out.glob(".*.tmp")), "a temporary file was left behind"  # hidden tmp files
 
 
+@pytest.mark.slow
 def test_train_stopped_by_sigint_and_resumed_equals_uninterrupted(work: Path) -> None:
     """Ctrl-C (as a launch system sends it) mid-run: exit 130, one line, no temporary; then
     `--resume` gives the uninterrupted run's weights and metrics."""
@@ -200,6 +202,7 @@ def _sim_tmp_files(folder: Path, name: str) -> list[Path]:
     return sorted(folder.glob(f".{name}.*.tmp"))
 
 
+@pytest.mark.slow
 def test_sim_killed_and_rerun_gives_the_same_bytes(work: Path) -> None:
     rng = random.Random(11)
     daor(*SIM, "--no-progress", "sim-ref.h5", cwd=work)
@@ -231,6 +234,7 @@ def test_sim_killed_and_rerun_gives_the_same_bytes(work: Path) -> None:
     assert target.read_bytes() == (work / "sim-ref.h5").read_bytes()
 
 
+@pytest.mark.slow
 def test_sim_stopped_by_sigterm_leaves_no_store_and_no_worker(work: Path) -> None:
     target = work / "sim-term.h5"
     workers: list[int] = []
@@ -270,6 +274,7 @@ REPRODUCE = ["reproduce", "--data", "toy.h5", "--arms", "left", "--seeds", "1",
              "--variants", "NB", "DN", "--no-progress"]
 
 
+@pytest.mark.slow
 def test_reproduce_killed_and_rerun_equals_uninterrupted(work: Path) -> None:
     """Killed while it trains the shared trunk, while it evaluates the first model, and while
     it fits the second's value phase: the rerun ends with the same weights, logs, evaluations

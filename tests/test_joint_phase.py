@@ -41,6 +41,7 @@ def objective(run: Path, seed: int = 123) -> float:
     return float(loss)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("encoding", ["nb", "dirichlet"])
 def test_the_joint_phase_lowers_the_papers_loss_against_its_warm_start(
         toy_path: Path, tmp_path: Path, encoding: str) -> None:
@@ -68,6 +69,7 @@ def test_the_joint_phase_lowers_the_papers_loss_against_its_warm_start(
     assert "joint" not in json.loads((warm / "summary.json").read_text())
 
 
+@pytest.mark.slow
 def test_killed_in_the_joint_phase_resumes_to_the_same_run(toy_path: Path,
                                                            tmp_path: Path) -> None:
     """Cut after joint iteration 7 of 12 of a run checkpointed after every iteration,

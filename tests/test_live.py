@@ -250,6 +250,7 @@ def no_revisit_run(sim_run):
                         head_iterations=2, head_batch=16, no_revisit=True), tensorboard=False)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("live", [False, True])
 def test_a_run_is_evaluated_as_it_was_trained_unless_a_flag_departs(
         no_revisit_run, live: bool, capsys) -> None:

@@ -62,6 +62,7 @@ def test_folds_deal_whole_tracks_or_cut_one_track_into_arcs() -> None:
         frame_folds(a, "left", 1, seed=0)
 
 
+@pytest.mark.slow
 def test_table_rows_come_from_the_trunk_that_never_saw_them(toy_path: Path, tmp_path: Path,
                                                             monkeypatch) -> None:
     """Each fold trunk's training frames are recorded; every row of the table equals the
@@ -102,6 +103,7 @@ def test_table_rows_come_from_the_trunk_that_never_saw_them(toy_path: Path, tmp_
     torch.testing.assert_close(table["scores"], expected, rtol=1e-4, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_killed_in_the_fold_loop_resumes_to_the_same_run(toy_path: Path,
                                                           tmp_path: Path) -> None:
     full = train(quick(toy_path, tmp_path / "full"), tensorboard=False)
@@ -126,6 +128,7 @@ def test_killed_in_the_fold_loop_resumes_to_the_same_run(toy_path: Path,
         assert_same_tensors(a, b)
 
 
+@pytest.mark.slow
 def test_one_track_per_object_fits_on_out_of_fold_beliefs(tmp_path: Path, caplog) -> None:
     """A turntable-like store (one training track per object) has no validation tracks: the
     temperature and α are fitted on the out-of-fold table instead of silently skipped."""
@@ -143,6 +146,7 @@ def test_one_track_per_object_fits_on_out_of_fold_beliefs(tmp_path: Path, caplog
     assert "daor: value phase: temperature not fitted" in caplog.text
 
 
+@pytest.mark.slow
 def test_plan_on_out_of_fold_beliefs_needs_the_table(toy_path: Path, tmp_path: Path) -> None:
     run = train(quick(toy_path, tmp_path / "r", folds=0, head_beliefs="in_fold"),
                 tensorboard=False)

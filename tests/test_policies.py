@@ -65,6 +65,7 @@ def _replay_and_check_allowed(env: RotationEnv, start: torch.Tensor, actions: to
         env.step(actions[:, t])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("no_revisit", [False, True])
 def test_every_policy_respects_the_rule_and_is_deterministic(toy_run: Path, toy_path: Path,
                                                              no_revisit: bool) -> None:

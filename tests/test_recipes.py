@@ -143,6 +143,7 @@ def test_trunk_phase_keeps_the_validation_best_epoch(toy_path: Path, tmp_path: P
     assert kept.keys() == seen[3].keys() and not same_tensors(kept, seen[3])
 
 
+@pytest.mark.slow
 def test_killed_in_the_trunk_phase_resumes_to_the_same_run(toy_path: Path,
                                                            tmp_path: Path) -> None:
     """Cut in epoch 2 of a run checkpointed every epoch, resumed: the same weights and log
@@ -164,6 +165,7 @@ def test_killed_in_the_trunk_phase_resumes_to_the_same_run(toy_path: Path,
     assert (full / "metrics.csv").read_text() == (resumed / "metrics.csv").read_text()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seconds", [3600.0, 0.0])
 def test_checkpoints_are_spaced_in_time(toy_path: Path, tmp_path: Path, monkeypatch,
                                         seconds: float) -> None:
@@ -185,6 +187,7 @@ def test_checkpoints_are_spaced_in_time(toy_path: Path, tmp_path: Path, monkeypa
     assert saved == within + between
 
 
+@pytest.mark.slow
 def test_killed_in_the_value_phase_resumes_to_the_same_run(toy_path: Path, tmp_path: Path,
                                                            monkeypatch) -> None:
     from daor.train import value_phase
@@ -245,6 +248,7 @@ def test_warm_up_raises_the_rate_linearly_then_keeps_the_schedule() -> None:
     assert [cold.lr_at(config, s) for s in (0, 27, 45)] == [1e-3, 5e-4, 2.5e-4]
 
 
+@pytest.mark.slow
 def test_a_warmed_up_trunk_phase_logs_its_rates_and_resumes(toy_path: Path,
                                                            tmp_path: Path) -> None:
     """Five warm-up steps over 3-step epochs: epoch 1 ends at 3/5 of the rate, epoch 2 past

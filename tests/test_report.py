@@ -195,6 +195,7 @@ def test_live_evaluations_sit_beside_the_recorded_ones(experiment: Path, tmp_pat
     assert "Recorded tracks and the live simulator" in write_report(root).read_text()
 
 
+@pytest.mark.slow
 def test_a_deleted_run_keeps_its_rows_and_is_named(experiment: Path, tmp_path: Path,
                                                    capsys) -> None:
     """A run folder deleted after results.csv was written: its rows stay, the report and one

@@ -204,6 +204,7 @@ class Output:
         return self.end()
 
 
+@pytest.mark.slow
 def test_the_node_decides_as_the_recognizer_does(run: Path, toy_path: Path) -> None:
     out = Output(start("node", str(run), "--joint", "wrist"))
     probe = Probe()

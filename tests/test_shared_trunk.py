@@ -62,6 +62,7 @@ class TrunkCounter:
         monkeypatch.setattr(VisualTrunk, "forward", counted)
 
 
+@pytest.mark.slow
 def test_a_run_on_a_shared_trunk_equals_one_that_trains_its_own(toy_path: Path,
                                                                 tmp_path: Path) -> None:
     own = train(config(toy_path, tmp_path / "own", encoding="dirichlet", no_revisit=True),
@@ -88,6 +89,7 @@ def test_a_trunk_of_other_options_is_refused(toy_path: Path, tmp_path: Path) -> 
         train(config(toy_path, tmp_path / "run2"), trunk_from=tmp_path / "run")
 
 
+@pytest.mark.slow
 def test_the_grid_trains_one_trunk_per_arm_and_seed(toy_path: Path, tmp_path: Path,
                                                     monkeypatch) -> None:
     counter = TrunkCounter(monkeypatch)
@@ -125,6 +127,7 @@ def test_the_grid_trains_one_trunk_per_arm_and_seed(toy_path: Path, tmp_path: Pa
     assert counter.images == per_trunk
 
 
+@pytest.mark.slow
 def test_evaluation_puts_each_test_frame_through_the_trunk_once(toy_path: Path, tmp_path: Path,
                                                                 monkeypatch) -> None:
     run_dir = train(config(toy_path, tmp_path / "run"), tensorboard=False)
@@ -148,6 +151,7 @@ def test_evaluation_puts_each_test_frame_through_the_trunk_once(toy_path: Path, 
     assert torch.allclose(kept.features[rows], features, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_outputs_of_another_trunk_are_not_read(toy_path: Path, tmp_path: Path,
                                                monkeypatch) -> None:
     run_dir = train(config(toy_path, tmp_path / "run"), tensorboard=False)

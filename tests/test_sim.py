@@ -29,6 +29,7 @@ def tiny():
     return simulate(TINY, seed=3, preset="tiny")
 
 
+@pytest.mark.slow
 def test_tiny_store_validates_and_is_described(tiny) -> None:
     validate_arrays(tiny)
     assert tiny.images.shape[1:] == (64, 64, 3)
@@ -73,6 +74,7 @@ def test_angles_sweep_pi_distinct_float32(tiny) -> None:
     assert lengths.min() >= 2 and abs(lengths.mean() - 16) < 2
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes_other_seed_differs(tiny) -> None:
     again = simulate(TINY, seed=3)
     assert np.array_equal(again.images, tiny.images)

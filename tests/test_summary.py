@@ -37,6 +37,7 @@ def runs(toy_path: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, 
             "trunk": trunk, "shared": train(shared, tensorboard=False, trunk_from=trunk)}
 
 
+@pytest.mark.slow
 def test_every_recipe_writes_a_summary_of_the_schema(runs: dict[str, Path]) -> None:
     for run in runs.values():
         assert summary_problems(summary(run)) == [], run
@@ -68,6 +69,7 @@ def test_the_schema_check_names_what_breaks_it(runs: dict[str, Path]) -> None:
         assert any(words in p for p in problems), (words, problems)
 
 
+@pytest.mark.slow
 def test_config_json_alone_rebuilds_the_run(runs: dict[str, Path], tmp_path: Path) -> None:
     """The run trained from nothing but its config.json (and the same store) has the same
     weights: every hyperparameter is in it."""

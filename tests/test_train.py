@@ -132,6 +132,7 @@ def test_short_run_lowers_the_loss_and_beats_chance(toy_path: Path, tmp_path: Pa
     assert results[0].accuracy[0] > 0.45  # chance is 0.25 with 4 objects
 
 
+@pytest.mark.slow
 def test_same_seed_same_model_and_metrics(toy_path: Path, tmp_path: Path) -> None:
     a = train(tiny(toy_path, tmp_path / "a"), tensorboard=False)
     b = train(tiny(toy_path, tmp_path / "b"), tensorboard=False)
@@ -142,6 +143,7 @@ def test_same_seed_same_model_and_metrics(toy_path: Path, tmp_path: Path) -> Non
     assert (a / "metrics.csv").read_text() == (b / "metrics.csv").read_text()
 
 
+@pytest.mark.slow
 def test_resume_equals_an_uninterrupted_run(toy_path: Path, tmp_path: Path) -> None:
     full = train(tiny_paper(toy_path, tmp_path / "full", encoding="dirichlet", no_revisit=True))
 
@@ -161,6 +163,7 @@ def test_resume_equals_an_uninterrupted_run(toy_path: Path, tmp_path: Path) -> N
     assert (full / "metrics.csv").read_text() == (resumed / "metrics.csv").read_text()
 
 
+@pytest.mark.slow
 def test_checkpoint_round_trip(toy_path: Path, tmp_path: Path) -> None:
     """Between phases the checkpoint holds the results so far and the network; a finished
     run drops it (only a resume reads it), and resuming a finished run changes nothing."""
@@ -188,6 +191,7 @@ def test_checkpoint_round_trip(toy_path: Path, tmp_path: Path) -> None:
     assert saved["trunk_epochs"] == 3 and saved["encoding"] == "dirichlet"
 
 
+@pytest.mark.slow
 def test_recognizer_api_for_a_robot(toy_store, toy_path: Path, tmp_path: Path) -> None:
     run = train(tiny(toy_path, tmp_path / "r", no_revisit=True), tensorboard=False)
     rec = ActiveRecognizer.load(run)
@@ -302,6 +306,7 @@ def test_validation_tracks_are_held_out_only_where_their_frames_could_fit_alpha(
     assert TrainConfig().validation_rule == "where_alpha_fits"
 
 
+@pytest.mark.slow
 def test_a_run_whose_validation_tracks_could_fit_no_alpha_trains_on_them(
         toy_path: Path, tmp_path: Path) -> None:
     """Given back by `validation_rule`, the validation tracks are trained on exactly as if
@@ -319,6 +324,7 @@ def test_a_run_whose_validation_tracks_could_fit_no_alpha_trains_on_them(
     saved = json.loads((given_back / "config.json").read_text())
     assert saved["validation_rule"] == "where_alpha_fits" and saved["validation_tracks"] == 1
 
+@pytest.mark.slow
 def test_finished_run_reports_what_each_phase_did(toy_path: Path, tmp_path: Path) -> None:
     run = train(tiny(toy_path, tmp_path / "r", head_iterations=3, head_batch=64), tensorboard=False)
     summary = json.loads((run / "summary.json").read_text())
@@ -340,6 +346,7 @@ def test_finished_run_reports_what_each_phase_did(toy_path: Path, tmp_path: Path
     assert int(best["iteration"]) == summary["trunk"]["selected_epoch"]
 
 
+@pytest.mark.slow
 def test_a_run_without_validation_tracks_says_what_it_skipped(toy_path: Path, tmp_path: Path,
                                                               caplog) -> None:
     with caplog.at_level("WARNING", logger="daor"):
@@ -354,6 +361,7 @@ def test_a_run_without_validation_tracks_says_what_it_skipped(toy_path: Path, tm
     assert sum("alpha not fitted" in m for m in messages) == 1
 
 
+@pytest.mark.slow
 def test_alpha_with_too_few_held_out_beliefs_stays_naive_bayes(tmp_path: Path, caplog) -> None:
     """Twelve objects, one 8-frame validation track each: 96 beliefs for 12·H·12 α parameters,
     more than ten per belief. Asked for the full α, the run keeps the Naive Bayes point and
@@ -387,6 +395,7 @@ def test_alpha_with_too_few_held_out_beliefs_stays_naive_bayes(tmp_path: Path, c
         fit["held_out_nll"].values())
 
 
+@pytest.mark.slow
 def test_a_dirichlet_runs_alpha_moves_where_its_held_out_beliefs_can_fit_it(
         toy_path: Path, tmp_path: Path) -> None:
     """On the toy store (96 held-out beliefs for 160 parameters) both forms are fitted: α

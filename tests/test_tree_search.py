@@ -134,6 +134,7 @@ def planned_run(toy_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Pat
     return run
 
 
+@pytest.mark.slow
 def test_the_planned_policy_keeps_to_the_rule_and_is_deterministic(planned_run: Path,
                                                                    toy_path: Path) -> None:
     run = TrainedRun.load(planned_run)
@@ -250,6 +251,7 @@ def test_plan_and_reproduce_leave_the_same_bts_files(toy_path: Path, tmp_path: P
             (copy / EVAL_DIR / name).read_text())
 
 
+@pytest.mark.slow
 def test_a_plan_searches_from_every_kth_frame_beyond_its_start_cap(toy_path: Path,
                                                                    tmp_path: Path) -> None:
     import json
