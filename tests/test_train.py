@@ -476,3 +476,21 @@ def test_shaping_telescopes_to_minus_the_first_potential() -> None:
                 for t in range(moves))
     torch.testing.assert_close(total, -scale * log_p[:, 0].clamp(min=POTENTIAL_FLOOR))
     assert float(shaping(torch.tensor(-50.0), torch.tensor(-50.0), 1.0, False, 1.0)) == 0.0
+
+
+@pytest.mark.slow
+def test_train_leaves_the_callers_threads_and_generators_as_they_were(
+        toy_path: Path, tmp_path: Path) -> None:
+    """A library call changes no process-wide state: the run's threads and its seeding of
+    the global generator (for dropout) are undone when it returns, and the run is the same
+    whatever the caller's generator held."""
+    threads = torch.get_num_threads()
+    torch.manual_seed(123)
+    state = torch.get_rng_state()
+    run = train(tiny(toy_path, tmp_path / "a", threads=1), tensorboard=False)
+    assert torch.get_num_threads() == threads
+    assert torch.equal(torch.get_rng_state(), state)
+    torch.manual_seed(456)
+    again = train(tiny(toy_path, tmp_path / "b", threads=1), tensorboard=False)
+    assert_same_tensors(load_file(str(run / "model.safetensors")),
+                        load_file(str(again / "model.safetensors")))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import torch
@@ -52,3 +54,19 @@ class RandomState:
         torch.set_rng_state(states["torch"])
         if "cuda" in states and torch.cuda.is_available():
             torch.cuda.set_rng_state(states["cuda"])
+
+
+@contextlib.contextmanager
+def process_state_kept(threads: int = 0) -> Iterator[None]:
+    """Run training inside with `threads` torch threads (0: as set), and leave the caller's
+    process as it was: its thread count and its global generators (CPU, and CUDA where it
+    is), which a run seeds for dropout."""
+    before = torch.get_num_threads()
+    devices = list(range(torch.cuda.device_count())) if torch.cuda.is_available() else []
+    with torch.random.fork_rng(devices=devices):
+        if threads:
+            torch.set_num_threads(threads)
+        try:
+            yield
+        finally:
+            torch.set_num_threads(before)

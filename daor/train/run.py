@@ -45,6 +45,7 @@ from daor.train.algorithm import Algorithm1Phase
 from daor.train.context import Context, Phase, Progress, result_dict
 from daor.train.joint_phase import JointPhase
 from daor.train.out_of_fold import FoldsPhase
+from daor.train.random_state import process_state_kept
 from daor.train.shared_trunk import SharedFoldsPhase, SharedTrunkPhase, check_shared_trunk
 from daor.train.summary import SECONDS, RunSummary, summary_of
 from daor.train.trunk_phase import TrunkPhase
@@ -82,8 +83,13 @@ def train(
     config.validate()
     run_dir = check_output_folder(config.out)
     device = torch.device(check_device(config.device))
-    if config.threads:
-        torch.set_num_threads(config.threads)
+    with process_state_kept(config.threads):
+        return _train(config, run_dir, device, resume, progress, tensorboard, trunk_from)
+
+
+def _train(config: TrainConfig, run_dir: Path, device: torch.device, resume: bool,
+           progress: Progress | None, tensorboard: bool, trunk_from: str | Path | None) -> Path:
+    """`train`, with the run's threads set and the caller's generators kept aside."""
     began = time.perf_counter()
     with writing(run_dir, comparable(config), resume, lambda: run_parts(run_dir),
                  lambda: saved_config(run_dir, config), "run",
