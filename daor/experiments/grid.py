@@ -20,8 +20,6 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from daor.bts.plan import PlanConfig
 from daor.common.atomic import remove_stale_temporaries, write_text_atomic
 from daor.common.vocabulary import BTS, DAOR, POLICY_KEYS, VARIANT_NAMES, VARIANTS, RunName
@@ -43,6 +41,7 @@ from daor.run.directory import (
     read_config,
 )
 from daor.run.frame_cache import frame_outputs
+from daor.train.random_state import process_state_kept
 from daor.train.run import check_same_run, train
 from daor.train.shared_trunk import trunk_run_config
 
@@ -89,8 +88,12 @@ def run_trunk(spec: TrunkSpec, progress: Any = None) -> Path:
     frames beside its training frames', so that no model sharing it runs its trunk again."""
     if trunk_finished(spec):
         return spec.run_dir
-    if spec.threads:
-        torch.set_num_threads(spec.threads)
+    with process_state_kept(spec.threads):
+        return _run_trunk(spec, progress)
+
+
+def _run_trunk(spec: TrunkSpec, progress: Any) -> Path:
+    """`run_trunk` of a trunk not finished, with the spec's threads."""
     began = time.perf_counter()
     config = spec.config()
     train(config, resume=True, progress=progress)
@@ -172,8 +175,12 @@ def check_run_folder(spec: RunSpec) -> None:
 
 def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
     """Train (or resume) one model and evaluate every policy; return a short summary."""
-    if spec.threads:
-        torch.set_num_threads(spec.threads)
+    with process_state_kept(spec.threads):
+        return _run_one(spec, progress)
+
+
+def _run_one(spec: RunSpec, progress: Any) -> dict[str, Any]:
+    """`run_one`, with the spec's threads."""
     no_revisit = VARIANTS[spec.variant].no_revisit
     config = spec_config(spec)
     check_run_folder(spec)
