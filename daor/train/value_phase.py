@@ -122,8 +122,10 @@ class ValuePhase:
 
     def run(self, ctx: Context) -> ValuesResult | None:
         config = ctx.config
-        env = RotationEnv(ctx.store, "train", config.arm, config.actions, config.no_revisit,
-                          ctx.device)  # every training track of the arm
+        env = ctx.env  # every training track of the arm: the trunk's, where none is held out
+        if ctx.val_env is not None:
+            env = RotationEnv(ctx.store, "train", config.arm, config.actions, config.no_revisit,
+                              ctx.device)
         if not has_value_phase(config):
             if ctx.net.trunk is not None:
                 frame_outputs(ctx.net, env, ctx.run_dir)
