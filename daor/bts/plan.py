@@ -323,7 +323,7 @@ def _searched(run_dir: Path, run_config: TrainConfig, net: DAORNetwork, config: 
     trained on."""
     if training is not None and config.tracks == "train" and config.beliefs != OUT_OF_FOLD:
         return training
-    store = open_store(run_config.data, in_memory=True)
+    store = open_store(run_config.data)  # the arm's frames are read, not the store
     check_store_fits(run_dir, store)
     held_out, _ = run_config.validation_split(store.arrays)
     if config.tracks == "validation" and held_out.size == 0:

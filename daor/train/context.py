@@ -73,9 +73,10 @@ class Context:
     @classmethod
     def open(cls, config: TrainConfig, run_dir: Path, device: torch.device,
              progress: Progress | None, tensorboard: bool) -> Context:
-        """The run's context from its config alone: the store read into memory, its
+        """The run's context from its config alone: the store opened (each environment reads
+        its own frames from the file, so the store's other frames are never in memory), its
         validation tracks drawn, the network built from the seed."""
-        store = open_store(config.data, in_memory=True)
+        store = open_store(config.data)  # each environment reads its own frames, not all
         held_out, held_out_note = config.validation_split(store.arrays)
         env = RotationEnv(store, "train", config.arm, config.actions,
                           no_revisit=config.no_revisit, device=device, exclude_tracks=held_out)

@@ -98,24 +98,30 @@ def _train(config: TrainConfig, run_dir: Path, device: torch.device, resume: boo
             return run_dir  # nothing to carry on: the run is whole
         phases = recipe(config, None if trunk_from is None else Path(trunk_from))
         ctx = Context.open(config, run_dir, device, progress, tensorboard)
-        if resume and (run_dir / CHECKPOINT_NAME).exists():
-            ctx.resume()
-        write_text_atomic(run_dir / CONFIG_NAME, config_json(config, run_dir))
-        seconds = dict.fromkeys(SECONDS, 0.0)
-        for phase in phases:
-            if phase.name not in ctx.results:
-                start = time.perf_counter()
-                ctx.results[phase.name] = result_dict(phase.run(ctx))
-                seconds[phase.timed_as] += time.perf_counter() - start
-                ctx.save()
-        save_weights(run_dir, ctx.net)
-        seconds["total"] = time.perf_counter() - began
-        write_summary(ctx, seconds)
-        # only a resume reads the checkpoint, and a finished run has nothing to resume: it
-        # would keep a copy of the weights (and the optimiser's state) no one reads again
-        (run_dir / CHECKPOINT_NAME).unlink(missing_ok=True)
-    return run_dir
+        with ctx.store:  # closed when the run ends or fails
+            return _run_phases(ctx, phases, resume, began)
 
+
+def _run_phases(ctx: Context, phases: list[Phase], resume: bool, began: float) -> Path:
+    """Run the phases not done yet, then write the weights and the summary."""
+    config, run_dir = ctx.config, ctx.run_dir
+    if resume and (run_dir / CHECKPOINT_NAME).exists():
+        ctx.resume()
+    write_text_atomic(run_dir / CONFIG_NAME, config_json(config, run_dir))
+    seconds = dict.fromkeys(SECONDS, 0.0)
+    for phase in phases:
+        if phase.name not in ctx.results:
+            start = time.perf_counter()
+            ctx.results[phase.name] = result_dict(phase.run(ctx))
+            seconds[phase.timed_as] += time.perf_counter() - start
+            ctx.save()
+    save_weights(run_dir, ctx.net)
+    seconds["total"] = time.perf_counter() - began
+    write_summary(ctx, seconds)
+    # only a resume reads the checkpoint, and a finished run has nothing to resume: it
+    # would keep a copy of the weights (and the optimiser's state) no one reads again
+    (run_dir / CHECKPOINT_NAME).unlink(missing_ok=True)
+    return run_dir
 
 def is_finished(run_dir: Path) -> bool:
     """Whether `run_dir` holds a finished run: its weights and summary, and no checkpoint
