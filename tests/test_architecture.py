@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "daor"
 #: The chain, lowest first: the package root and what every layer shares (`daor.common`) below
@@ -201,6 +202,7 @@ assert "torch" not in sys.modules, "torch was imported"
     assert done.returncode == 0, done.stderr
 
 
+@pytest.mark.slow
 def test_the_core_imports_and_says_which_extra_without_pybullet(tmp_path: Path) -> None:
     """pybullet is the `sim` extra: every module of daor imports without it, and a command
     that needs the simulator says in one line which extra to install, writing nothing."""

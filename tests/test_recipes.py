@@ -117,6 +117,7 @@ def test_ensemble_values_actions_by_the_members_mean() -> None:
     torch.testing.assert_close(redrawn[2], head(state, features))
 
 
+@pytest.mark.slow
 def test_trunk_phase_keeps_the_validation_best_epoch(toy_path: Path, tmp_path: Path,
                                                      monkeypatch) -> None:
     """Scripted validation NLLs 3, 1, 2: the trunk kept is the one after epoch 2."""

@@ -225,6 +225,7 @@ def test_a_deleted_run_keeps_its_rows_and_is_named(experiment: Path, tmp_path: P
     assert "DR-left-s1: its run folder is missing" in page and "DN-left-s2: in the manifest" in page
 
 
+@pytest.mark.slow
 def test_no_legend_of_any_figure_covers_data(experiment: Path, monkeypatch) -> None:
     """Every figure the report draws, checked before it is saved."""
     from daor.report import figures as figure_module

@@ -538,6 +538,7 @@ print("after:", signal.getsignal(signal.SIGTERM) is raises)
 """
 
 
+@pytest.mark.slow
 def test_a_signal_while_ros_runs_stops_ros_and_raises_nowhere() -> None:
     """rclpy's handler shuts ROS down and then calls Python's, which would raise wherever
     the main thread is next (in a finaliser: a traceback, and the exit code lost)."""

@@ -79,6 +79,7 @@ def test_a_run_on_a_shared_trunk_equals_one_that_trains_its_own(toy_path: Path,
     assert without_timings(a) == without_timings(b)  # the whole summary, timings aside
 
 
+@pytest.mark.slow
 def test_a_trunk_of_other_options_is_refused(toy_path: Path, tmp_path: Path) -> None:
     trunk = train(trunk_run_config(config(toy_path, tmp_path / "x"), tmp_path / "trunk"),
                   tensorboard=False)

@@ -303,6 +303,8 @@ def test_validation_tracks_are_held_out_only_where_their_frames_could_fit_alpha(
                              validation_rule="always")
         assert np.array_equal(always.validation_split(a)[0], held)
     assert TrainConfig.from_dict({"arm": "left"}).validation_rule == "always"
+    # an older run that held out none reads as today's default: the rule changes nothing there
+    assert TrainConfig.from_dict({"validation_tracks": 0}).validation_rule == "where_alpha_fits"
     assert TrainConfig().validation_rule == "where_alpha_fits"
 
 

@@ -51,7 +51,8 @@ HELD_OUT = "validation"
 HEAD_BELIEF_SOURCES = (*BELIEF_SOURCES, HELD_OUT)
 WHERE_ALPHA_FITS, ALWAYS = "where_alpha_fits", "always"
 VALIDATION_RULES = (WHERE_ALPHA_FITS, ALWAYS)
-#: What a config.json without `validation_rule` (a run of an older daor) held out by.
+#: What a config.json without `validation_rule` (a run of an older daor) held out by,
+#: where it held out any tracks.
 VALIDATION_RULE_BEFORE = ALWAYS
 
 #: Field groups: what every run reads, each recipe's own, and the value phase.
@@ -306,7 +307,10 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
         """From config.json's values; an older run's names (`RENAMED`) read as today's."""
-        values = {"validation_rule": VALIDATION_RULE_BEFORE, **values}
+        if "validation_rule" not in values:  # a run of an older daor: held out as it did,
+            holds_none = values.get("validation_tracks", 1) == 0  # and with none, no matter
+            values = {**values, "validation_rule": (cls.validation_rule if holds_none
+                                                    else VALIDATION_RULE_BEFORE)}
         return from_values(cls, {RENAMED.get(k, k): v for k, v in values.items()}, "training")
 
     @classmethod
