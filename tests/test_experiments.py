@@ -96,6 +96,12 @@ def test_the_papers_claims_as_paired_differences() -> None:
     assert "| (b) DN-DAOR − DN-Rnd | +0.0 ± 0.0 | **+4.0 ± 0.0** |" in md
     only_dn = claim_differences(long_rows([summary("DN", 0, [0.3, 0.4], [0.3, 0.35])]))["left"]
     assert "(a) DN-Rnd − NB-Rnd" not in only_dn and "(b) DN-DAOR − DN-Rnd" in only_dn
+    assert "DN-DAOR − DN-InfoGain" not in only_dn  # InfoGain was not run
+    heuristic = [{**summary("DN", s, [0.3, 0.4 + d], [0.3, 0.35]), "infogain": [0.3, 0.42]}
+                 for s, d in enumerate((0.01, 0.03, 0.05))]
+    against = claim_differences(long_rows(heuristic))["left"]["DN-DAOR − DN-InfoGain"]
+    assert against["mean"].tolist() == pytest.approx([0.0, 1.0])
+    assert against["ci"][1] == pytest.approx(4.303 * 2.0 / np.sqrt(3))
 
 
 @pytest.fixture()

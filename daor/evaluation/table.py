@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from daor.common.vocabulary import DAOR, POLICY_KEYS, RANDOM, RowName
+from daor.common.vocabulary import DAOR, INFOGAIN, POLICY_KEYS, RANDOM, RowName
 from daor.evaluation.document import Cell, Document, Heading, Paragraph, Table, to_markdown
 from daor.evaluation.statistics import excludes_zero, mean_ci
 
@@ -123,7 +123,9 @@ def claim_differences(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[st
       seed's trunk, the same start frames; random turns, so that the policies' skill is not
       in it);
     - (b) the learned policy beats random turns: DN-DAOR − DN-Rnd (DR where there is no DN);
-    - (c) accuracy rises with views: DN-Rnd and DN-DAOR after t actions − after 0.
+    - (c) accuracy rises with views: DN-Rnd and DN-DAOR after t actions − after 0;
+    - and the learned policy against the heuristic: DN-DAOR − DN-InfoGain (DR where there is
+      no DN), where InfoGain was run.
     Only the claims whose rows were run."""
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for arm, by_key in _by_seed(rows).items():
@@ -143,6 +145,9 @@ def claim_differences(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[st
             for policy, name in ((RANDOM, "Rnd"), (DAOR, "DAOR")):
                 claims[f"(c) {learned}-{name} after t − after 0"] = _paired_rows(
                     get(learned, policy), None)
+            if get(learned, INFOGAIN) is not None:
+                claims[f"{learned}-DAOR − {learned}-InfoGain"] = _paired_rows(
+                    get(learned, DAOR), get(learned, INFOGAIN))
         out[arm] = {k: v for k, v in claims.items() if v is not None}
     return out
 
