@@ -22,6 +22,7 @@ from typing import Any
 
 from daor.bts.plan import PlanConfig
 from daor.common.atomic import remove_stale_temporaries, write_text_atomic
+from daor.common.heap import return_freed_memory
 from daor.common.vocabulary import BTS, DAOR, POLICY_KEYS, VARIANT_NAMES, VARIANTS, RunName
 from daor.env.rotation import RotationEnv
 from daor.evaluation.accuracy import SplitOutputs, evaluate
@@ -88,8 +89,11 @@ def run_trunk(spec: TrunkSpec, progress: Any = None) -> Path:
     frames beside its training frames', so that no model sharing it runs its trunk again."""
     if trunk_finished(spec):
         return spec.run_dir
-    with process_state_kept(spec.threads):
-        return _run_trunk(spec, progress)
+    try:
+        with process_state_kept(spec.threads):
+            return _run_trunk(spec, progress)
+    finally:
+        return_freed_memory()  # else the driver keeps the trunk's peak for the next model
 
 
 def _run_trunk(spec: TrunkSpec, progress: Any) -> Path:
@@ -175,8 +179,11 @@ def check_run_folder(spec: RunSpec) -> None:
 
 def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
     """Train (or resume) one model and evaluate every policy; return a short summary."""
-    with process_state_kept(spec.threads):
-        return _run_one(spec, progress)
+    try:
+        with process_state_kept(spec.threads):
+            return _run_one(spec, progress)
+    finally:
+        return_freed_memory()  # else the driver keeps this model's peak for the next
 
 
 def _run_one(spec: RunSpec, progress: Any) -> dict[str, Any]:
