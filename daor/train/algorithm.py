@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING
 import torch
 import torch.nn.functional as F
 
+from daor.common.vocabulary import DIRICHLET_ENCODING
 from daor.env.reward import correct_label_reward
 from daor.env.rotation import RotationEnv
 from daor.model.network import DAORNetwork
@@ -106,7 +107,7 @@ def train_iteration(
             c_cl = q_taken.new_zeros(())
         nll = (
             net.fusion.negative_log_likelihood(out.log_belief, labels, prev_action)
-            if config.encoding == "dirichlet"
+            if config.encoding == DIRICHLET_ENCODING
             else q_taken.new_zeros(())
         )
         loss = c_rl + c_cl + nll
