@@ -2,7 +2,7 @@
 read lazily: `python benchmarks/store_memory.py STORE memory|lazy [--arm left]`.
 
 Each mode in a fresh process (run the command twice): resident memory (VmRSS) over the
-process's before the store is opened, its peak (ru_maxrss), and seconds. Prints one JSON
+process's before the store is opened, its peak (VmHWM), and seconds. Prints one JSON
 object. docs/performance.md tables what it gave.
 """
 
@@ -10,14 +10,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import time
-from pathlib import Path
 
-
-def rss_mb() -> float:
-    status = Path("/proc/self/status").read_text()
-    return int(status.split("VmRSS:")[1].split()[0]) / 1024
+from common import peak_rss_mib, rss_mib
 
 
 def main() -> None:
@@ -29,13 +24,12 @@ def main() -> None:
     p.add_argument("mode", choices=["memory", "lazy"])
     p.add_argument("--arm", default="left")
     args = p.parse_args()
-    base, began = rss_mb(), time.perf_counter()
+    base, began = rss_mib(), time.perf_counter()
     store = open_store(args.store, in_memory=args.mode == "memory")
     env = RotationEnv(store, "train", args.arm)
     print(json.dumps({"mode": args.mode, "frames": env.num_frames,
-                      "rss_mb": round(rss_mb() - base),
-                      "peak_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-                                       - base),
+                      "rss_mb": round(rss_mib() - base),
+                      "peak_mb": round(peak_rss_mib() - base),
                       "seconds": round(time.perf_counter() - began, 1)}))
 
 
