@@ -33,9 +33,10 @@ def test_freed_heap_blocks_are_returned() -> None:
 def test_the_grid_returns_freed_memory_after_each_model_and_trunk_even_when_one_fails(
         monkeypatch) -> None:
     import daor.experiments.grid as grid
+    import daor.train.random_state as random_state
 
     calls = []
-    monkeypatch.setattr(grid, "return_freed_memory", lambda: calls.append(1) or True)
+    monkeypatch.setattr(random_state, "return_freed_memory", lambda: calls.append(1) or True)
     monkeypatch.setattr(grid, "_run_one", lambda spec, progress: {"name": "DN-left-s0"})
     spec = SimpleNamespace(threads=0)
     assert grid.run_one(spec) == {"name": "DN-left-s0"} and calls == [1]

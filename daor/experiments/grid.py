@@ -22,7 +22,6 @@ from typing import Any
 
 from daor.bts.plan import PlanConfig
 from daor.common.atomic import remove_stale_temporaries, write_text_atomic
-from daor.common.heap import return_freed_memory
 from daor.common.vocabulary import BTS, DAOR, POLICY_KEYS, VARIANT_NAMES, VARIANTS, RunName
 from daor.env.rotation import RotationEnv
 from daor.evaluation.accuracy import SplitOutputs, evaluate
@@ -89,11 +88,8 @@ def run_trunk(spec: TrunkSpec, progress: Any = None) -> Path:
     frames beside its training frames', so that no model sharing it runs its trunk again."""
     if trunk_finished(spec):
         return spec.run_dir
-    try:
-        with process_state_kept(spec.threads):
-            return _run_trunk(spec, progress)
-    finally:
-        return_freed_memory()  # else the driver keeps the trunk's peak for the next model
+    with process_state_kept(spec.threads):  # and the trunk's peak not kept for the next
+        return _run_trunk(spec, progress)
 
 
 def _run_trunk(spec: TrunkSpec, progress: Any) -> Path:
@@ -179,11 +175,8 @@ def check_run_folder(spec: RunSpec) -> None:
 
 def run_one(spec: RunSpec, progress: Any = None) -> dict[str, Any]:
     """Train (or resume) one model and evaluate every policy; return a short summary."""
-    try:
-        with process_state_kept(spec.threads):
-            return _run_one(spec, progress)
-    finally:
-        return_freed_memory()  # else the driver keeps this model's peak for the next
+    with process_state_kept(spec.threads):  # and this model's peak not kept for the next
+        return _run_one(spec, progress)
 
 
 def _run_one(spec: RunSpec, progress: Any) -> dict[str, Any]:

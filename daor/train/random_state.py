@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import torch
 
+from daor.common.heap import return_freed_memory
+
 #: Offsets from the run's seed of the generators each part of training draws from, so that
 #: no two parts share a stream and each is fixed by the seed alone.
 AUGMENT_SEED_OFFSET = 1_000_003
@@ -60,13 +62,17 @@ class RandomState:
 def process_state_kept(threads: int = 0) -> Iterator[None]:
     """Run training inside with `threads` torch threads (0: as set), and leave the caller's
     process as it was: its thread count and its global generators (CPU, and CUDA where it
-    is), which a run seeds for dropout."""
+    is), which a run seeds for dropout, and the memory the work freed given back to the
+    operating system (`daor.common.heap`), also where the work fails."""
     before = torch.get_num_threads()
     devices = list(range(torch.cuda.device_count())) if torch.cuda.is_available() else []
-    with torch.random.fork_rng(devices=devices):
-        if threads:
-            torch.set_num_threads(threads)
-        try:
-            yield
-        finally:
-            torch.set_num_threads(before)
+    try:
+        with torch.random.fork_rng(devices=devices):
+            if threads:
+                torch.set_num_threads(threads)
+            try:
+                yield
+            finally:
+                torch.set_num_threads(before)
+    finally:
+        return_freed_memory()

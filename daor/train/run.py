@@ -26,7 +26,6 @@ import torch
 
 from daor.common.atomic import write_text_atomic
 from daor.common.checks import check_device
-from daor.common.heap import return_freed_memory
 from daor.common.output_paths import check_output_folder
 from daor.data.store.fingerprint import store_fingerprint
 from daor.run.config import ALGORITHM1, TrainConfig
@@ -84,11 +83,8 @@ def train(
     config.validate()
     run_dir = check_output_folder(config.out)
     device = torch.device(check_device(config.device))
-    try:
-        with process_state_kept(config.threads):
-            return _train(config, run_dir, device, resume, progress, tensorboard, trunk_from)
-    finally:
-        return_freed_memory()  # what the run freed, back to the OS (daor/common/heap.py)
+    with process_state_kept(config.threads):
+        return _train(config, run_dir, device, resume, progress, tensorboard, trunk_from)
 
 
 def _train(config: TrainConfig, run_dir: Path, device: torch.device, resume: bool,
