@@ -3,6 +3,7 @@
 for each N, with the same views per object.
 
     python benchmarks/growth.py STORE --objects 20 68 136 [--arm left] [--work DIR] [--json OUT]
+                                [--train-args "--validation-tracks 0"]
 
 STORE is a `paper` preset store (136 objects in families of 4; N a multiple of 4 keeps whole
 families). For each N a store of the first N objects is written into `--work` (STORE itself
@@ -11,6 +12,9 @@ Oracle on the test split, no revisits) each run as a process of its own: wall se
 summary's seconds per phase, and each process's peak resident memory (from `wait4`). The
 exponent k of time ∝ N^k and memory ∝ N^k is fitted by least squares on log-log, and
 the fit's value at 1,000 objects is printed. One JSON object; docs/performance.md tables it.
+`--train-args` are added to each `daor train` (`"--validation-tracks 0"`: every N trains on
+every track, as the paper grid's default does at 136 objects, rather than holding validation
+tracks out where the full α could fit them, as `validation_rule` does at 20 and 68).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import subprocess
 import sys
 import time
@@ -89,6 +94,7 @@ def main() -> None:
     p.add_argument("--arm", default="left")
     p.add_argument("--work", default="growth")
     p.add_argument("--json", default=None)
+    p.add_argument("--train-args", default="", help="more `daor train` arguments, one string")
     args = p.parse_args()
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -98,7 +104,7 @@ def main() -> None:
         run = work / f"dn-{n}"
         train_s, train_mb = timed([sys.executable, "-m", "daor.cli", "train", "--data",
                                    str(store), "--out", str(run), "--no-revisit", "--arm",
-                                   args.arm, "--no-progress"])
+                                   args.arm, "--no-progress", *shlex.split(args.train_args)])
         eval_s, eval_mb = timed([sys.executable, "-c", EVALUATE, str(run)])
         summary = json.loads((run / "summary.json").read_text())
         rows.append({"objects": n, "train_frames": training_frames(store, args.arm),
@@ -107,7 +113,7 @@ def main() -> None:
                      "evaluate_seconds": round(eval_s, 1), "evaluate_peak_mb": round(eval_mb)})
         print(json.dumps(rows[-1]), file=sys.stderr)
     objects = [r["objects"] for r in rows]
-    result = {"store": args.store, "arm": args.arm, "rows": rows}
+    result = {"store": args.store, "arm": args.arm, "train_args": args.train_args, "rows": rows}
     if len(rows) >= 2:
         result["fits"] = {key: fit(objects, [r[key] for r in rows]) for key in
                           ("train_seconds", "train_peak_mb", "evaluate_seconds",

@@ -239,6 +239,8 @@ class TrainConfig:
     joint_fused_weight: float = option(1.0, JOINT_GROUP, "weight of the fused label "
                                        "posterior's C_CL in the joint objective (0: Algorithm "
                                        "1's loss alone)", minimum=0)
+    joint_refit_heads: bool = option(True, JOINT_GROUP, "fit the action heads again, as the "
+                                     "value phase does, on the trunk the joint phase leaves")
 
     def validate(self) -> None:
         """Raise InputError for impossible values: choices and minimums from the fields'
@@ -307,6 +309,8 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
         """From config.json's values; an older run's names (`RENAMED`) read as today's."""
+        if values.get("joint_iterations") and "joint_refit_heads" not in values:
+            values = {**values, "joint_refit_heads": False}  # as an older daor's joint phase
         if "validation_rule" not in values:  # a run of an older daor: held out as it did,
             holds_none = values.get("validation_tracks", 1) == 0  # and with none, no matter
             values = {**values, "validation_rule": (cls.validation_rule if holds_none

@@ -16,7 +16,11 @@ Algorithm 1: the heads see C_RL alone (C_CL does not pass through them); the tru
 α stays as the value phase fitted it on held-out beliefs (α trained here, on the training
 tracks' beliefs, would learn the trunk's overconfidence on its own frames); the temperature,
 fitted to the trunk before this phase, is fitted again on the validation tracks after it,
-where the run has them and `calibrate` is on.
+where the run has them and `calibrate` is on. Then, where `joint_refit_heads` is on (the
+default), the action heads are fitted again from fresh weights as the value phase fits them,
+on the new trunk's beliefs and features of the training frames: the heads the value phase fitted
+learned the old trunk's beliefs, and the joint phase's few C_RL steps do not catch up with
+the new ones (docs/results.md, 2026-12-25).
 
 It runs where `joint_iterations` > 0, in the two-phase recipe; the paper's own joint training
 is the `algorithm1` recipe (`daor/train/algorithm.py`).
@@ -32,15 +36,19 @@ import torch
 import torch.nn.functional as F
 
 from daor.common.errors import InputError
+from daor.env.frame_index import positions
 from daor.env.reward import correct_label_reward
 from daor.env.rotation import RotationEnv
 from daor.model.network import DAORNetwork
 from daor.run.config import TrainConfig
+from daor.run.frame_cache import frame_outputs
 from daor.train.adam import adam
 from daor.train.augment import augment_as
 from daor.train.belief_fit import calibrate_temperature
+from daor.train.out_of_fold import read_out_of_fold
 from daor.train.q_learning import epsilon_greedy, td_target
 from daor.train.random_state import JOINT_SEED_OFFSET, RandomState
+from daor.train.value_phase import fit_action_heads, training_env, with_out_of_fold
 
 if TYPE_CHECKING:
     from daor.train.context import Context
@@ -118,6 +126,8 @@ class JointResult:
     last: dict[str, float]
     seconds_this_session: float
     calibration: dict | None = None  # the temperature fitted again (`calibrate_temperature`)
+    head: dict | None = None  # the action heads fitted again (`joint_refit_heads`), as
+    # ValuesResult's ``head``
 
 
 class JointPhase:
@@ -158,5 +168,21 @@ class JointPhase:
             scores = net.perceive_frames(ctx.val_env.observations)[1]
             calibration = calibrate_temperature(net, scores, ctx.val_env.frame_label)
         net.eval()
+        head = refit_heads(ctx) if config.joint_refit_heads else None
         return JointResult(config.joint_iterations, first, metrics,
-                           time.perf_counter() - began, calibration)
+                           time.perf_counter() - began, calibration, head)
+
+
+def refit_heads(ctx: Context) -> dict | None:
+    """The action heads fitted again, from fresh weights and on the beliefs `head_beliefs`
+    names, on the trunk as the joint phase left it (its outputs replace the old trunk's in
+    the frame cache); the value phase's ``head`` record, or None where it fits none."""
+    config, net = ctx.config, ctx.net
+    env = training_env(ctx)
+    scores, features = frame_outputs(net, env, ctx.run_dir)
+    val = None if ctx.val_env is None else positions(env.global_frame, ctx.val_env.global_frame)
+    oof = None
+    if config.folds:
+        oof = net.log_beliefs(with_out_of_fold(scores, env, read_out_of_fold(ctx.run_dir)))
+    return fit_action_heads(net, config, env, ctx.val_env, val, net.log_beliefs(scores), oof,
+                            features, {}, ctx.reporter("joint heads", config.head_iterations))

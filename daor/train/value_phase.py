@@ -122,10 +122,7 @@ class ValuePhase:
 
     def run(self, ctx: Context) -> ValuesResult | None:
         config = ctx.config
-        env = ctx.env  # every training track of the arm: the trunk's, where none is held out
-        if ctx.val_env is not None:
-            env = RotationEnv(ctx.store, "train", config.arm, config.actions, config.no_revisit,
-                              ctx.device)
+        env = training_env(ctx)
         if not has_value_phase(config):
             if ctx.net.trunk is not None:
                 frame_outputs(ctx.net, env, ctx.run_dir)
@@ -168,8 +165,7 @@ def fit_values(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
     check_trunk_learned(result.in_fold_accuracy, net.num_classes, config.learned_over_chance)
     oof_scores = None
     if out_of_fold is not None:
-        oof_scores = scores.clone()
-        oof_scores[positions(env.global_frame, out_of_fold[0])] = out_of_fold[1].to(scores.device)
+        oof_scores = with_out_of_fold(scores, env, out_of_fold)
         result.out_of_fold_accuracy = float(
             (oof_scores.argmax(-1) == env.frame_label).float().mean())
 
@@ -192,24 +188,55 @@ def fit_values(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
         result.alpha_fit = _fit_alpha(net, config, env, val_env, val, log_beliefs,
                                       oof_log_beliefs, fitted, on_alpha_step)
 
-    if config.head_iterations > 0 and config.head_beliefs == HELD_OUT and val is None:
-        _skip(fitted, "action heads", "head_beliefs validation, and no validation tracks")
-    elif config.head_iterations > 0:
-        if config.head_beliefs == HELD_OUT:
-            head_env, head_beliefs, head_features = val_env, log_beliefs[val], features[val]
-            fitted["action heads"] = "validation tracks"
-        elif config.head_beliefs == OUT_OF_FOLD:
-            head_env, head_beliefs, head_features = env, oof_log_beliefs, features
-            fitted["action heads"] = "out-of-fold beliefs of all training tracks"
-        else:
-            head_env, head_beliefs, head_features = env, log_beliefs, features
-            fitted["action heads"] = "all training tracks (validation tracks among them)"
-        result.head = _fit_heads(net, config, head_env, head_beliefs, head_features,
-                                 on_head_step)
+    result.head = fit_action_heads(net, config, env, val_env, val, log_beliefs,
+                                   oof_log_beliefs, features, fitted, on_head_step)
     if fitted:  # a warning where a part was left unfitted; else for `daor train` alone
         skipped = any(how.startswith("not fitted") for how in fitted.values())
         log.log(logging.WARNING if skipped else logging.INFO, "%s", fitted_line(fitted))
     return result, oof_scores
+
+
+def training_env(ctx: Context) -> RotationEnv:
+    """Every training track of the run's arm: the trunk's own environment where no
+    validation track is held out (no second copy of the frames), else a new one."""
+    if ctx.val_env is None:
+        return ctx.env
+    c = ctx.config
+    return RotationEnv(ctx.store, "train", c.arm, c.actions, c.no_revisit, ctx.device)
+
+
+def with_out_of_fold(scores: torch.Tensor, env: RotationEnv,
+                     out_of_fold: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+    """`scores` of `env`'s frames, with the out-of-fold table's (store frames, scores) in
+    place of the final trunk's where the table has them."""
+    merged = scores.clone()
+    merged[positions(env.global_frame, out_of_fold[0])] = out_of_fold[1].to(scores.device)
+    return merged
+
+
+def fit_action_heads(net: DAORNetwork, config: TrainConfig, env: RotationEnv,
+                     val_env: RotationEnv | None, val: torch.Tensor | None,
+                     log_beliefs: torch.Tensor, oof_log_beliefs: torch.Tensor | None,
+                     features: torch.Tensor, fitted: dict[str, str],
+                     on_step: OnStep | None) -> dict | None:
+    """The action heads on the beliefs `head_beliefs` names (of `env`'s frames, `val` the
+    validation frames' positions among them), recorded in `fitted`; None where none are
+    fitted."""
+    if config.head_iterations == 0:
+        return None
+    if config.head_beliefs == HELD_OUT and val is None:
+        _skip(fitted, "action heads", "head_beliefs validation, and no validation tracks")
+        return None
+    if config.head_beliefs == HELD_OUT:
+        head_env, head_beliefs, head_features = val_env, log_beliefs[val], features[val]
+        fitted["action heads"] = "validation tracks"
+    elif config.head_beliefs == OUT_OF_FOLD:
+        head_env, head_beliefs, head_features = env, oof_log_beliefs, features
+        fitted["action heads"] = "out-of-fold beliefs of all training tracks"
+    else:
+        head_env, head_beliefs, head_features = env, log_beliefs, features
+        fitted["action heads"] = "all training tracks (validation tracks among them)"
+    return _fit_heads(net, config, head_env, head_beliefs, head_features, on_step)
 
 
 def _fit_alpha(net: DAORNetwork, config: TrainConfig, env: RotationEnv,

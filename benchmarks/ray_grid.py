@@ -1,0 +1,73 @@
+"""One grid twice, side by side: `daor reproduce` with the local runner, then on the local Ray
+cluster that `reproduce --executor ray` starts (one worker per CPU of the machine), each in a
+process of its own, into two folders of `--work`.
+
+    python benchmarks/ray_grid.py STORE [--seeds 2] [--arms left] [--variants NB DN]
+                                  [--set KEY=VALUE ...] [--work DIR] [--json OUT]
+
+Both runs fix torch's threads per model (`--threads`, 1 by default: a Ray task gets one CPU),
+so their tables must be identical; the benchmark says whether they are. It prints one JSON
+object: each executor's wall seconds and peak resident memory (the process and its children,
+from `wait4`), and the ratio local / Ray. docs/performance.md tables it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def timed(command: list[str]) -> tuple[float, float]:
+    """Wall seconds and peak resident MiB (the largest of the process and its children)."""
+    began = time.perf_counter()
+    process = subprocess.Popen(command)
+    _, status, usage = os.wait4(process.pid, 0)
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"failed: {' '.join(command)}")
+    return time.perf_counter() - began, usage.ru_maxrss / 1024
+
+
+def reproduce_command(args: argparse.Namespace, out: Path, executor: str) -> list[str]:
+    command = [sys.executable, "-m", "daor.cli", "reproduce", "--data", str(args.store),
+               "--out", str(out), "--seeds", str(args.seeds), "--arms", *args.arms,
+               "--variants", *args.variants, "--executor", executor,
+               "--threads", str(args.threads), "--no-progress"]
+    for item in args.set:
+        command += ["--set", item]
+    return command
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("store", type=Path)
+    p.add_argument("--seeds", type=int, default=2)
+    p.add_argument("--arms", nargs="+", default=["left"])
+    p.add_argument("--variants", nargs="+", default=["NB", "DN"])
+    p.add_argument("--threads", type=int, default=1, help="torch threads per model")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--work", type=Path, default=Path("ray_grid_work"))
+    p.add_argument("--json", type=Path)
+    args = p.parse_args()
+    args.work.mkdir(parents=True, exist_ok=True)
+    out: dict = {"store": str(args.store), "seeds": args.seeds, "arms": args.arms,
+                 "variants": args.variants, "threads": args.threads,
+                 "set": args.set, "cpus": os.cpu_count()}
+    for executor in ("local", "ray"):
+        seconds, peak = timed(reproduce_command(args, args.work / executor, executor))
+        out[executor] = {"seconds": round(seconds, 1), "peak_rss_mib": round(peak)}
+    tables = [(args.work / e / "table.md").read_text() for e in ("local", "ray")]
+    out["same_table"] = tables[0] == tables[1]
+    out["local_over_ray"] = round(out["local"]["seconds"] / out["ray"]["seconds"], 2)
+    text = json.dumps(out, indent=1)
+    print(text)
+    if args.json:
+        args.json.write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
