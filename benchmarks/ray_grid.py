@@ -7,8 +7,9 @@ process of its own, into two folders of `--work`.
 
 Both runs fix torch's threads per model (`--threads`, 1 by default: a Ray task gets one CPU),
 so their tables must be identical; the benchmark says whether they are. It prints one JSON
-object: each executor's wall seconds and peak resident memory (the process and its children,
-from `wait4`), and the ratio local / Ray. docs/performance.md tables it.
+object: each executor's wall seconds and peak resident memory (of the process and every
+process below it, summed, sampled every half second), and the ratio local / Ray.
+docs/performance.md tables it.
 """
 
 from __future__ import annotations
@@ -22,14 +23,39 @@ import time
 from pathlib import Path
 
 
+def tree_rss_mib(root: int) -> float:
+    """Resident memory of `root` and every process below it (Ray's raylet and workers
+    among them), in MiB, from /proc."""
+    children: dict[int, list[int]] = {}
+    rss: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            pid = int(stat.parent.name)
+            children.setdefault(int(fields[1]), []).append(pid)
+            rss[pid] = int(fields[21]) * os.sysconf("SC_PAGE_SIZE")
+        except (OSError, IndexError, ValueError):
+            continue  # the process ended while being read
+    total, todo = 0, [root]
+    while todo:
+        pid = todo.pop()
+        total += rss.get(pid, 0)
+        todo += children.get(pid, [])
+    return total / 2**20
+
+
 def timed(command: list[str]) -> tuple[float, float]:
-    """Wall seconds and peak resident MiB (the largest of the process and its children)."""
+    """Wall seconds and the peak of the process tree's summed resident memory (MiB),
+    sampled every half second."""
     began = time.perf_counter()
     process = subprocess.Popen(command)
-    _, status, usage = os.wait4(process.pid, 0)
-    if os.waitstatus_to_exitcode(status) != 0:
+    peak = 0.0
+    while process.poll() is None:
+        peak = max(peak, tree_rss_mib(process.pid))
+        time.sleep(0.5)
+    if process.returncode != 0:
         raise SystemExit(f"failed: {' '.join(command)}")
-    return time.perf_counter() - began, usage.ru_maxrss / 1024
+    return time.perf_counter() - began, peak
 
 
 def reproduce_command(args: argparse.Namespace, out: Path, executor: str) -> list[str]:
@@ -37,7 +63,7 @@ def reproduce_command(args: argparse.Namespace, out: Path, executor: str) -> lis
                "--out", str(out), "--seeds", str(args.seeds), "--arms", *args.arms,
                "--variants", *args.variants, "--executor", executor,
                "--threads", str(args.threads), "--no-progress"]
-    for item in args.set:
+    for item in args.set:  # reproduce takes one KEY=VALUE a flag
         command += ["--set", item]
     return command
 
@@ -49,7 +75,8 @@ def main() -> None:
     p.add_argument("--arms", nargs="+", default=["left"])
     p.add_argument("--variants", nargs="+", default=["NB", "DN"])
     p.add_argument("--threads", type=int, default=1, help="torch threads per model")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--set", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
+                   help="options of every run, as `daor reproduce --set`")
     p.add_argument("--work", type=Path, default=Path("ray_grid_work"))
     p.add_argument("--json", type=Path)
     args = p.parse_args()
